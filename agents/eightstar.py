@@ -1,0 +1,295 @@
+"""The eight-star codec: one compass direction and one magnitude per acceleration sample.
+
+The reference paper's Algorithm 1 projects each acceleration sample ``a`` on the
+basis ``e_k = (cos 2πk/n, sin 2πk/n)`` (``n = 8``: e0..e7, 45° apart), sends the
+index ``r = argmax_k a·e_k`` and the value ``mx = max_k a·e_k``; the receiver reads
+the sample back as ``mx·e_r``. That decoded vector is the orthogonal projection of
+``a`` on the chosen ray, so one symbol can be off by up to ``|a|·sin(π/n)``
+(38 % of the sample at 22.5° from a ray, for ``n = 8``).
+
+This module adds what a live link needs around that idea:
+
+* magnitudes quantised to ``bits`` over ``0..full_scale`` (default 8 bits over
+  0..2 g), so a sample costs ``log2(n) + bits`` bits (3 + 8 by default);
+* **error feedback** (first-order noise shaping): the encoder adds what the
+  previous symbol failed to express to the next sample before quantising, so
+  the running (trapezoidal) sum of decoded samples, which is the velocity the
+  follower integrates, stays within one quantum of the same sum of the inputs
+  instead of drifting (:meth:`StarCodec.feedback_bound`);
+* a batch API (arrays of samples) and a streaming API (one sample at a time)
+  that give bit-identical results.
+
+Everything is numpy only: this is leader-side code that could run on a robot.
+
+Example:
+    >>> import numpy as np
+    >>> codec = StarCodec(bits=None)          # the paper's float magnitudes
+    >>> sym = codec.encode(np.array([[1.0, 1.0], [0.0, -2.0]]))
+    >>> sym.direction.tolist(), np.round(sym.magnitude, 4).tolist()
+    ([1, 6], [1.4142, 2.0])
+    >>> np.round(codec.decode(sym), 4).tolist()
+    [[1.0, 1.0], [0.0, -2.0]]
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+STANDARD_GRAVITY = 9.80665
+"""m/s² per g; the IMU range and the codec's full scale are quoted in g."""
+
+
+def star_basis(directions: int = 8) -> NDArray[np.float64]:
+    """Return the unit vectors ``e_k = (cos 2πk/n, sin 2πk/n)`` as an ``(n, 2)`` array.
+
+    Components that are zero in exact arithmetic (``cos π/2``) are set to exactly
+    zero, so the eight-direction basis equals the paper's literal table
+    (``i``, ``(√2/2)(i + j)``, ``j``, ...) and ties break the same way.
+
+    >>> star_basis(4).tolist()
+    [[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0], [0.0, -1.0]]
+    """
+    if directions < 3:
+        raise ValueError(f"directions must be at least 3, got {directions}")
+    angle = 2.0 * np.pi * np.arange(directions) / directions
+    basis = np.stack([np.cos(angle), np.sin(angle)], axis=1)
+    basis[np.abs(basis) < 1e-12] = 0.0
+    return basis
+
+
+@dataclass(frozen=True)
+class Symbols:
+    """Encoded samples: the direction index and the magnitude of each.
+
+    Attributes:
+        direction: ``r``, index of the chosen basis vector, shape ``(m,)``.
+        magnitude: decoded magnitude in the input's units (m/s²), shape ``(m,)``;
+            for a quantising codec it is ``level · step``.
+        level: the integer magnitude code sent on the wire, or ``None`` for a
+            codec with float magnitudes (the paper's).
+    """
+
+    direction: NDArray[np.int64]
+    magnitude: NDArray[np.float64]
+    level: NDArray[np.int64] | None = None
+
+    def __len__(self) -> int:
+        return len(self.direction)
+
+
+@dataclass(frozen=True)
+class StarCodec:
+    """Configuration of an n-star codec; encodes and decodes acceleration samples.
+
+    Args:
+        directions: number of rays ``n`` (8 in the paper; 16 or 32 to study
+            the trade between bits and fidelity). A power of two packs densely.
+        bits: magnitude bits; ``None`` keeps float magnitudes, as the paper does.
+        full_scale: largest magnitude a symbol can carry, in m/s² (2 g, the
+            range of the paper's MPU-6050 setting).
+        feedback: carry each symbol's residual into the next sample (noise
+            shaping); see :meth:`feedback_bound` for the guarantee.
+    """
+
+    directions: int = 8
+    bits: int | None = 8
+    full_scale: float = 2.0 * STANDARD_GRAVITY
+    feedback: bool = False
+
+    def __post_init__(self) -> None:
+        if self.directions < 3:
+            raise ValueError(f"directions must be at least 3, got {self.directions}")
+        if self.bits is not None and not 1 <= self.bits <= 16:
+            raise ValueError(f"bits must be in 1..16 or None, got {self.bits}")
+        if not self.full_scale > 0:
+            raise ValueError(f"full_scale must be positive, got {self.full_scale}")
+
+    @property
+    def basis(self) -> NDArray[np.float64]:
+        """The ``(n, 2)`` unit vectors of the star."""
+        return star_basis(self.directions)
+
+    @property
+    def levels(self) -> int | None:
+        """Largest magnitude code, ``2**bits - 1``, or ``None`` for float magnitudes."""
+        return None if self.bits is None else (1 << self.bits) - 1
+
+    @property
+    def step(self) -> float:
+        """Magnitude quantum in m/s² (0 for float magnitudes)."""
+        return 0.0 if self.levels is None else self.full_scale / self.levels
+
+    @property
+    def bits_per_sample(self) -> float:
+        """Wire cost of one sample: ``log2(n)`` direction bits plus the magnitude bits."""
+        return float(np.log2(self.directions)) + (64 if self.bits is None else self.bits)
+
+    @property
+    def shaping_radius(self) -> float:
+        """Largest input magnitude for which error feedback never overloads.
+
+        With ``s = sin(π/n)`` and quantum ``Δ``, inputs up to
+        ``A = full_scale·(1 - s) - Δ/2`` keep the quantiser's input (sample plus
+        carried residual) inside ``full_scale``; the feedback encoder clips larger
+        inputs to this radius first. For 8 directions and 2 g it is 1.23 g, far
+        above what ground robots reach. Float magnitudes never overload.
+        """
+        if self.levels is None:
+            return float("inf")
+        s = np.sin(np.pi / self.directions)
+        return self.full_scale * (1.0 - s) - self.step / 2.0
+
+    def feedback_bound(self, peak: float) -> float:
+        """The "one quantum" that error feedback keeps the integrated stream within.
+
+        The guarantee, for inputs with ``|a| ≤ peak`` (after clipping to
+        :attr:`shaping_radius`) sampled at a steady rate: for every ``k``, the
+        trapezoidal running sum ``T_k(x) = Σ_{j<k} (x_j + x_{j+1})/2`` of the decoded
+        samples differs from that of the inputs by at most the returned ``ρ``.
+        ``h·T_k`` is exactly the velocity change a Verlet decoder integrates, so the
+        follower's velocity error stays below ``h·ρ`` for ever.
+
+        Why: the residual after a symbol is ``u − mx·e_r`` where ``u`` is the sample
+        plus the carried residual: a perpendicular part ``|u|·sin φ ≤ |u|·s`` and a
+        rounding part ``≤ Δ/2``, so by induction ``|e| ≤ (peak + |e|)·s + Δ/2``, i.e.
+        ``|e| ≤ ρ = (peak·s + Δ/2)/(1 − s)``. Telescoping gives
+        ``T_k(decoded) − T_k(input) = −(e_k + c_{k−1})/2`` with ``c`` the carried
+        residuals, bounded by ``ρ``. The first residual is carried at half weight
+        because the trapezoid counts the first sample half; carried in full, the
+        plain running sum would be within ``ρ`` but the integrated velocity would
+        keep a constant offset of half the first residual, and the position would
+        drift linearly. (The plain running sum is within ``1.5·ρ``.) At the largest
+        admissible input ``ρ = full_scale·s + Δ/2``, the worst error one symbol can
+        make at full scale.
+
+        Args:
+            peak: largest input magnitude in the sequence.
+        """
+        s = np.sin(np.pi / self.directions)
+        peak = min(float(peak), self.shaping_radius)
+        return (peak * s + self.step / 2.0) / (1.0 - s)
+
+    def quantise(self, u: NDArray[np.float64]) -> Symbols:
+        """Encode samples with no memory: projections, ``r = argmax``, ``mx = max``.
+
+        Projections are written as two scaled columns added, not a matrix
+        product, so a batch of one and a batch of many round identically.
+        """
+        basis = self.basis
+        proj = u[..., 0, None] * basis[:, 0] + u[..., 1, None] * basis[:, 1]
+        direction = np.argmax(proj, axis=-1)
+        mx = np.take_along_axis(proj, direction[..., None], axis=-1)[..., 0]
+        if self.levels is None:
+            return Symbols(direction.astype(np.int64), mx)
+        level = np.clip(np.rint(mx / self.step), 0, self.levels).astype(np.int64)
+        return Symbols(direction.astype(np.int64), level * self.step, level)
+
+    def decode(self, symbols: Symbols) -> NDArray[np.float64]:
+        """Return the decoded samples ``mx·e_r`` as an ``(m, 2)`` array."""
+        return symbols.magnitude[:, None] * self.basis[symbols.direction]
+
+    def encode(self, samples: ArrayLike) -> Symbols:
+        """Encode an ``(m, 2)`` array of samples; equal to streaming them one by one."""
+        a = _as_samples(samples)
+        if not self.feedback:
+            return self.quantise(a)
+        encoder = StarEncoder(self)
+        out = [encoder.push(sample) for sample in a]
+        return Symbols(
+            np.array([d for d, _, _ in out], dtype=np.int64),
+            np.array([m for _, m, _ in out], dtype=np.float64),
+            None if self.levels is None else np.array([lv for _, _, lv in out], dtype=np.int64),
+        )
+
+    def to_bytes(self, symbols: Symbols) -> bytes:
+        """Pack quantised symbols into ``log2(n) + bits`` bits each, big-endian, zero-padded.
+
+        >>> codec = StarCodec()
+        >>> sym = codec.quantise(np.array([[1.0, 0.0], [0.0, -1.0]]))
+        >>> data = codec.to_bytes(sym)
+        >>> len(data)  # 2 × 11 bits
+        3
+        >>> back = codec.from_bytes(data, 2)
+        >>> back.direction.tolist(), back.level.tolist()
+        ([0, 6], [13, 13])
+        """
+        if symbols.level is None:
+            raise ValueError("float magnitudes have no wire form; use a codec with bits")
+        _, width = self._widths()
+        words = (symbols.direction.astype(object) << self.bits) | symbols.level.astype(object)
+        value = 0
+        for word in words:
+            value = (value << width) | int(word)
+        total = width * len(words)
+        pad = (-total) % 8
+        return (value << pad).to_bytes((total + pad) // 8, "big")
+
+    def from_bytes(self, data: bytes, count: int) -> Symbols:
+        """Unpack ``count`` symbols written by :meth:`to_bytes`.
+
+        Raises:
+            ValueError: if ``data`` is too short, or a direction index is out of range.
+        """
+        if self.bits is None:
+            raise ValueError("float magnitudes have no wire form; use a codec with bits")
+        _, width = self._widths()
+        need = (width * count + 7) // 8
+        if count < 0 or len(data) != need:
+            raise ValueError(f"{count} symbols need {need} bytes, got {len(data)}")
+        value = int.from_bytes(data, "big") >> ((-width * count) % 8)
+        words = [(value >> (width * (count - 1 - i))) & ((1 << width) - 1) for i in range(count)]
+        direction = np.array([w >> self.bits for w in words], dtype=np.int64)
+        level = np.array([w & self.levels for w in words], dtype=np.int64)
+        if np.any(direction >= self.directions):
+            raise ValueError(f"direction index out of range for {self.directions} directions")
+        return Symbols(direction, level * self.step, level)
+
+    def _widths(self) -> tuple[int, int]:
+        dbits = int(np.ceil(np.log2(self.directions)))
+        return dbits, dbits + int(self.bits or 0)
+
+
+class StarEncoder:
+    """Streaming encoder for a live leader: one sample in, one symbol out.
+
+    Holds the residual when the codec uses error feedback; without feedback it
+    is stateless and equal to :meth:`StarCodec.quantise`.
+
+    >>> enc = StarEncoder(StarCodec(feedback=True))
+    >>> enc.push([0.5, 0.2])[0]
+    0
+    """
+
+    def __init__(self, codec: StarCodec) -> None:
+        self.codec = codec
+        self.residual = np.zeros(2)
+        self._carry = 0.5  # the first residual at half weight; see StarCodec.feedback_bound
+
+    def push(self, sample: ArrayLike) -> tuple[int, float, int | None]:
+        """Encode one ``(ax, ay)`` sample; return ``(direction, magnitude, level)``."""
+        a = np.asarray(sample, dtype=np.float64).reshape(1, 2)
+        if self.codec.feedback:
+            a = _clip_norm(a, self.codec.shaping_radius) + self.residual
+        sym = self.codec.quantise(a)
+        if self.codec.feedback:
+            self.residual = (a - self.codec.decode(sym))[0] * self._carry
+            self._carry = 1.0
+        level = None if sym.level is None else int(sym.level[0])
+        return int(sym.direction[0]), float(sym.magnitude[0]), level
+
+
+def _clip_norm(a: NDArray[np.float64], radius: float) -> NDArray[np.float64]:
+    norm = float(np.hypot(a[0, 0], a[0, 1]))
+    return a * (radius / norm) if norm > radius else a
+
+
+def _as_samples(samples: ArrayLike) -> NDArray[np.float64]:
+    a = np.asarray(samples, dtype=np.float64)
+    if a.ndim != 2 or a.shape[1] != 2:
+        raise ValueError(f"samples must have shape (m, 2), got {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError("samples must be finite")
+    return a

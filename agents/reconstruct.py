@@ -1,0 +1,165 @@
+"""Turning decoded acceleration samples back into a path, batch or streaming.
+
+Two reconstructions live here:
+
+* :func:`paper_path`, Algorithm 1 of the reference paper exactly as printed:
+  ``P_o = P_{o-1} + mx_{o-1}·e_{r_{o-1}}`` (point ``o`` uses sample ``o − 1``),
+  then each axis divided by its largest absolute value. Summing accelerations
+  once gives a velocity, so what it draws is the velocity-shaped curve (the
+  hodograph) of the motion, up to scale, not the position path.
+* :func:`integrate`, the physically sound default: velocity Verlet
+  (kick–drift–kick) over the sample times, i.e. velocity by the trapezoid rule
+  and position with the ``a·h²/2`` term, second-order accurate, and the exact
+  inverse of central second differences when the initial velocity is the
+  central difference. The leader starts at rest unless ``v0`` is given.
+
+The streaming classes give bit-identical results to the batch functions, so a
+follower reconstructing live draws exactly what an offline analysis draws.
+
+Example:
+    >>> import numpy as np
+    >>> t = np.arange(4) * 0.5
+    >>> pos, vel = integrate(t, np.tile([2.0, 0.0], (4, 1)))
+    >>> pos[:, 0].tolist()          # x = t² under a constant 2 m/s²
+    [0.0, 0.25, 1.0, 2.25]
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from agents.eightstar import StarCodec
+
+
+def normalise_axes(path: ArrayLike) -> NDArray[np.float64]:
+    """Divide each axis by its largest absolute value, as the paper's last step does.
+
+    An axis that is zero throughout stays zero (the paper's ``0/0`` is undefined).
+
+    >>> normalise_axes([[0, 0], [2, -1], [4, 0.5]]).tolist()
+    [[0.0, 0.0], [0.5, -1.0], [1.0, 0.5]]
+    """
+    p = np.asarray(path, dtype=np.float64)
+    scale = np.max(np.abs(p), axis=0)
+    return p / np.where(scale > 0, scale, 1.0)
+
+
+def paper_path(decoded: ArrayLike) -> NDArray[np.float64]:
+    """Algorithm 1's summation and normalisation over decoded samples ``mx·e_r``.
+
+    Args:
+        decoded: ``(m, 2)`` decoded samples, in sample order.
+
+    Returns:
+        ``(m, 2)`` points, ``P_0 = 0`` and ``P_o = P_{o−1} + decoded_{o−1}``,
+        each axis divided by its largest absolute value.
+    """
+    d = np.asarray(decoded, dtype=np.float64)
+    raw = np.zeros_like(d)
+    raw[1:] = np.cumsum(d[:-1], axis=0)
+    return normalise_axes(raw)
+
+
+def paper(accel: ArrayLike, normalize_input: bool = False) -> NDArray[np.float64]:
+    """Algorithm 1 end to end: encode with float magnitudes, sum, normalise.
+
+    Args:
+        accel: ``(m, 2)`` accelerations, taken as given.
+        normalize_input: first divide each input axis by its largest absolute
+            value ("this second derivative is normalized using a maximum
+            function"); off by default because it changes the directions.
+    """
+    a = np.asarray(accel, dtype=np.float64)
+    if normalize_input:
+        a = normalise_axes(a)
+    codec = StarCodec(bits=None)
+    return paper_path(codec.decode(codec.encode(a)))
+
+
+def integrate(
+    t: ArrayLike,
+    accel: ArrayLike,
+    v0: ArrayLike = (0.0, 0.0),
+    p0: ArrayLike = (0.0, 0.0),
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Integrate accelerations twice by velocity Verlet over the sample times.
+
+    For each interval ``h = t_{k+1} − t_k``: ``v_half = v_k + a_k·h/2``,
+    ``x_{k+1} = x_k + v_half·h``, ``v_{k+1} = v_half + a_{k+1}·h/2``. The period
+    comes from the data, so uneven sampling (a real logger's jitter) is honoured.
+
+    Args:
+        t: ``(m,)`` strictly increasing sample times in seconds.
+        accel: ``(m, 2)`` accelerations in m/s², in the frame of the output.
+        v0: velocity at ``t[0]``; the leader starts at rest by default.
+        p0: position at ``t[0]``.
+
+    Returns:
+        ``(positions, velocities)``, each ``(m, 2)``.
+    """
+    t = np.asarray(t, dtype=np.float64)
+    a = np.asarray(accel, dtype=np.float64)
+    m = len(t)
+    if a.shape != (m, 2):
+        raise ValueError(f"accel must have shape ({m}, 2), got {a.shape}")
+    half = (np.diff(t) * 0.5)[:, None]
+    kicks = np.empty((2 * m - 1, 2))
+    kicks[0] = v0
+    kicks[1::2] = a[:-1] * half
+    kicks[2::2] = a[1:] * half
+    v = np.cumsum(kicks, axis=0)
+    drifts = np.empty((m, 2))
+    drifts[0] = p0
+    drifts[1:] = v[1::2] * np.diff(t)[:, None]
+    return np.cumsum(drifts, axis=0), v[0::2]
+
+
+class PaperStream:
+    """Algorithm 1 one sample at a time; :meth:`path` equals :func:`paper_path`.
+
+    The per-axis normalisation needs the whole path, so :meth:`push` returns the
+    raw (unnormalised) point and :meth:`path` normalises everything so far.
+    """
+
+    def __init__(self) -> None:
+        self._raw: list[NDArray[np.float64]] = []
+        self._next = np.zeros(2)
+
+    def push(self, decoded: ArrayLike) -> NDArray[np.float64]:
+        """Add one decoded sample; return the raw point it closes (``P_o`` from ``o − 1``)."""
+        point = self._next
+        self._raw.append(point)
+        self._next = point + np.asarray(decoded, dtype=np.float64)
+        return point
+
+    def path(self) -> NDArray[np.float64]:
+        """The normalised path of every sample pushed so far."""
+        return normalise_axes(np.array(self._raw).reshape(-1, 2))
+
+
+class VerletStream:
+    """Velocity Verlet one sample at a time; matches :func:`integrate` bit for bit."""
+
+    def __init__(self, v0: ArrayLike = (0.0, 0.0), p0: ArrayLike = (0.0, 0.0)) -> None:
+        self.position = np.asarray(p0, dtype=np.float64).copy()
+        self.velocity = np.asarray(v0, dtype=np.float64).copy()
+        self._t: float | None = None
+        self._a = np.zeros(2)
+
+    def push(self, t: float, decoded: ArrayLike) -> NDArray[np.float64]:
+        """Add the sample taken at ``t``; return the position at ``t``.
+
+        Raises:
+            ValueError: if ``t`` does not increase.
+        """
+        a = np.asarray(decoded, dtype=np.float64)
+        if self._t is not None:
+            h = t - self._t
+            if not h > 0:
+                raise ValueError(f"sample times must increase: {t} after {self._t}")
+            v_half = self.velocity + self._a * (h * 0.5)
+            self.position = self.position + v_half * h
+            self.velocity = v_half + a * (h * 0.5)
+        self._t, self._a = float(t), a
+        return self.position.copy()

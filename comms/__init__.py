@@ -1,0 +1,1 @@
+"""Transports between robots; knows nothing of robots, only keys and bytes."""
