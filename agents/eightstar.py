@@ -33,6 +33,7 @@ Example:
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -42,12 +43,15 @@ STANDARD_GRAVITY = 9.80665
 """m/s² per g; the IMU range and the codec's full scale are quoted in g."""
 
 
+@functools.cache
 def star_basis(directions: int = 8) -> NDArray[np.float64]:
     """Return the unit vectors ``e_k = (cos 2πk/n, sin 2πk/n)`` as an ``(n, 2)`` array.
 
-    Components that are zero in exact arithmetic (``cos π/2``) are set to exactly
-    zero, so the eight-direction basis equals the paper's literal table
-    (``i``, ``(√2/2)(i + j)``, ``j``, ...) and ties break the same way.
+    Cached and read-only. Components that are 0, ±√2/2 or ±1 in exact
+    arithmetic are set to exactly those values (``cos π/2`` is not 0 in floating
+    point, and ``sin π/4`` is one ulp below ``√2/2``), so the eight-direction
+    basis equals the paper's literal table (``i``, ``(√2/2)(i + j)``, ``j``, ...)
+    and ties break the same way.
 
     >>> star_basis(4).tolist()
     [[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0], [0.0, -1.0]]
@@ -56,7 +60,11 @@ def star_basis(directions: int = 8) -> NDArray[np.float64]:
         raise ValueError(f"directions must be at least 3, got {directions}")
     angle = 2.0 * np.pi * np.arange(directions) / directions
     basis = np.stack([np.cos(angle), np.sin(angle)], axis=1)
-    basis[np.abs(basis) < 1e-12] = 0.0
+    for exact in (0.0, np.sqrt(2.0) / 2.0, 1.0):  # the paper's literal values, not cos/sin's
+        near = np.isclose(np.abs(basis), exact, rtol=0.0, atol=1e-12)
+        basis[near] = np.copysign(exact, basis[near])
+    basis += 0.0  # no negative zeros
+    basis.flags.writeable = False  # cached and shared: nobody may change it
     return basis
 
 

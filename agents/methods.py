@@ -87,12 +87,21 @@ class Method:
 
 
 METHODS: dict[str, Method] = {
-    "paper": Method("paper", StarCodec(bits=None), "paper",
-                    "Algorithm 1 as printed: one sum of mx·e_r, each axis over its max"),
-    "verlet": Method("verlet", StarCodec(), "verlet",
-                     "3+8-bit symbols integrated twice (velocity Verlet), no feedback"),
-    "shaped": Method("shaped", StarCodec(feedback=True), "verlet",
-                     "3+8-bit noise-shaped symbols integrated twice (velocity Verlet)"),
+    "paper": Method(
+        "paper",
+        StarCodec(bits=None),
+        "paper",
+        "Algorithm 1 as printed: one sum of mx·e_r, each axis over its max",
+    ),
+    "verlet": Method(
+        "verlet", StarCodec(), "verlet", "3+8-bit symbols integrated twice (velocity Verlet), no feedback"
+    ),
+    "shaped": Method(
+        "shaped",
+        StarCodec(feedback=True),
+        "verlet",
+        "3+8-bit noise-shaped symbols integrated twice (velocity Verlet)",
+    ),
 }
 """The methods by name; ``shaped`` is the default."""
 

@@ -57,43 +57,66 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 def cmd_pattern(args: argparse.Namespace) -> int:
     pattern = patterns.get(args.name, args.samples)
     out = args.out or Path(f"{pattern.name}.csv")
-    write_columns(out, {
-        "t": pattern.t,
-        "ax": pattern.accel[:, 0], "ay": pattern.accel[:, 1],
-        "x": pattern.position[:, 0], "y": pattern.position[:, 1],
-        "vx": pattern.velocity[:, 0], "vy": pattern.velocity[:, 1],
-    })
+    write_columns(
+        out,
+        {
+            "t": pattern.t,
+            "ax": pattern.accel[:, 0],
+            "ay": pattern.accel[:, 1],
+            "x": pattern.position[:, 0],
+            "y": pattern.position[:, 1],
+            "vx": pattern.velocity[:, 0],
+            "vy": pattern.velocity[:, 1],
+        },
+    )
     v0 = ",".join(f"{v:.6g}" for v in pattern.v0)
-    print(f"{out}: {len(pattern.t)} samples of {pattern.name}; initial velocity {v0} m/s "
-          f"(reconstruct with --v0={v0})")
+    print(
+        f"{out}: {len(pattern.t)} samples of {pattern.name}; initial velocity {v0} m/s "
+        f"(reconstruct with --v0={v0})"
+    )
     return 0
 
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``swarm`` command."""
-    parser = argparse.ArgumentParser(prog="swarm", description="2D multi-robot swarm simulator "
-                                     "with rotating leadership and eight-star path sharing")
+    parser = argparse.ArgumentParser(
+        prog="swarm",
+        description="2D multi-robot swarm simulator with rotating leadership and eight-star path sharing",
+    )
     parser.add_argument("--version", action="version", version=f"swarm {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("reconstruct", help="reconstruct a path from an acceleration CSV (t,ax,ay)")
     p.add_argument("input", help="CSV with a header naming t (s), ax, ay (m/s²)")
-    p.add_argument("--method", choices=list(METHODS), default=DEFAULT_METHOD,
-                   help=f"reconstruction method (default: {DEFAULT_METHOD})")
+    p.add_argument(
+        "--method",
+        choices=list(METHODS),
+        default=DEFAULT_METHOD,
+        help=f"reconstruction method (default: {DEFAULT_METHOD})",
+    )
     p.add_argument("--out", type=Path, help="output CSV (default: INPUT.METHOD.csv)")
     p.add_argument("--plot", type=Path, help="write a PNG of the reconstruction")
-    p.add_argument("--v0", type=_vector, default=(0.0, 0.0), metavar="VX,VY",
-                   help="initial velocity in m/s (default: at rest)")
+    p.add_argument(
+        "--v0",
+        type=_vector,
+        default=(0.0, 0.0),
+        metavar="VX,VY",
+        help="initial velocity in m/s (default: at rest)",
+    )
     p.add_argument("--directions", type=int, help="star directions (default 8)")
     p.add_argument("--bits", type=int, help="magnitude bits (default 8)")
-    p.add_argument("--normalize-input", action="store_true",
-                   help="divide each input axis by its max first, as the paper's patterns were")
+    p.add_argument(
+        "--normalize-input",
+        action="store_true",
+        help="divide each input axis by its max first, as the paper's patterns were",
+    )
     p.set_defaults(func=cmd_reconstruct)
 
     p = sub.add_parser("reproduce", help="redo the paper's Table 1 and Figs. 4-7, with our methods")
     p.add_argument("--out", type=Path, default=Path("out/reproduce"), help="output folder")
-    p.add_argument("--scale", type=float, default=1.0,
-                   help="fraction of the paper's sample counts (default 1)")
+    p.add_argument(
+        "--scale", type=float, default=1.0, help="fraction of the paper's sample counts (default 1)"
+    )
     p.set_defaults(func=cmd_reproduce)
 
     p = sub.add_parser("pattern", help="write one of the paper's patterns as a CSV (t,ax,ay,x,y,...)")

@@ -41,16 +41,21 @@ def read_accel_csv(path: str | Path) -> tuple[NDArray[np.float64], NDArray[np.fl
         raise InputError(f"{path}: no such file") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise InputError(f"{path}: cannot read: {exc}") from None
-    numbered = [(i, line) for i, line in enumerate(text.splitlines(), start=1)
-                if line.strip() and not line.lstrip().startswith("#")]
+    numbered = [
+        (i, line)
+        for i, line in enumerate(text.splitlines(), start=1)
+        if line.strip() and not line.lstrip().startswith("#")
+    ]
     if not numbered:
         raise InputError(f"{path}: empty file (expected a header with columns t, ax, ay)")
     header_line, header = numbered[0]
     names = [name.strip() for name in next(csv.reader([header]))]
     missing = [name for name in REQUIRED if name not in names]
     if missing:
-        raise InputError(f"{path}: line {header_line}: missing column {', '.join(repr(m) for m in missing)}"
-                         f" (header has: {', '.join(names)})")
+        raise InputError(
+            f"{path}: line {header_line}: missing column {', '.join(repr(m) for m in missing)}"
+            f" (header has: {', '.join(names)})"
+        )
     index = [names.index(name) for name in REQUIRED]
     rows: list[list[float]] = []
     for line_no, line in numbered[1:]:
@@ -71,7 +76,9 @@ def _number(path: Path, line_no: int, name: str, cell: str) -> float:
     try:
         value = float(cell.strip())
     except ValueError:
-        raise InputError(f"{path}: line {line_no}: column {name!r} is not a number: {cell.strip()!r}") from None
+        raise InputError(
+            f"{path}: line {line_no}: column {name!r} is not a number: {cell.strip()!r}"
+        ) from None
     if math.isnan(value) or math.isinf(value):
         raise InputError(f"{path}: line {line_no}: column {name!r} is {cell.strip()}, not a finite number")
     return value

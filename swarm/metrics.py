@@ -63,8 +63,9 @@ def discrete_frechet(p: ArrayLike, q: ArrayLike) -> float:
     """Discrete Fréchet distance between two polylines (Eiter and Mannila's recurrence).
 
     ``c[i, j] = max(d[i, j], min(c[i−1, j], c[i, j−1], c[i−1, j−1]))``, evaluated
-    one anti-diagonal at a time so every cell of a diagonal is computed in one
-    numpy step (``len(p) + len(q)`` steps instead of ``len(p)·len(q)``).
+    one anti-diagonal ``i + j = s`` at a time: every cell of a diagonal depends
+    only on the two diagonals before it, so each is one numpy step and memory
+    stays linear (``len(p) + len(q)`` steps, no ``len(p)·len(q)`` matrix).
 
     >>> discrete_frechet([[0, 0], [1, 0], [2, 0]], [[0, 1], [2, 1]])
     1.4142135623730951
@@ -74,19 +75,25 @@ def discrete_frechet(p: ArrayLike, q: ArrayLike) -> float:
     if a.ndim != 2 or b.ndim != 2 or len(a) == 0 or len(b) == 0:
         raise ValueError("both paths must be non-empty (n, 2) arrays")
     n, m = len(a), len(b)
-    d = np.sqrt(((a[:, None, :] - b[None, :, :]) ** 2).sum(axis=2))
-    c = np.full((n, m), np.inf)
+    inf = np.array([np.inf])
+    # Each diagonal is stored padded with inf on both sides, with the row index of its first cell.
+    prev2, lo2 = inf, 0
+    prev, lo1 = inf, 0
     for s in range(n + m - 1):
-        i = np.arange(max(0, s - m + 1), min(n, s + 1))
-        j = s - i
+        lo, hi = max(0, s - m + 1), min(n - 1, s)
+        diff = a[lo : hi + 1] - b[s - hi : s - lo + 1][::-1]
+        dist = np.hypot(diff[:, 0], diff[:, 1])
         if s == 0:
-            c[0, 0] = d[0, 0]
-            continue
-        up = np.where(i > 0, c[np.maximum(i - 1, 0), j], np.inf)
-        left = np.where(j > 0, c[i, np.maximum(j - 1, 0)], np.inf)
-        diag = np.where((i > 0) & (j > 0), c[np.maximum(i - 1, 0), np.maximum(j - 1, 0)], np.inf)
-        c[i, j] = np.maximum(d[i, j], np.minimum(np.minimum(up, left), diag))
-    return float(c[-1, -1])
+            cur = dist
+        else:
+            up = prev[lo - lo1 : hi - lo1 + 1]  # (i−1, j) on diagonal s−1
+            left = prev[lo - lo1 + 1 : hi - lo1 + 2]  # (i, j−1) on diagonal s−1
+            # (i−1, j−1) on diagonal s−2, which does not exist for s = 1
+            diag = prev2[lo - lo2 : hi - lo2 + 1] if s > 1 else np.inf
+            cur = np.maximum(dist, np.minimum(np.minimum(up, left), diag))
+        prev2, lo2 = prev, lo1
+        prev, lo1 = np.concatenate([inf, cur, inf]), lo
+    return float(prev[1])
 
 
 def _same_shape(a: NDArray[np.float64], b: NDArray[np.float64]) -> None:

@@ -71,8 +71,9 @@ class Pattern:
         return self.velocity[0]
 
 
-def _analytic(name: str, description: str, curve: Curve, s_end: float, n: int, duration: float,
-              closed: bool) -> Pattern:
+def _analytic(
+    name: str, description: str, curve: Curve, s_end: float, n: int, duration: float, closed: bool
+) -> Pattern:
     """Sample ``curve(s)`` at ``n`` uniform parameters, mapped linearly onto ``[0, duration)``."""
     s = np.linspace(0.0, s_end, n, endpoint=not closed)
     z, dz, ddz = curve(s)
@@ -100,8 +101,15 @@ def pinwheel(n: int = 2000) -> Pattern:
     """Three-petal pinwheel, longest petal to the left; 200 s at 10 Hz for 2000 samples."""
     size = 20.0  # metres from the centre to a petal's tip
     curve = _phasors([(-size / 2, 2.0), (-size / 2, -1.0), (-0.35 * size / 2, 1.0)])
-    return _analytic("pinwheel", "three-petal pinwheel, petals meeting at the centre",
-                     curve, 2 * np.pi, n, 200.0, closed=True)
+    return _analytic(
+        "pinwheel",
+        "three-petal pinwheel, petals meeting at the centre",
+        curve,
+        2 * np.pi,
+        n,
+        200.0,
+        closed=True,
+    )
 
 
 def spiral(n: int = 1000) -> Pattern:
@@ -113,8 +121,9 @@ def spiral(n: int = 1000) -> Pattern:
         r = r0 + b * s
         return r * rot, (b + 1j * r) * rot, (2j * b - r) * rot
 
-    return _analytic("spiral", "spiral whose curvature widens outward", curve, 6 * np.pi, n,
-                     100.0, closed=False)
+    return _analytic(
+        "spiral", "spiral whose curvature widens outward", curve, 6 * np.pi, n, 100.0, closed=False
+    )
 
 
 def open_path(n: int = 500) -> Pattern:
@@ -127,8 +136,7 @@ def open_path(n: int = 500) -> Pattern:
         ddz = size * (-np.sin(s) + 1j * (-0.768 * np.sin(0.8 * s)))
         return z, dz, ddz
 
-    return _analytic("open", "open path of low curvature", curve, 2 * np.pi, n, 50.0,
-                     closed=False)
+    return _analytic("open", "open path of low curvature", curve, 2 * np.pi, n, 50.0, closed=False)
 
 
 LOVE_UNIT = 0.25
@@ -155,15 +163,16 @@ def love(n: int | None = None) -> Pattern:
     chord = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(points, axis=0).T))])
     stroke = CubicSpline(chord, points, bc_type="natural")
     duration = chord[-1] / LOVE_SPEED
-    m = int(round(duration * 10.0)) + 1 if n is None else n + 2
+    m = round(duration * 10.0) + 1 if n is None else n + 2
     times = np.linspace(0.0, duration, m)
     h = times[1] - times[0]
     traced = stroke(times * LOVE_SPEED)
     acc = (traced[2:] - 2 * traced[1:-1] + traced[:-2]) / h**2
     vel = (traced[2:] - traced[:-2]) / (2 * h)
     pos = traced[1:-1]
-    return Pattern("love", "the cursive word 'love', digitised by hand", times[1:-1] - h, pos - pos[0],
-                   vel, acc)
+    return Pattern(
+        "love", "the cursive word 'love', digitised by hand", times[1:-1] - h, pos - pos[0], vel, acc
+    )
 
 
 def load_love_points() -> NDArray[np.float64]:

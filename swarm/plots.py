@@ -83,4 +83,4 @@ def _style(ax: Axes, title: str, unit: str) -> None:
     ax.set_ylabel(f"y [{unit}]")
     ax.set_aspect("equal", adjustable="datalim")
     ax.grid(True, lw=0.3)
-    ax.legend(fontsize=8, loc="best")
+    ax.legend(fontsize=7, loc="lower right")

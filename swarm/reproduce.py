@@ -65,8 +65,9 @@ def evaluate(pattern: patterns.Pattern) -> tuple[list[Row], dict[str, Reconstruc
     hodograph = pattern.velocity - pattern.velocity[0]
     dev = per_axis_deviation(hodograph, runs["paper"].path)
     frechet = discrete_frechet(normalise_axes(hodograph), runs["paper"].path)
-    rows.append(Row(pattern.name, len(hodograph), "paper↔velocity", (float(dev[0]), float(dev[1])),
-                    frechet, None))
+    rows.append(
+        Row(pattern.name, len(hodograph), "paper↔velocity", (float(dev[0]), float(dev[1])), frechet, None)
+    )
     return rows, runs
 
 
@@ -99,8 +100,13 @@ def reproduce(out: str | Path, scale: float = 1.0) -> dict:
             "methods": {row.method: row.as_dict() for row in rows},
             "improvement_over_paper": [paper[i] / max(ours[i], 1e-300) for i in range(2)],
         }
-        figure = dict(name=name, truth=pattern.position, velocity=pattern.velocity,
-                      paper=runs["paper"].path, ours=runs[DEFAULT_METHOD].path)
+        figure = dict(
+            name=name,
+            truth=pattern.position,
+            velocity=pattern.velocity,
+            paper=runs["paper"].path,
+            ours=runs[DEFAULT_METHOD].path,
+        )
         plot_reproduction(out=out / f"reproduce_{name}.png", **figure)
         grid.append(figure)
     plot_reproduction_grid(grid, out / "reproduce.png")
@@ -111,12 +117,15 @@ def reproduce(out: str | Path, scale: float = 1.0) -> dict:
 
 def format_table(rows: list[Row], report: dict) -> str:
     """The table as fixed-width text, one block per pattern."""
-    lines = [f"{'pattern':<9} {'n':>5}  {'method':<15} {'dev x':>10} {'dev y':>10} "
-             f"{'Fréchet':>9} {'RMSE [m]':>10}"]
+    lines = [
+        f"{'pattern':<9} {'n':>5}  {'method':<15} {'dev x':>10} {'dev y':>10} {'Fréchet':>9} {'RMSE [m]':>10}"
+    ]
     for row in rows:
         rmse = "—" if row.rmse_m is None else f"{row.rmse_m:.4f}"
-        lines.append(f"{row.pattern:<9} {row.samples:>5}  {row.method:<15} {row.deviation[0]:>10.5f} "
-                     f"{row.deviation[1]:>10.5f} {row.frechet:>9.4f} {rmse:>10}")
+        lines.append(
+            f"{row.pattern:<9} {row.samples:>5}  {row.method:<15} {row.deviation[0]:>10.5f} "
+            f"{row.deviation[1]:>10.5f} {row.frechet:>9.4f} {rmse:>10}"
+        )
     lines.append("")
     for name, entry in report["patterns"].items():
         gx, gy = entry["improvement_over_paper"]

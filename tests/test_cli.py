@@ -1,0 +1,110 @@
+"""The swarm command: reconstruct, pattern, reproduce, and what bad input gets."""
+
+import csv
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from swarm.cli import main
+
+DATA = Path(__file__).parent / "data"
+
+
+def read_csv(path):
+    with open(path) as fh:
+        return list(csv.DictReader(fh))
+
+
+def test_reconstruct_a_real_imu_logger_export(tmp_path):
+    out, plot = tmp_path / "path.csv", tmp_path / "path.png"
+    log = str(DATA / "mpu6050_logger.csv")
+    assert main(["reconstruct", log, "--out", str(out), "--plot", str(plot)]) == 0
+    rows = read_csv(out)
+    assert len(rows) == 45
+    assert {"t", "x", "y", "symbol", "magnitude"} <= set(rows[0])
+    x = np.array([float(r["x"]) for r in rows])
+    # 1.5 s at about 0.6 m/s² from rest: about 0.6 m forward, then it keeps rolling
+    assert x[15] == pytest.approx(0.6 * 1.5**2 / 2, rel=0.25)
+    assert np.all(np.diff(x) >= -1e-9)
+    assert plot.stat().st_size > 10_000
+
+
+def test_reconstruct_a_pattern_round_trip(tmp_path):
+    csv_path = tmp_path / "spiral.csv"
+    assert main(["pattern", "spiral", "--samples", "400", "--out", str(csv_path)]) == 0
+    rows = read_csv(csv_path)
+    v0 = f"{rows[0]['vx']},{rows[0]['vy']}"
+    out = tmp_path / "rec.csv"
+    assert main(["reconstruct", str(csv_path), "--v0", v0, "--out", str(out)]) == 0
+    truth = np.array([[float(r["x"]), float(r["y"])] for r in rows])
+    got = np.array([[float(r["x"]), float(r["y"])] for r in read_csv(out)])
+    assert np.abs(got - truth).max() < 0.02 * np.ptp(truth)
+
+
+def test_reconstruct_paper_method_writes_unitless_points(tmp_path):
+    out = tmp_path / "paper.csv"
+    log = str(DATA / "mpu6050_logger.csv")
+    assert main(["reconstruct", log, "--method", "paper", "--out", str(out)]) == 0
+    xy = np.array([[float(r["x"]), float(r["y"])] for r in read_csv(out)])
+    assert np.abs(xy).max() == pytest.approx(1.0)
+
+
+BAD_INPUTS = {
+    "missing column": ("t,ax\n0,1\n0.1,1\n", "missing column 'ay'"),
+    "non-numeric": ("t,ax,ay\n0,1,2\n0.1,abc,2\n", "line 3: column 'ax' is not a number: 'abc'"),
+    "t not increasing": ("t,ax,ay\n0,1,2\n0.1,1,2\n0.1,1,2\n", "line 4: t does not increase"),
+    "NaN": ("t,ax,ay\n0,1,2\n0.1,1,nan\n", "line 3: column 'ay' is nan"),
+    "empty": ("", "empty file"),
+    "header only": ("t,ax,ay\n", "0 data rows"),
+    "short row": ("t,ax,ay\n0,1\n", "line 2: 2 cells"),
+}
+
+
+@pytest.mark.parametrize("case", list(BAD_INPUTS))
+def test_bad_input_gets_one_line_naming_the_file(case, tmp_path, capsys):
+    text, expected = BAD_INPUTS[case]
+    path = tmp_path / "bad.csv"
+    path.write_text(text)
+    assert main(["reconstruct", str(path), "--out", str(tmp_path / "o.csv")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1
+    assert str(path) in err and expected in err
+    assert not (tmp_path / "o.csv").exists()
+
+
+def test_missing_file(tmp_path, capsys):
+    assert main(["reconstruct", str(tmp_path / "nope.csv")]) == 2
+    assert "no such file" in capsys.readouterr().err
+
+
+def test_console_script_reports_without_a_traceback(tmp_path):
+    bad = tmp_path / "bad.csv"
+    bad.write_text("t,ax,ay\n0,1,2\n0.1,x,2\n")
+    proc = subprocess.run(
+        [sys.executable, "-m", "swarm.cli", "reconstruct", str(bad)],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert proc.returncode == 2
+    assert "Traceback" not in proc.stderr
+    assert proc.stderr.strip().endswith("column 'ax' is not a number: 'x'")
+
+
+def test_reproduce_at_reduced_size(tmp_path, capsys):
+    assert main(["reproduce", "--out", str(tmp_path), "--scale", "0.2"]) == 0
+    report = json.loads((tmp_path / "reproduce.json").read_text())
+    assert set(report["patterns"]) == {"pinwheel", "spiral", "open", "love"}
+    for name, entry in report["patterns"].items():
+        methods = entry["methods"]
+        ours, paper = methods["shaped"], methods["paper"]
+        for axis in "xy":
+            assert ours[f"deviation_{axis}"] < paper[f"deviation_{axis}"] / 5, name
+        # Algorithm 1 is much closer to the velocity curve than to the path it is said to draw
+        assert methods["paper↔velocity"]["frechet"] < paper["frechet"], name
+        assert (tmp_path / f"reproduce_{name}.png").exists()
+    assert "beats paper" in capsys.readouterr().out

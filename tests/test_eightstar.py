@@ -1,0 +1,151 @@
+"""The eight-star codec: the paper's encoder, streaming == batch, wire form, error feedback."""
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
+
+from agents.eightstar import STANDARD_GRAVITY, StarCodec, StarEncoder, star_basis
+
+G = STANDARD_GRAVITY
+finite = st.floats(-4 * G, 4 * G, allow_nan=False, allow_infinity=False)
+samples = arrays(np.float64, st.tuples(st.integers(1, 60), st.just(2)), elements=finite)
+codecs = st.builds(
+    StarCodec,
+    directions=st.sampled_from([8, 16, 32, 5]),
+    bits=st.sampled_from([None, 3, 8, 12]),
+    feedback=st.booleans(),
+)
+
+
+def test_basis_is_the_papers_table():
+    h = math.sqrt(2) / 2
+    paper = [[1, 0], [h, h], [0, 1], [-h, h], [-1, 0], [-h, -h], [0, -1], [h, -h]]
+    assert star_basis(8).tolist() == paper
+
+
+def test_basis_is_unit_and_evenly_spaced_for_any_count():
+    for n in (3, 8, 16, 32):
+        b = star_basis(n)
+        assert np.allclose(np.hypot(b[:, 0], b[:, 1]), 1.0)
+        angles = np.unwrap(np.arctan2(b[:, 1], b[:, 0]))
+        assert np.allclose(np.diff(angles), 2 * np.pi / n)
+
+
+@given(samples)
+def test_encoder_picks_the_largest_projection(a):
+    sym = StarCodec(bits=None).encode(a)
+    proj = a @ star_basis(8).T
+    top = proj.max(axis=1)
+    assert np.allclose(sym.magnitude, top, rtol=1e-12, atol=1e-12)
+    assert np.all(proj[np.arange(len(a)), sym.direction] >= top - 1e-12 * (1 + np.abs(top)))
+
+
+@given(codecs, samples)
+def test_streaming_equals_batch(codec, a):
+    batch = codec.encode(a)
+    encoder = StarEncoder(codec)
+    stream = [encoder.push(x) for x in a]
+    assert [d for d, _, _ in stream] == batch.direction.tolist()
+    assert [m for _, m, _ in stream] == batch.magnitude.tolist()
+    if codec.bits is not None:
+        assert [lv for _, _, lv in stream] == batch.level.tolist()
+
+
+@given(samples)
+def test_quantised_magnitudes_are_levels_of_the_full_scale(a):
+    codec = StarCodec()
+    sym = codec.encode(a)
+    assert sym.level.min() >= 0 and sym.level.max() <= 255
+    assert np.allclose(sym.magnitude, sym.level * 2 * G / 255)
+    exact = StarCodec(bits=None).encode(a).magnitude
+    inside = exact <= 2 * G
+    assert np.all(np.abs(sym.magnitude - exact)[inside] <= codec.step / 2 + 1e-9)
+
+
+def test_wire_cost_is_three_plus_eight_bits():
+    assert StarCodec().bits_per_sample == 11
+    assert StarCodec(directions=16).bits_per_sample == 12
+    assert len(StarCodec().to_bytes(StarCodec().quantise(np.ones((8, 2))))) == 11
+
+
+@given(st.sampled_from([8, 16, 32]), st.sampled_from([4, 8, 11]), samples)
+def test_wire_roundtrip(directions, bits, a):
+    codec = StarCodec(directions=directions, bits=bits)
+    sym = codec.encode(a)
+    back = codec.from_bytes(codec.to_bytes(sym), len(sym))
+    assert back.direction.tolist() == sym.direction.tolist()
+    assert back.level.tolist() == sym.level.tolist()
+    assert np.array_equal(codec.decode(back), codec.decode(sym))
+
+
+def test_wire_rejects_wrong_length_and_bad_direction():
+    codec = StarCodec()
+    data = codec.to_bytes(codec.quantise(np.ones((3, 2))))
+    with pytest.raises(ValueError, match="need 5 bytes"):
+        codec.from_bytes(data[:-1], 3)
+    with pytest.raises(ValueError, match="out of range"):
+        StarCodec(directions=5).from_bytes(b"\xff\xe0", 1)
+
+
+def test_invalid_configuration_is_refused():
+    with pytest.raises(ValueError, match="directions"):
+        StarCodec(directions=2)
+    with pytest.raises(ValueError, match="bits"):
+        StarCodec(bits=0)
+    with pytest.raises(ValueError, match="shape"):
+        StarCodec().encode(np.ones(3))
+    with pytest.raises(ValueError, match="finite"):
+        StarCodec().encode([[np.nan, 0.0]])
+
+
+def _clip(a, radius):
+    norm = np.hypot(a[:, 0], a[:, 1])
+    scale = np.ones_like(norm)
+    over = norm > radius
+    scale[over] = radius / norm[over]
+    return a * scale[:, None]
+
+
+def _trapezoid_sums(x):
+    """T_k = Σ_{j<k} (x_j + x_{j+1})/2, written as a plain loop."""
+    out = [np.zeros(2)]
+    for j in range(len(x) - 1):
+        out.append(out[-1] + (x[j] + x[j + 1]) / 2)
+    return np.array(out)
+
+
+@settings(max_examples=300)
+@given(
+    st.sampled_from([8, 16, 32]),
+    st.sampled_from([None, 4, 8]),
+    arrays(np.float64, st.tuples(st.integers(1, 200), st.just(2)), elements=finite),
+)
+def test_error_feedback_keeps_the_integrated_stream_within_one_quantum(directions, bits, a):
+    codec = StarCodec(directions=directions, bits=bits, feedback=True)
+    inputs = _clip(a, codec.shaping_radius)
+    decoded = codec.decode(codec.encode(a))
+    rho = codec.feedback_bound(np.hypot(inputs[:, 0], inputs[:, 1]).max())
+    gap = np.hypot(*(_trapezoid_sums(decoded) - _trapezoid_sums(inputs)).T)
+    assert gap.max() <= rho * (1 + 1e-9) + 1e-9
+    plain = np.hypot(*(np.cumsum(decoded, 0) - np.cumsum(inputs, 0)).T)
+    assert plain.max() <= 1.5 * rho * (1 + 1e-9) + 1e-9
+
+
+def test_the_bound_at_full_scale_is_one_symbols_worst_error():
+    codec = StarCodec(feedback=True)
+    s = math.sin(math.pi / 8)
+    assert codec.feedback_bound(10 * G) == pytest.approx(2 * G * s + codec.step / 2)
+
+
+def test_without_feedback_a_steady_input_drifts_and_with_it_does_not():
+    a = np.tile([math.cos(0.3), math.sin(0.3)], (1000, 1)) * 3.0  # 17° off the e0 ray
+    plain = StarCodec().decode(StarCodec().encode(a))
+    shaped_codec = StarCodec(feedback=True)
+    shaped = shaped_codec.decode(shaped_codec.encode(a))
+    drift = np.hypot(*(plain.sum(0) - a.sum(0)))
+    assert drift > 800  # 1000 samples × |a|·sin 17° ≈ 880: grows without bound
+    assert np.hypot(*(shaped.sum(0) - a.sum(0))) <= 1.5 * shaped_codec.feedback_bound(3.0)
