@@ -14,6 +14,7 @@ from pathlib import Path
 from agents.methods import DEFAULT_METHOD, METHODS, get_method
 from swarm import __version__, patterns
 from swarm.csvio import InputError, read_accel_csv, write_columns
+from swarm.schema import ScenarioError
 
 
 def _vector(text: str) -> tuple[float, float]:
@@ -77,6 +78,43 @@ def cmd_pattern(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_scenarios(args: argparse.Namespace) -> int:
+    from swarm import scenario
+
+    for name, path in sorted(scenario.shipped().items()):
+        print(f"{name:<18} {scenario.load(path).description}")
+    return 0
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from swarm import scenario
+    from swarm.runner import Run, execute
+
+    sc = scenario.load(args.scenario)
+    out = args.out or Path("out") / sc.name
+    run = Run(sc, out, seed=args.seed, duration=args.duration)
+    try:
+        metrics = execute(run, progress=not args.quiet, gif=args.gif or None)
+    except KeyboardInterrupt:
+        print(f"interrupted: partial metrics, plot and log in {out}", file=sys.stderr)
+        return 130
+    summary = metrics.get("summary", {})
+    print(f"{sc.name}: {len(run.followers)} followers, end-to-end RMS "
+          f"{summary.get('end_to_end_rms_m', float('nan')):.3f} m (codec {summary.get('codec_rms_m', 0):.3f}, "
+          f"estimation {summary.get('estimation_rms_m', 0):.3f}, tracking {summary.get('tracking_rms_m', 0):.3f}); "
+          f"collisions {metrics['collisions']}")
+    print(f"wrote {out}/metrics.json, trajectory.png" + (", run.mcap" if sc.output.log else ""))
+    return 0
+
+
+def cmd_replay(args: argparse.Namespace) -> int:
+    from swarm.replay import replay
+
+    for path in replay(args.log, args.out):
+        print(f"{path}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``swarm`` command."""
     parser = argparse.ArgumentParser(
@@ -124,6 +162,23 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--samples", type=int, help="number of samples (default: the paper's)")
     p.add_argument("--out", type=Path, help="output CSV (default: NAME.csv)")
     p.set_defaults(func=cmd_pattern)
+
+    p = sub.add_parser("scenarios", help="list the shipped scenarios")
+    p.set_defaults(func=cmd_scenarios)
+
+    p = sub.add_parser("run", help="run a scenario (a shipped name or a TOML path)")
+    p.add_argument("scenario", help="shipped scenario name (see `swarm scenarios`) or path to a TOML file")
+    p.add_argument("--seed", type=int, help="override the scenario's seed")
+    p.add_argument("--duration", type=float, help="override the scenario's duration, seconds")
+    p.add_argument("--out", type=Path, help="output folder (default: out/NAME)")
+    p.add_argument("--gif", action="store_true", help="also write an animated GIF")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("replay", help="redraw a run's plots from its MCAP log alone")
+    p.add_argument("log", type=Path, help="run.mcap written by `swarm run`")
+    p.add_argument("--out", type=Path, help="output folder (default: beside the log)")
+    p.set_defaults(func=cmd_replay)
     return parser
 
 
@@ -133,7 +188,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return args.func(args)
-    except InputError as exc:
+    except (InputError, ScenarioError) as exc:
         print(f"swarm {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except (ValueError, KeyError, OSError) as exc:

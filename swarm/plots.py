@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
+from matplotlib.patches import Circle, Polygon
 from numpy.typing import NDArray
 
 from agents.reconstruct import normalise_axes
@@ -84,3 +85,94 @@ def _style(ax: Axes, title: str, unit: str) -> None:
     ax.set_aspect("equal", adjustable="datalim")
     ax.grid(True, lw=0.3)
     ax.legend(fontsize=7, loc="lower right")
+
+
+def _draw_world(ax: Axes, arena: tuple[float, float], obstacles: list[dict]) -> None:
+    w, h = arena
+    ax.plot([0, w, w, 0, 0], [0, 0, h, h, 0], color="0.3", lw=1.5)
+    for o in obstacles:
+        if o["kind"] == "circle":
+            ax.add_patch(Circle((o["x"], o["y"]), o["radius"], color="0.75"))
+        else:
+            ax.add_patch(Polygon(o["vertices"], closed=True, color="0.75"))
+
+
+def plot_run(
+    out: str | Path,
+    title: str,
+    arena: tuple[float, float],
+    obstacles: list[dict],
+    robots: list[dict],
+    poses: NDArray[np.float64],
+    leader: int,
+    references: dict[int, NDArray[np.float64]],
+) -> None:
+    """The trajectories of a run: the leader's true path, each follower's path and reference.
+
+    Args:
+        out: PNG path.
+        title: figure title.
+        arena: ``(width, height)``, metres.
+        obstacles: ``{"kind": "circle", "x", "y", "radius"}`` or ``{"kind": "polygon", "vertices"}``.
+        robots: ``{"id", "name", "kind"}`` per robot, in row order.
+        poses: ``(T, n, 3)`` poses over time.
+        leader: the leader's row.
+        references: per follower row, its reference ``(m, 2)`` (its slot on the reconstructed path).
+    """
+    fig = Figure(figsize=(8, 7), layout="constrained")
+    ax = fig.add_subplot()
+    _draw_world(ax, arena, obstacles)
+    xs, ys = poses[..., 0], poses[..., 1]
+    ax.plot(xs[:, leader], ys[:, leader], color="k", lw=2.2, label=f"leader: {robots[leader]['name']} (truth)")
+    for i, robot in enumerate(robots):
+        if i == leader:
+            continue
+        color = f"C{i % 10}"
+        ref = references.get(i)
+        if ref is not None and len(ref):
+            ax.plot(ref[:, 0], ref[:, 1], color=color, lw=0.9, ls="--", alpha=0.8)
+        ax.plot(xs[:, i], ys[:, i], color=color, lw=1.4, label=f"{robot['name']} ({robot['kind']})")
+        ax.plot(xs[0, i], ys[0, i], "o", color=color, ms=4)
+    ax.plot(xs[0, leader], ys[0, leader], "ko", ms=6)
+    ax.plot([], [], color="0.4", ls="--", label="reference from symbols")
+    ax.set_title(title, fontsize=10)
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.grid(True, lw=0.3)
+    ax.legend(fontsize=7, loc="upper left")
+    fig.savefig(out, dpi=110)
+
+
+def animate_run(
+    out: str | Path,
+    arena: tuple[float, float],
+    obstacles: list[dict],
+    robots: list[dict],
+    t: NDArray[np.float64],
+    poses: NDArray[np.float64],
+    leader: int,
+    fps: int = 10,
+) -> None:
+    """An animated GIF of the robots moving (Pillow writer, headless)."""
+    from matplotlib.animation import FuncAnimation, PillowWriter
+
+    fig = Figure(figsize=(5, 5), layout="constrained")
+    ax = fig.add_subplot()
+    _draw_world(ax, arena, obstacles)
+    ax.set_aspect("equal")
+    ax.set_xlim(-0.5, arena[0] + 0.5)
+    ax.set_ylim(-0.5, arena[1] + 0.5)
+    colors = ["k" if i == leader else f"C{i % 10}" for i in range(len(robots))]
+    dots = ax.scatter(poses[0, :, 0], poses[0, :, 1], c=colors, s=30)
+    trail = ax.plot([], [], color="k", lw=1)[0]
+    label = ax.set_title("")
+    step = max(1, round(len(t) / max(1.0, (t[-1] - t[0]) * fps)))
+    frames = range(0, len(t), step)
+
+    def draw(k: int) -> None:
+        dots.set_offsets(poses[k, :, :2])
+        trail.set_data(poses[: k + 1, leader, 0], poses[: k + 1, leader, 1])
+        label.set_text(f"t = {t[k]:.1f} s")
+
+    FuncAnimation(fig, draw, frames=frames).save(out, writer=PillowWriter(fps=fps))

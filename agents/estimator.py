@@ -1,0 +1,107 @@
+"""The leader's estimator: IMU samples in, navigation-frame accelerations out.
+
+A body-mounted accelerometer measures acceleration in the *body* frame, which
+turns with the robot. Two estimators:
+
+* ``paper``: the body-frame samples as they are, as the reference paper uses
+  them. Right for a leader that never turns (or a person carrying the sensor
+  in a fixed orientation); wrong as soon as the body rotates.
+* ``fused``: the gyro's z rate integrated into a heading, and each sample
+  rotated by it into the navigation frame: the leader's frame at start.
+
+Both can first **calibrate**: the leader stands still for ``calibrate_s``
+seconds, the mean of its samples is the sensors' bias (an MPU-6050's zero-g
+offset is up to ±50 mg, which integrated twice is hundreds of metres a minute),
+and it is subtracted from then on. Samples inside the window are reported as
+zero, since the leader is at rest by contract.
+
+The estimator also integrates its own output (velocity Verlet, from rest): the
+leader's own idea of its path, the reference for measuring the codec alone.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from agents.reconstruct import VerletStream
+
+MODES = ("paper", "fused")
+
+
+@dataclass(frozen=True)
+class EstimatorConfig:
+    """How the leader turns IMU samples into what it sends.
+
+    Args:
+        mode: ``paper`` (body frame as measured) or ``fused`` (rotated by the
+            gyro-integrated heading).
+        calibrate_s: length of the at-rest window used to estimate biases; 0 for none.
+    """
+
+    mode: str = "fused"
+    calibrate_s: float = 1.0
+
+    def __post_init__(self) -> None:
+        if self.mode not in MODES:
+            raise ValueError(f"estimator mode must be one of {', '.join(MODES)}, got {self.mode!r}")
+        if self.calibrate_s < 0:
+            raise ValueError(f"calibrate_s must be >= 0, got {self.calibrate_s}")
+
+
+class LeaderEstimator:
+    """Streaming estimator for one leader; see the module docstring.
+
+    >>> est = LeaderEstimator(EstimatorConfig(mode="fused", calibrate_s=0.0))
+    >>> est.push(0.1, [1.0, 0.0], math.pi / 2 / 0.1).round(12)  # turned 90° during the sample
+    array([0., 1.])
+    """
+
+    def __init__(self, config: EstimatorConfig, t0: float = 0.0) -> None:
+        self.config = config
+        self.t0 = t0
+        self.heading = 0.0
+        self.accel_bias = np.zeros(2)
+        self.gyro_bias = 0.0
+        self._calib: list[tuple[float, float, float]] = []
+        self._last_t: float | None = None
+        self.path = VerletStream()
+        self.position = np.zeros(2)
+
+    @property
+    def calibrating(self) -> bool:
+        """Whether the at-rest window is still open."""
+        return self._last_t is None or self._last_t <= self.t0 + self.config.calibrate_s
+
+    def push(self, t: float, accel_body: ArrayLike, gyro_z: float = math.nan) -> NDArray[np.float64]:
+        """Take one IMU sample (mean acceleration and rate over the period ending at ``t``).
+
+        Returns:
+            The navigation-frame acceleration to encode, m/s².
+
+        Raises:
+            ValueError: if the fused mode gets no gyro reading.
+        """
+        a = np.asarray(accel_body, dtype=np.float64)
+        period = t - (self._last_t if self._last_t is not None else self.t0)
+        self._last_t = t
+        if self.calibrating and self.config.calibrate_s > 0:
+            self._calib.append((a[0], a[1], 0.0 if math.isnan(gyro_z) else gyro_z))
+            mean = np.mean(self._calib, axis=0)
+            self.accel_bias, self.gyro_bias = mean[:2], float(mean[2])
+            nav = np.zeros(2)
+        else:
+            a = a - self.accel_bias
+            if self.config.mode == "fused":
+                if math.isnan(gyro_z):
+                    raise ValueError("the fused estimator needs a gyro; enable it or use mode 'paper'")
+                self.heading += (gyro_z - self.gyro_bias) * period
+                c, s = math.cos(self.heading), math.sin(self.heading)
+                nav = np.array([c * a[0] - s * a[1], s * a[0] + c * a[1]])
+            else:
+                nav = a
+        self.position = self.path.push(t, nav)
+        return nav

@@ -1,0 +1,117 @@
+"""A follower's brain: symbols off the bus → the leader's path in its own frame → a command.
+
+The follower knows nothing of where the leader is. It assumes only what the
+formation says: that it starts in its slot, ``offset`` in the leader's frame,
+facing the way the leader faces. So it anchors the reconstructed path at its
+own start pose: its slot at time ``t`` is
+
+    start + R(θ_start) · (p_L(t) + R(ψ_L(t))·offset − offset)
+
+where ``p_L`` is the leader's displacement reconstructed from the symbols (in
+the leader's starting frame) and ``ψ_L`` the leader's heading, taken as the
+direction of its reconstructed velocity while it moves. This holds wherever
+the leader starts, beside, ahead or behind.
+
+Malformed messages are dropped and counted; gaps in the sequence numbers are
+counted as missed messages (recovery comes with the Zenoh transport).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from agents.eightstar import StarCodec
+from agents.messages import decode_symbols
+from agents.pursuit import PursuitConfig, pursuit_command
+from agents.reconstruct import VerletStream
+from comms.bus import Bus
+
+MOVING = 0.05
+"""m/s: below this the reconstructed leader is taken as standing, its heading kept."""
+
+
+class FollowerBrain:
+    """Reconstructs one leader's path and tracks a slot on it.
+
+    Args:
+        robot: this follower's id.
+        codec: the swarm's codec.
+        bus: this follower's connection.
+        leader_key: the key (or pattern) the leader's symbols come on.
+        start_pose: ``(x, y, θ)`` where this follower starts, in its own odometry frame.
+        offset: its slot in the leader's frame.
+        pursuit: controller gains and this robot's limits.
+    """
+
+    def __init__(self, robot: int, codec: StarCodec, bus: Bus, leader_key: str, start_pose: ArrayLike,
+                 offset: ArrayLike, pursuit: PursuitConfig) -> None:
+        self.robot = robot
+        self.codec = codec
+        self.start = np.asarray(start_pose, dtype=np.float64)
+        self.offset = np.asarray(offset, dtype=np.float64)
+        self.pursuit = pursuit
+        self._sub = bus.subscribe(leader_key)
+        self._stream = VerletStream()
+        self._heading = 0.0
+        self._next_seq: int | None = None
+        self.dropped = 0
+        self.missed = 0
+        self.times: list[float] = []
+        self.leader_path: list[NDArray[np.float64]] = []
+        self.reference: list[NDArray[np.float64]] = []
+        self._slot_velocity = np.zeros(2)
+
+    def _anchor(self, displacement: NDArray[np.float64]) -> NDArray[np.float64]:
+        c, s = math.cos(self.start[2]), math.sin(self.start[2])
+        return self.start[:2] + np.array([c * displacement[0] - s * displacement[1],
+                                          s * displacement[0] + c * displacement[1]])
+
+    def receive(self) -> int:
+        """Drain the bus and extend the reference; return how many samples arrived."""
+        arrived = 0
+        for message in self._sub.drain():
+            try:
+                decoded = decode_symbols(message.payload, self.codec)
+            except ValueError:
+                self.dropped += 1
+                continue
+            if self._next_seq is not None and decoded.seq < self._next_seq:
+                self.dropped += 1  # old or duplicate
+                continue
+            if self._next_seq is not None:
+                self.missed += decoded.seq - self._next_seq
+            self._next_seq = decoded.seq + 1
+            for t, accel in zip(decoded.times, self.codec.decode(decoded.symbols), strict=True):
+                self._add_sample(float(t), accel)
+                arrived += 1
+        return arrived
+
+    def _add_sample(self, t: float, accel: NDArray[np.float64]) -> None:
+        position = self._stream.push(t, accel)
+        velocity = self._stream.velocity
+        if math.hypot(*velocity) > MOVING:
+            self._heading = math.atan2(velocity[1], velocity[0])
+        c, s = math.cos(self._heading), math.sin(self._heading)
+        ox, oy = self.offset
+        slot = position + np.array([c * ox - s * oy, s * ox + c * oy]) - self.offset
+        world = self._anchor(slot)
+        if self.reference:
+            dt = t - self.times[-1]
+            self._slot_velocity = (world - self.reference[-1]) / dt
+        self.times.append(t)
+        self.leader_path.append(position)
+        self.reference.append(world)
+
+    def command(self, pose: ArrayLike) -> tuple[float, float]:
+        """The body twist towards the latest slot; stand still until the first symbol."""
+        if not self.reference:
+            return 0.0, 0.0
+        return pursuit_command(np.asarray(pose, dtype=np.float64), self.reference[-1],
+                               self._slot_velocity, self.pursuit)
+
+    def close(self) -> None:
+        """Stop listening."""
+        self._sub.close()

@@ -1,0 +1,101 @@
+"""The errors of a run, split by where they come from.
+
+Measured at every leader IMU sample ``t_k`` (10 Hz by default), in metres:
+
+* ``estimation``: the leader's own estimate of its path against its true path,
+  both in the leader's start frame: what the IMU and the estimator lose;
+* ``codec``: a follower's reconstruction of the leader's path against the
+  leader's own estimate: what the symbols lose (quantisation, lost messages);
+* ``tracking``: the follower's position against the reference it is trying to
+  follow (its slot on the reconstructed path): what its controller and its
+  kinematics lose;
+* ``end_to_end``: the follower's position against where its slot truly is
+  (the leader's true position plus its offset turned by the leader's true
+  heading): what the user sees.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+from numpy.typing import NDArray
+
+from agents.follower import FollowerBrain
+from swarm.scenario import Scenario
+from swarm.world import World
+
+
+def _stats(err: NDArray[np.float64]) -> dict[str, float]:
+    if len(err) == 0:
+        return {"rms_m": math.nan, "max_m": math.nan}
+    return {"rms_m": float(np.sqrt(np.mean(err**2))), "max_m": float(np.max(err))}
+
+
+def _norm(d: NDArray[np.float64]) -> NDArray[np.float64]:
+    return np.hypot(d[..., 0], d[..., 1])
+
+
+def leader_frame(poses: NDArray[np.float64], origin: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Positions ``(T, 2)`` expressed in the frame of the pose ``origin`` (x, y, θ)."""
+    c, s = math.cos(origin[2]), math.sin(origin[2])
+    d = poses[:, :2] - origin[:2]
+    return np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]], axis=1)
+
+
+def run_metrics(
+    scenario: Scenario,
+    status: str,
+    lead: int,
+    offsets: NDArray[np.float64],
+    t: NDArray[np.float64],
+    poses: NDArray[np.float64],
+    estimate: NDArray[np.float64],
+    followers: Sequence[FollowerBrain],
+    world: World,
+) -> dict:
+    """The ``metrics.json`` document of a run (see the module docstring)."""
+    report: dict = {
+        "scenario": scenario.name,
+        "seed": scenario.seed,
+        "duration_s": scenario.duration,
+        "simulated_s": world.t,
+        "status": status,
+        "leader": {"robot": lead},
+        "followers": {},
+        "collisions": {kind: int(count) for kind, count in world.collision_counts.items()},
+        "collisions_per_robot": {kind: counts.tolist() for kind, counts in world.robot_collision_counts.items()},
+    }
+    if len(t) == 0:
+        return report
+    truth = poses[:, lead]
+    truth_l0 = leader_frame(truth, poses[0, lead]) if len(t) else np.zeros((0, 2))
+    report["leader"]["estimation"] = _stats(_norm(estimate - truth_l0))
+    index = {round(tk, 9): k for k, tk in enumerate(t)}
+    for brain in followers:
+        rows = [index.get(round(tk, 9)) for tk in brain.times]
+        keep = np.array([r is not None for r in rows], dtype=bool)
+        k = np.array([r for r in rows if r is not None], dtype=np.int64)
+        recon = np.array(brain.leader_path).reshape(-1, 2)[keep]
+        reference = np.array(brain.reference).reshape(-1, 2)[keep]
+        me = poses[k, brain.robot, :2]
+        heading = truth[k, 2]
+        ox, oy = offsets[brain.robot]
+        slot = truth[k, :2] + np.stack([np.cos(heading) * ox - np.sin(heading) * oy,
+                                        np.sin(heading) * ox + np.cos(heading) * oy], axis=1)
+        report["followers"][f"robot_{brain.robot}"] = {
+            "samples": int(len(k)),
+            "dropped_messages": brain.dropped,
+            "missed_messages": brain.missed,
+            "codec": _stats(_norm(recon - estimate[k])),
+            "estimation": _stats(_norm(estimate[k] - truth_l0[k])),
+            "tracking": _stats(_norm(me - reference)),
+            "end_to_end": _stats(_norm(me - slot)),
+        }
+    per = report["followers"].values()
+    report["summary"] = {
+        f"{part}_rms_m": float(np.mean([f[part]["rms_m"] for f in per])) if per else math.nan
+        for part in ("codec", "estimation", "tracking", "end_to_end")
+    }
+    return report

@@ -1,0 +1,253 @@
+"""Running a scenario: world, IMUs, leader and follower brains over a bus, log, metrics.
+
+One tick of the loop, every ``dt``:
+
+1. each follower drains the bus and extends its reference; every robot gets a
+   command (the leader from its motion source, after its warm-up at rest);
+2. the world steps the physics;
+3. the IMUs sample whoever is due; the leader's samples go through its
+   estimator and encoder, and the symbols of this tick are published (the
+   followers read them on the next tick, as over a real link).
+
+All randomness comes from one generator seeded by the scenario (or
+``--seed``). The truth is recorded at every leader sample, which is when
+the errors are measured (see :mod:`swarm.runmetrics`).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from agents.eightstar import StarCodec
+from agents.estimator import EstimatorConfig
+from agents.follower import FollowerBrain
+from agents.formation import formation_offsets
+from agents.kinematics import AckermannLimits, DiffDriveLimits, Fleet
+from agents.leader import LeaderBrain, symbols_key
+from agents.pursuit import PursuitConfig
+from comms.bus import LocalNetwork
+from swarm.imu import ImuArray, ImuConfig
+from swarm.motion import make_motion
+from swarm.runmetrics import run_metrics
+from swarm.scenario import RobotSpec, Scenario
+from swarm.schema import ScenarioError, build
+from swarm.world import CircleObstacle, PolygonObstacle, RobotBody, World
+
+
+@dataclass
+class Trace:
+    """What the run recorded at every leader sample, for metrics and plots."""
+
+    t: list[float] = field(default_factory=list)
+    poses: list[NDArray[np.float64]] = field(default_factory=list)
+    estimate: list[NDArray[np.float64]] = field(default_factory=list)
+
+    def arrays(self) -> tuple[NDArray, NDArray, NDArray]:
+        """``(t (T,), poses (T, n, 3), leader estimate (T, 2))``."""
+        return np.array(self.t), np.array(self.poses), np.array(self.estimate).reshape(-1, 2)
+
+
+def _limits(spec: RobotSpec, file: str, key: str) -> DiffDriveLimits | AckermannLimits:
+    cls = DiffDriveLimits if spec.kind == "diff" else AckermannLimits
+    return build(cls, spec.limits, file, key)
+
+
+def start_poses(scenario: Scenario) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Start poses ``(n, 3)`` and each robot's slot in the leader's start frame ``(n, 2)``.
+
+    The leader starts where its spec says (the arena's centre, facing +x, if
+    not given). A follower with no start pose starts in its formation slot,
+    facing the leader's way; a follower with one keeps it, and its slot is
+    where it stands relative to the leader.
+    """
+    robots = scenario.expanded_robots()
+    lead = scenario.leader.robot
+    w, h = scenario.world.arena
+    leader_pose = np.array(robots[lead].start if robots[lead].start is not None else (w / 2, h / 2, 0.0))
+    followers = [i for i in range(len(robots)) if i != lead]
+    f = scenario.formation
+    slots = formation_offsets(f.shape, len(followers), f.spacing, f.offsets if f.offsets else None)
+    c, s = math.cos(leader_pose[2]), math.sin(leader_pose[2])
+    poses = np.zeros((len(robots), 3))
+    offsets = np.zeros((len(robots), 2))
+    poses[lead] = leader_pose
+    for slot, i in zip(slots, followers, strict=True):
+        if robots[i].start is not None:
+            poses[i] = robots[i].start
+            d = poses[i, :2] - leader_pose[:2]
+            offsets[i] = (c * d[0] + s * d[1], -s * d[0] + c * d[1])
+        else:
+            offsets[i] = slot
+            poses[i] = (leader_pose[0] + c * slot[0] - s * slot[1],
+                        leader_pose[1] + s * slot[0] + c * slot[1], leader_pose[2])
+    return poses, offsets
+
+
+class Run:
+    """A scenario built and ready to step; :meth:`execute` runs it to the end."""
+
+    def __init__(self, scenario: Scenario, out: Path, seed: int | None = None, duration: float | None = None):
+        self.scenario = replace(scenario, seed=scenario.seed if seed is None else seed,
+                                duration=scenario.duration if duration is None else duration)
+        sc = self.scenario
+        self.out = Path(out)
+        self.rng = np.random.Generator(np.random.PCG64(sc.seed))
+        robots = sc.expanded_robots()
+        self.n = len(robots)
+        self.lead = sc.leader.robot
+        where = sc.name
+        fleet = Fleet([_limits(r, where, f"robots[{i}].limits") for i, r in enumerate(robots)])
+        self.poses0, self.offsets = start_poses(sc)
+        obstacles = [CircleObstacle(o.x, o.y, o.radius) if o.kind == "circle" else PolygonObstacle(o.vertices)
+                     for o in sc.world.obstacles]
+        try:
+            self.world = World(sc.world.arena, obstacles, [RobotBody(r.radius, r.mass) for r in robots],
+                               self.poses0, fleet, dt=sc.world.dt, substeps=sc.world.substeps,
+                               friction=sc.world.friction)
+            params = {k: v for k, v in sc.leader.motion.items() if k != "kind"}
+            if sc.leader.motion.get("kind") == "pattern":  # the route starts where the leader stands
+                params.setdefault("origin", list(self.poses0[self.lead, :2]))
+                params.setdefault("heading", float(self.poses0[self.lead, 2]))
+            self.motion = make_motion(sc.leader.motion.get("kind", ""), params, self.rng, sc.world.arena)
+        except ValueError as exc:
+            raise ScenarioError(f"{where}: {exc}") from None
+        imu = ImuConfig.datasheet() if sc.imu.preset == "datasheet" else ImuConfig.noiseless()
+        imu = replace(imu, rate_hz=sc.imu.rate_hz, gyro_enabled=sc.imu.gyro)
+        self.imu = ImuArray(imu, self.n, self.rng)
+        self.codec = StarCodec(directions=sc.codec.directions, bits=sc.codec.bits, feedback=sc.codec.feedback)
+        network = LocalNetwork()
+        self.leader = LeaderBrain(self.lead, self.codec, EstimatorConfig(sc.estimator.mode,
+                                  sc.estimator.calibrate_s), network.connect(), sc.swarm, imu.period)
+        follow = sc.follower
+        self.followers = [
+            FollowerBrain(i, self.codec, network.connect(), symbols_key(sc.swarm, self.lead), self.poses0[i],
+                          self.offsets[i], PursuitConfig(
+                              lookahead_s=follow.lookahead_s, min_lookahead=follow.min_lookahead,
+                              gain=follow.gain, heading_gain=follow.heading_gain,
+                              max_speed=float(fleet.max_speed[i]),
+                              min_turning_radius=float(fleet.min_turning_radius[i])))
+            for i in range(self.n) if i != self.lead
+        ]
+        self.trace = Trace()
+
+    def step(self) -> None:
+        """One tick: receive, command, physics, sense, publish."""
+        world = self.world
+        cmd_v, cmd_w = np.zeros(self.n), np.zeros(self.n)
+        t_move = world.t - self.scenario.leader.warmup
+        if t_move >= 0 and not self.motion.done:
+            cmd_v[self.lead], cmd_w[self.lead] = self.motion.command(t_move, world.pose[self.lead])
+        for brain in self.followers:
+            brain.receive()
+            cmd_v[brain.robot], cmd_w[brain.robot] = brain.command(world.pose[brain.robot])
+        self.commands = (cmd_v, cmd_w)
+        world.step(cmd_v, cmd_w)
+        samples = self.imu.update(world.t, world.velocity[:, :2], world.pose[:, 2], world.velocity[:, 2])
+        self.samples = samples
+        if samples is not None:
+            for k in np.flatnonzero(samples.robot == self.lead):
+                self.leader.on_imu(float(samples.t[k]), samples.accel[k], float(samples.gyro[k]))
+                self.trace.t.append(float(samples.t[k]))
+                self.trace.poses.append(world.pose.copy())
+                self.trace.estimate.append(self.leader.estimator.position.copy())
+        self.message = self.leader.tick()
+
+    def metrics(self, status: str) -> dict:
+        """Every error of the run so far, as written to ``metrics.json``."""
+        t, poses, estimate = self.trace.arrays()
+        return run_metrics(self.scenario, status, self.lead, self.offsets, t, poses, estimate, self.followers,
+                           self.world)
+
+    def write_metrics(self, status: str) -> dict:
+        """Write ``metrics.json`` and return it."""
+        data = self.metrics(status)
+        self.out.mkdir(parents=True, exist_ok=True)
+        (self.out / "metrics.json").write_text(json.dumps(data, indent=2))
+        return data
+
+
+def scene_of(scenario: Scenario) -> tuple[list[dict], list[dict]]:
+    """The obstacles and robots of a scenario as plain dicts, for the log and the plots."""
+    obstacles = [{"kind": "circle", "x": o.x, "y": o.y, "radius": o.radius} if o.kind == "circle"
+                 else {"kind": "polygon", "vertices": [list(v) for v in o.vertices]}
+                 for o in scenario.world.obstacles]
+    robots = [{"id": i, "name": r.name or f"robot_{i}", "kind": r.kind, "radius": r.radius}
+              for i, r in enumerate(scenario.expanded_robots())]
+    return obstacles, robots
+
+
+REFERENCE_EVERY_S = 5.0
+"""How often the followers' references go into the log (Foxglove draws the latest)."""
+
+
+def execute(run: Run, progress: bool = True, gif: bool | None = None) -> dict:
+    """Run to the end (or Ctrl-C), writing metrics, plots and the log into ``run.out``.
+
+    Returns:
+        The metrics document. A Ctrl-C stops the loop, writes everything for the
+        part that ran (``status: interrupted``) and re-raises.
+    """
+    from tqdm import tqdm
+
+    from swarm.plots import animate_run, plot_run
+    from swarm.runlog import RunLog
+
+    sc = run.scenario
+    run.out.mkdir(parents=True, exist_ok=True)
+    obstacles, robots = scene_of(sc)
+    log = RunLog(run.out / "run.mcap") if sc.output.log else None
+    world = run.world
+    steps = round(sc.duration / sc.world.dt)
+    pose_every = max(1, round(1.0 / (sc.output.pose_rate_hz * sc.world.dt)))
+    reference_every = max(1, round(REFERENCE_EVERY_S / sc.world.dt))
+    status = "complete"
+    if log:
+        log.scene(0.0, sc.world.arena, obstacles, robots)
+        log.event(0.0, "leader", run.lead, term=0, reason="scenario")
+        log.poses(0.0, world.pose, world.velocity)
+    try:
+        for i in tqdm(range(steps), desc=sc.name, unit="step", disable=not progress, mininterval=0.5):
+            run.step()
+            if log is None:
+                continue
+            t = world.t
+            if (i + 1) % pose_every == 0:
+                log.poses(t, world.pose, world.velocity)
+                log.commands(t, *run.commands)
+            s = run.samples
+            if s is not None:
+                log.imu(t, s.robot, s.t, s.accel, s.gyro, s.true_accel, s.true_gyro)
+            m = run.message
+            if m is not None:
+                log.symbols(t, m.leader, 0, m.seq, m.symbols.direction.tolist(), m.symbols.level.tolist(),
+                            m.symbols.magnitude.tolist())
+            for tc, a, b, kind in world.drain_collisions():
+                log.event(tc, "collision", a, other=b, kind=kind)
+            if (i + 1) % reference_every == 0:
+                for brain in run.followers:
+                    log.reference(t, brain.robot, np.array(brain.reference).reshape(-1, 2))
+    except KeyboardInterrupt:
+        status = "interrupted"
+    finally:
+        metrics = run.write_metrics(status)
+        references = {b.robot: np.array(b.reference).reshape(-1, 2) for b in run.followers}
+        if log:
+            for robot, points in references.items():
+                log.reference(world.t, robot, points)
+            log.metrics(world.t, metrics)
+            log.close()
+    t, poses, _ = run.trace.arrays()
+    if sc.output.plot and len(t):
+        plot_run(run.out / "trajectory.png", f"{sc.name}: {sc.description}", sc.world.arena, obstacles,
+                 robots, poses, run.lead, references)
+    if (sc.output.gif if gif is None else gif) and len(t):
+        animate_run(run.out / "run.gif", sc.world.arena, obstacles, robots, t, poses, run.lead)
+    if status == "interrupted":
+        raise KeyboardInterrupt
+    return metrics

@@ -1,0 +1,219 @@
+"""Scenario files: what a run is, declared in TOML and validated on load.
+
+A scenario says what the world is (arena, obstacles), which robots there are
+(kinematics, limits, start poses), who leads and how it moves, the formation,
+the IMU, the codec, the estimator, the follower controller, the duration and
+the seed. Every table maps onto a frozen dataclass below; :mod:`swarm.schema`
+rejects unknown keys and wrong types with one line naming the file and key.
+
+Shipped scenarios live in the ``scenarios`` package (``scenarios/*.toml``) and
+are found by name; any other path to a TOML file works too.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+
+from swarm.schema import ScenarioError, build
+
+KINDS = ("diff", "ackermann")
+
+
+@dataclass(frozen=True)
+class ObstacleSpec:
+    """A static obstacle: ``circle`` (x, y, radius) or ``polygon`` (vertices)."""
+
+    kind: str
+    x: float = 0.0
+    y: float = 0.0
+    radius: float = 0.0
+    vertices: tuple[tuple[float, float], ...] = ()
+
+    def __post_init__(self) -> None:
+        if self.kind == "circle" and not self.radius > 0:
+            raise ValueError("a circle obstacle needs a positive radius")
+        if self.kind == "polygon" and len(self.vertices) < 3:
+            raise ValueError("a polygon obstacle needs at least 3 vertices")
+        if self.kind not in ("circle", "polygon"):
+            raise ValueError(f"obstacle kind must be 'circle' or 'polygon', got {self.kind!r}")
+
+
+@dataclass(frozen=True)
+class WorldSpec:
+    """The arena (metres, walls all round), its obstacles and the physics step."""
+
+    arena: tuple[float, float] = (40.0, 40.0)
+    dt: float = 0.01
+    substeps: int = 2
+    friction: float = 0.8
+    obstacles: tuple[ObstacleSpec, ...] = ()
+
+    def __post_init__(self) -> None:
+        if min(self.arena) <= 0 or self.dt <= 0 or self.substeps < 1 or self.friction <= 0:
+            raise ValueError("arena sides, dt and friction must be positive and substeps at least 1")
+
+
+@dataclass(frozen=True)
+class RobotSpec:
+    """One robot, or ``count`` identical ones.
+
+    ``limits`` holds the kinematic limits of the kind (``diff``: track_width,
+    max_wheel_speed, max_wheel_accel; ``ackermann``: wheelbase, max_steer,
+    max_steer_rate, max_speed, min_speed, max_accel), checked against the kind.
+    ``start`` is ``[x, y, θ]``; followers without one start in their slot.
+    """
+
+    kind: str = "diff"
+    count: int = 1
+    name: str = ""
+    start: tuple[float, float, float] | None = None
+    radius: float = 0.2
+    mass: float = 5.0
+    limits: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.kind not in KINDS:
+            raise ValueError(f"kind must be one of {', '.join(KINDS)}, got {self.kind!r}")
+        if self.count < 1 or self.radius <= 0 or self.mass <= 0:
+            raise ValueError("count must be at least 1 and radius and mass positive")
+        if self.count > 1 and self.start is not None:
+            raise ValueError("robots with count > 1 cannot share one start pose")
+
+
+@dataclass(frozen=True)
+class LeaderSpec:
+    """Who leads at start, how long it stands still first, and how it moves.
+
+    ``motion`` is a table with ``kind`` (``route``, ``pattern``, ``random_walk``,
+    ``scripted``) and that kind's parameters (see :mod:`swarm.motion`).
+    """
+
+    robot: int = 0
+    warmup: float = 2.0
+    motion: dict = field(default_factory=lambda: {"kind": "pattern", "name": "spiral", "size": 8.0})
+
+
+@dataclass(frozen=True)
+class FormationSpec:
+    """The formation in the leader's frame (see :mod:`agents.formation`)."""
+
+    shape: str = "wedge"
+    spacing: float = 1.2
+    offsets: tuple[tuple[float, float], ...] = ()
+
+
+@dataclass(frozen=True)
+class ImuSpec:
+    """The IMU of every robot: ``datasheet`` (MPU-6050 noise and bias) or ``noiseless``."""
+
+    preset: str = "datasheet"
+    rate_hz: float = 10.0
+    gyro: bool = True
+
+    def __post_init__(self) -> None:
+        if self.preset not in ("datasheet", "noiseless"):
+            raise ValueError(f"preset must be 'datasheet' or 'noiseless', got {self.preset!r}")
+        if not self.rate_hz > 0:
+            raise ValueError("rate_hz must be positive")
+
+
+@dataclass(frozen=True)
+class CodecSpec:
+    """The eight-star codec every robot uses."""
+
+    directions: int = 8
+    bits: int = 8
+    feedback: bool = True
+
+
+@dataclass(frozen=True)
+class EstimatorSpec:
+    """The leader's estimator (see :mod:`agents.estimator`)."""
+
+    mode: str = "fused"
+    calibrate_s: float = 1.0
+
+
+@dataclass(frozen=True)
+class FollowerSpec:
+    """The followers' tracking controller (see :mod:`agents.pursuit`)."""
+
+    lookahead_s: float = 0.8
+    min_lookahead: float = 0.4
+    gain: float = 1.0
+    heading_gain: float = 2.0
+
+
+@dataclass(frozen=True)
+class OutputSpec:
+    """What a run writes besides ``metrics.json``."""
+
+    plot: bool = True
+    gif: bool = False
+    log: bool = True
+    pose_rate_hz: float = 20.0
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A whole scenario."""
+
+    name: str
+    description: str
+    robots: tuple[RobotSpec, ...]
+    duration: float = 60.0
+    seed: int = 0
+    swarm: str = "demo"
+    world: WorldSpec = WorldSpec()
+    leader: LeaderSpec = LeaderSpec()
+    formation: FormationSpec = FormationSpec()
+    imu: ImuSpec = ImuSpec()
+    codec: CodecSpec = CodecSpec()
+    estimator: EstimatorSpec = EstimatorSpec()
+    follower: FollowerSpec = FollowerSpec()
+    output: OutputSpec = OutputSpec()
+
+    def __post_init__(self) -> None:
+        if not self.duration > 0:
+            raise ValueError("duration must be positive")
+        if not self.robots:
+            raise ValueError("a scenario needs at least one robot")
+        if not 0 <= self.leader.robot < self.robot_count:
+            raise ValueError(f"leader.robot {self.leader.robot} is not one of the {self.robot_count} robots")
+
+    @property
+    def robot_count(self) -> int:
+        """Number of robots once ``count`` is expanded."""
+        return sum(r.count for r in self.robots)
+
+    def expanded_robots(self) -> list[RobotSpec]:
+        """One spec per robot, in id order."""
+        return [spec for spec in self.robots for _ in range(spec.count)]
+
+
+def shipped() -> dict[str, Path]:
+    """The scenarios that ship with the package, by name."""
+    folder = resources.files("scenarios")
+    return {Path(p.name).stem: Path(str(p)) for p in folder.iterdir() if p.name.endswith(".toml")}
+
+
+def load(name_or_path: str | Path) -> Scenario:
+    """Load a shipped scenario by name, or a TOML file by path.
+
+    Raises:
+        ScenarioError: unknown name, unreadable or invalid TOML, or a schema error.
+    """
+    path = Path(name_or_path)
+    if not path.suffix and str(name_or_path) in shipped():
+        path = shipped()[str(name_or_path)]
+    if not path.exists():
+        raise ScenarioError(f"{name_or_path}: no such scenario file or shipped scenario "
+                            f"(shipped: {', '.join(sorted(shipped()))})")
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{path}: not valid TOML: {exc}") from None
+    return build(Scenario, data, path)
