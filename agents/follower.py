@@ -9,7 +9,9 @@ own start pose: its slot at time ``t`` is
 
 where ``p_L`` is the leader's displacement reconstructed from the symbols (in
 the leader's starting frame) and ``ψ_L`` the leader's heading, taken as the
-direction of its reconstructed velocity while it moves. This holds wherever
+direction of its reconstructed velocity while it moves (or held at zero when
+the formation does not turn with the leader: the follower then replays the
+leader's path shifted by its offset, as in the reference paper). This holds wherever
 the leader starts, beside, ahead or behind.
 
 Malformed messages are dropped and counted; gaps in the sequence numbers are
@@ -44,10 +46,22 @@ class FollowerBrain:
         start_pose: ``(x, y, θ)`` where this follower starts, in its own odometry frame.
         offset: its slot in the leader's frame.
         pursuit: controller gains and this robot's limits.
+        turn_with_leader: whether the offset turns with the leader's heading (a
+            formation) or stays as it was at the start (replaying the path).
     """
 
-    def __init__(self, robot: int, codec: StarCodec, bus: Bus, leader_key: str, start_pose: ArrayLike,
-                 offset: ArrayLike, pursuit: PursuitConfig) -> None:
+    def __init__(
+        self,
+        robot: int,
+        codec: StarCodec,
+        bus: Bus,
+        leader_key: str,
+        start_pose: ArrayLike,
+        offset: ArrayLike,
+        pursuit: PursuitConfig,
+        turn_with_leader: bool = True,
+    ) -> None:
+        self.turn_with_leader = turn_with_leader
         self.robot = robot
         self.codec = codec
         self.start = np.asarray(start_pose, dtype=np.float64)
@@ -66,8 +80,9 @@ class FollowerBrain:
 
     def _anchor(self, displacement: NDArray[np.float64]) -> NDArray[np.float64]:
         c, s = math.cos(self.start[2]), math.sin(self.start[2])
-        return self.start[:2] + np.array([c * displacement[0] - s * displacement[1],
-                                          s * displacement[0] + c * displacement[1]])
+        return self.start[:2] + np.array(
+            [c * displacement[0] - s * displacement[1], s * displacement[0] + c * displacement[1]]
+        )
 
     def receive(self) -> int:
         """Drain the bus and extend the reference; return how many samples arrived."""
@@ -92,7 +107,7 @@ class FollowerBrain:
     def _add_sample(self, t: float, accel: NDArray[np.float64]) -> None:
         position = self._stream.push(t, accel)
         velocity = self._stream.velocity
-        if math.hypot(*velocity) > MOVING:
+        if self.turn_with_leader and math.hypot(*velocity) > MOVING:
             self._heading = math.atan2(velocity[1], velocity[0])
         c, s = math.cos(self._heading), math.sin(self._heading)
         ox, oy = self.offset
@@ -109,8 +124,9 @@ class FollowerBrain:
         """The body twist towards the latest slot; stand still until the first symbol."""
         if not self.reference:
             return 0.0, 0.0
-        return pursuit_command(np.asarray(pose, dtype=np.float64), self.reference[-1],
-                               self._slot_velocity, self.pursuit)
+        return pursuit_command(
+            np.asarray(pose, dtype=np.float64), self.reference[-1], self._slot_velocity, self.pursuit
+        )
 
     def close(self) -> None:
         """Stop listening."""

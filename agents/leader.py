@@ -39,8 +39,16 @@ class LeaderBrain:
         t0: when the leader's clock starts.
     """
 
-    def __init__(self, robot: int, codec: StarCodec, estimator: EstimatorConfig, bus: Bus, swarm: str,
-                 period: float, t0: float = 0.0) -> None:
+    def __init__(
+        self,
+        robot: int,
+        codec: StarCodec,
+        estimator: EstimatorConfig,
+        bus: Bus,
+        swarm: str,
+        period: float,
+        t0: float = 0.0,
+    ) -> None:
         if codec.bits is None:
             raise ValueError("a leader needs a codec with quantised magnitudes (bits) to send symbols")
         self.robot = robot
@@ -63,8 +71,9 @@ class LeaderBrain:
         if not self._pending:
             return None
         times, directions, magnitudes, levels = zip(*self._pending, strict=True)
-        symbols = Symbols(np.array(directions, dtype=np.int64), np.array(magnitudes),
-                          np.array(levels, dtype=np.int64))
+        symbols = Symbols(
+            np.array(directions, dtype=np.int64), np.array(magnitudes), np.array(levels, dtype=np.int64)
+        )
         message = SymbolMessage(self.robot, self.seq, times[0], self.period, symbols)
         self._bus.publish(self._key, encode_symbols(message, self.codec))
         self.seq += 1

@@ -44,8 +44,9 @@ class SymbolMessage:
 
 def encode_symbols(message: SymbolMessage, codec: StarCodec) -> bytes:
     """Serialise a message; ``codec`` must be the one both ends agreed on."""
-    header = _HEADER.pack(VERSION, message.leader, message.seq, message.t0, message.period,
-                          len(message.symbols))
+    header = _HEADER.pack(
+        VERSION, message.leader, message.seq, message.t0, message.period, len(message.symbols)
+    )
     return header + codec.to_bytes(message.symbols)
 
 
@@ -63,5 +64,5 @@ def decode_symbols(data: bytes, codec: StarCodec) -> SymbolMessage:
         raise ValueError(f"unknown symbol message version {version}")
     if not (math.isfinite(t0) and math.isfinite(period) and period > 0):
         raise ValueError("symbol message has a non-finite time or a non-positive period")
-    symbols = codec.from_bytes(data[_HEADER.size:], count)
+    symbols = codec.from_bytes(data[_HEADER.size :], count)
     return SymbolMessage(leader, seq, t0, period, symbols)

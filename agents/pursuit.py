@@ -91,10 +91,12 @@ def pursuit_command(
     if config.min_turning_radius == 0.0 and abs(alpha) > config.turn_in_place:
         return 0.0, config.heading_gain * alpha
     speed = min(max(speed, 0.0), config.max_speed)
-    curvature = 2.0 * math.sin(alpha) / distance
+    # Beyond ±90° pure pursuit's 2 sin α / L falls back towards zero; keep turning hard instead.
+    curvature = 2.0 * (math.sin(alpha) if abs(alpha) <= math.pi / 2 else math.copysign(1.0, alpha)) / distance
     if config.min_turning_radius > 0.0:
         limit = 1.0 / config.min_turning_radius
         curvature = min(max(curvature, -limit), limit)
-        if abs(alpha) > math.pi / 2:  # behind: keep moving to loop round to it
+        if abs(alpha) > math.pi / 2:  # behind: loop round to it at full lock
+            curvature = math.copysign(limit, alpha)
             speed = max(speed, 0.3 * config.max_speed)
     return speed, speed * curvature

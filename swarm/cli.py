@@ -90,7 +90,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     from swarm import scenario
     from swarm.runner import Run, execute
 
-    sc = scenario.load(args.scenario)
+    sc = scenario.load(args.scenario, args.set)
     out = args.out or Path("out") / sc.name
     run = Run(sc, out, seed=args.seed, duration=args.duration)
     try:
@@ -98,11 +98,15 @@ def cmd_run(args: argparse.Namespace) -> int:
     except KeyboardInterrupt:
         print(f"interrupted: partial metrics, plot and log in {out}", file=sys.stderr)
         return 130
-    summary = metrics.get("summary", {})
-    print(f"{sc.name}: {len(run.followers)} followers, end-to-end RMS "
-          f"{summary.get('end_to_end_rms_m', float('nan')):.3f} m (codec {summary.get('codec_rms_m', 0):.3f}, "
-          f"estimation {summary.get('estimation_rms_m', 0):.3f}, tracking {summary.get('tracking_rms_m', 0):.3f}); "
-          f"collisions {metrics['collisions']}")
+    parts = ", ".join(
+        f"{part} {metrics.get('summary', {}).get(f'{part}_rms_m', float('nan')):.3f}"
+        for part in ("codec", "estimation", "tracking")
+    )
+    e2e = metrics.get("summary", {}).get("end_to_end_rms_m", float("nan"))
+    print(
+        f"{sc.name}: {len(run.followers)} followers, end-to-end RMS {e2e:.3f} m ({parts}); "
+        f"collisions {metrics['collisions']}"
+    )
     print(f"wrote {out}/metrics.json, trajectory.png" + (", run.mcap" if sc.output.log else ""))
     return 0
 
@@ -171,6 +175,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, help="override the scenario's seed")
     p.add_argument("--duration", type=float, help="override the scenario's duration, seconds")
     p.add_argument("--out", type=Path, help="output folder (default: out/NAME)")
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a scenario key, e.g. --set imu.preset=noiseless (repeatable)",
+    )
     p.add_argument("--gif", action="store_true", help="also write an animated GIF")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_run)

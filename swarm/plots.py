@@ -123,7 +123,9 @@ def plot_run(
     ax = fig.add_subplot()
     _draw_world(ax, arena, obstacles)
     xs, ys = poses[..., 0], poses[..., 1]
-    ax.plot(xs[:, leader], ys[:, leader], color="k", lw=2.2, label=f"leader: {robots[leader]['name']} (truth)")
+    ax.plot(
+        xs[:, leader], ys[:, leader], color="k", lw=2.2, label=f"leader: {robots[leader]['name']} (truth)"
+    )
     for i, robot in enumerate(robots):
         if i == leader:
             continue

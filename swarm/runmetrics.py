@@ -10,8 +10,8 @@ Measured at every leader IMU sample ``t_k`` (10 Hz by default), in metres:
   follow (its slot on the reconstructed path): what its controller and its
   kinematics lose;
 * ``end_to_end``: the follower's position against where its slot truly is
-  (the leader's true position plus its offset turned by the leader's true
-  heading): what the user sees.
+  (the leader's true position plus its offset, turned by the leader's true
+  heading when the formation turns with the leader): what the user sees.
 """
 
 from __future__ import annotations
@@ -65,7 +65,9 @@ def run_metrics(
         "leader": {"robot": lead},
         "followers": {},
         "collisions": {kind: int(count) for kind, count in world.collision_counts.items()},
-        "collisions_per_robot": {kind: counts.tolist() for kind, counts in world.robot_collision_counts.items()},
+        "collisions_per_robot": {
+            kind: counts.tolist() for kind, counts in world.robot_collision_counts.items()
+        },
     }
     if len(t) == 0:
         return report
@@ -80,12 +82,13 @@ def run_metrics(
         recon = np.array(brain.leader_path).reshape(-1, 2)[keep]
         reference = np.array(brain.reference).reshape(-1, 2)[keep]
         me = poses[k, brain.robot, :2]
-        heading = truth[k, 2]
+        heading = truth[k, 2] if scenario.formation.frame == "leader" else np.full(len(k), truth[0, 2])
         ox, oy = offsets[brain.robot]
-        slot = truth[k, :2] + np.stack([np.cos(heading) * ox - np.sin(heading) * oy,
-                                        np.sin(heading) * ox + np.cos(heading) * oy], axis=1)
+        slot = truth[k, :2] + np.stack(
+            [np.cos(heading) * ox - np.sin(heading) * oy, np.sin(heading) * ox + np.cos(heading) * oy], axis=1
+        )
         report["followers"][f"robot_{brain.robot}"] = {
-            "samples": int(len(k)),
+            "samples": len(k),
             "dropped_messages": brain.dropped,
             "missed_messages": brain.missed,
             "codec": _stats(_norm(recon - estimate[k])),

@@ -84,8 +84,11 @@ def start_poses(scenario: Scenario) -> tuple[NDArray[np.float64], NDArray[np.flo
             offsets[i] = (c * d[0] + s * d[1], -s * d[0] + c * d[1])
         else:
             offsets[i] = slot
-            poses[i] = (leader_pose[0] + c * slot[0] - s * slot[1],
-                        leader_pose[1] + s * slot[0] + c * slot[1], leader_pose[2])
+            poses[i] = (
+                leader_pose[0] + c * slot[0] - s * slot[1],
+                leader_pose[1] + s * slot[0] + c * slot[1],
+                leader_pose[2],
+            )
     return poses, offsets
 
 
@@ -93,8 +96,11 @@ class Run:
     """A scenario built and ready to step; :meth:`execute` runs it to the end."""
 
     def __init__(self, scenario: Scenario, out: Path, seed: int | None = None, duration: float | None = None):
-        self.scenario = replace(scenario, seed=scenario.seed if seed is None else seed,
-                                duration=scenario.duration if duration is None else duration)
+        self.scenario = replace(
+            scenario,
+            seed=scenario.seed if seed is None else seed,
+            duration=scenario.duration if duration is None else duration,
+        )
         sc = self.scenario
         self.out = Path(out)
         self.rng = np.random.Generator(np.random.PCG64(sc.seed))
@@ -104,12 +110,21 @@ class Run:
         where = sc.name
         fleet = Fleet([_limits(r, where, f"robots[{i}].limits") for i, r in enumerate(robots)])
         self.poses0, self.offsets = start_poses(sc)
-        obstacles = [CircleObstacle(o.x, o.y, o.radius) if o.kind == "circle" else PolygonObstacle(o.vertices)
-                     for o in sc.world.obstacles]
+        obstacles = [
+            CircleObstacle(o.x, o.y, o.radius) if o.kind == "circle" else PolygonObstacle(o.vertices)
+            for o in sc.world.obstacles
+        ]
         try:
-            self.world = World(sc.world.arena, obstacles, [RobotBody(r.radius, r.mass) for r in robots],
-                               self.poses0, fleet, dt=sc.world.dt, substeps=sc.world.substeps,
-                               friction=sc.world.friction)
+            self.world = World(
+                sc.world.arena,
+                obstacles,
+                [RobotBody(r.radius, r.mass) for r in robots],
+                self.poses0,
+                fleet,
+                dt=sc.world.dt,
+                substeps=sc.world.substeps,
+                friction=sc.world.friction,
+            )
             params = {k: v for k, v in sc.leader.motion.items() if k != "kind"}
             if sc.leader.motion.get("kind") == "pattern":  # the route starts where the leader stands
                 params.setdefault("origin", list(self.poses0[self.lead, :2]))
@@ -122,17 +137,35 @@ class Run:
         self.imu = ImuArray(imu, self.n, self.rng)
         self.codec = StarCodec(directions=sc.codec.directions, bits=sc.codec.bits, feedback=sc.codec.feedback)
         network = LocalNetwork()
-        self.leader = LeaderBrain(self.lead, self.codec, EstimatorConfig(sc.estimator.mode,
-                                  sc.estimator.calibrate_s), network.connect(), sc.swarm, imu.period)
+        self.leader = LeaderBrain(
+            self.lead,
+            self.codec,
+            EstimatorConfig(sc.estimator.mode, sc.estimator.calibrate_s),
+            network.connect(),
+            sc.swarm,
+            imu.period,
+        )
         follow = sc.follower
         self.followers = [
-            FollowerBrain(i, self.codec, network.connect(), symbols_key(sc.swarm, self.lead), self.poses0[i],
-                          self.offsets[i], PursuitConfig(
-                              lookahead_s=follow.lookahead_s, min_lookahead=follow.min_lookahead,
-                              gain=follow.gain, heading_gain=follow.heading_gain,
-                              max_speed=float(fleet.max_speed[i]),
-                              min_turning_radius=float(fleet.min_turning_radius[i])))
-            for i in range(self.n) if i != self.lead
+            FollowerBrain(
+                i,
+                self.codec,
+                network.connect(),
+                symbols_key(sc.swarm, self.lead),
+                self.poses0[i],
+                self.offsets[i],
+                PursuitConfig(
+                    lookahead_s=follow.lookahead_s,
+                    min_lookahead=follow.min_lookahead,
+                    gain=follow.gain,
+                    heading_gain=follow.heading_gain,
+                    max_speed=float(fleet.max_speed[i]),
+                    min_turning_radius=float(fleet.min_turning_radius[i]),
+                ),
+                turn_with_leader=sc.formation.frame == "leader",
+            )
+            for i in range(self.n)
+            if i != self.lead
         ]
         self.trace = Trace()
 
@@ -161,8 +194,9 @@ class Run:
     def metrics(self, status: str) -> dict:
         """Every error of the run so far, as written to ``metrics.json``."""
         t, poses, estimate = self.trace.arrays()
-        return run_metrics(self.scenario, status, self.lead, self.offsets, t, poses, estimate, self.followers,
-                           self.world)
+        return run_metrics(
+            self.scenario, status, self.lead, self.offsets, t, poses, estimate, self.followers, self.world
+        )
 
     def write_metrics(self, status: str) -> dict:
         """Write ``metrics.json`` and return it."""
@@ -174,11 +208,16 @@ class Run:
 
 def scene_of(scenario: Scenario) -> tuple[list[dict], list[dict]]:
     """The obstacles and robots of a scenario as plain dicts, for the log and the plots."""
-    obstacles = [{"kind": "circle", "x": o.x, "y": o.y, "radius": o.radius} if o.kind == "circle"
-                 else {"kind": "polygon", "vertices": [list(v) for v in o.vertices]}
-                 for o in scenario.world.obstacles]
-    robots = [{"id": i, "name": r.name or f"robot_{i}", "kind": r.kind, "radius": r.radius}
-              for i, r in enumerate(scenario.expanded_robots())]
+    obstacles = [
+        {"kind": "circle", "x": o.x, "y": o.y, "radius": o.radius}
+        if o.kind == "circle"
+        else {"kind": "polygon", "vertices": [list(v) for v in o.vertices]}
+        for o in scenario.world.obstacles
+    ]
+    robots = [
+        {"id": i, "name": r.name or f"robot_{i}", "kind": r.kind, "radius": r.radius}
+        for i, r in enumerate(scenario.expanded_robots())
+    ]
     return obstacles, robots
 
 
@@ -225,10 +264,17 @@ def execute(run: Run, progress: bool = True, gif: bool | None = None) -> dict:
                 log.imu(t, s.robot, s.t, s.accel, s.gyro, s.true_accel, s.true_gyro)
             m = run.message
             if m is not None:
-                log.symbols(t, m.leader, 0, m.seq, m.symbols.direction.tolist(), m.symbols.level.tolist(),
-                            m.symbols.magnitude.tolist())
+                log.symbols(
+                    t,
+                    m.leader,
+                    0,
+                    m.seq,
+                    m.symbols.direction.tolist(),
+                    m.symbols.level.tolist(),
+                    m.symbols.magnitude.tolist(),
+                )
             for tc, a, b, kind in world.drain_collisions():
-                log.event(tc, "collision", a, other=b, kind=kind)
+                log.event(tc, "collision", a, other=b, against=kind)
             if (i + 1) % reference_every == 0:
                 for brain in run.followers:
                     log.reference(t, brain.robot, np.array(brain.reference).reshape(-1, 2))
@@ -244,8 +290,16 @@ def execute(run: Run, progress: bool = True, gif: bool | None = None) -> dict:
             log.close()
     t, poses, _ = run.trace.arrays()
     if sc.output.plot and len(t):
-        plot_run(run.out / "trajectory.png", f"{sc.name}: {sc.description}", sc.world.arena, obstacles,
-                 robots, poses, run.lead, references)
+        plot_run(
+            run.out / "trajectory.png",
+            f"{sc.name}: {sc.description}",
+            sc.world.arena,
+            obstacles,
+            robots,
+            poses,
+            run.lead,
+            references,
+        )
     if (sc.output.gif if gif is None else gif) and len(t):
         animate_run(run.out / "run.gif", sc.world.arena, obstacles, robots, t, poses, run.lead)
     if status == "interrupted":

@@ -98,11 +98,22 @@ class LeaderSpec:
 
 @dataclass(frozen=True)
 class FormationSpec:
-    """The formation in the leader's frame (see :mod:`agents.formation`)."""
+    """The formation (see :mod:`agents.formation`).
+
+    ``frame = "leader"``: the offsets turn with the leader's heading (a
+    formation). ``frame = "start"``: they stay fixed in the leader's start
+    frame, so each follower replays the leader's path shifted by its offset
+    (the reference paper's experiments).
+    """
 
     shape: str = "wedge"
     spacing: float = 1.2
     offsets: tuple[tuple[float, float], ...] = ()
+    frame: str = "leader"
+
+    def __post_init__(self) -> None:
+        if self.frame not in ("leader", "start"):
+            raise ValueError(f"frame must be 'leader' or 'start', got {self.frame!r}")
 
 
 @dataclass(frozen=True)
@@ -200,8 +211,29 @@ def shipped() -> dict[str, Path]:
     return {Path(p.name).stem: Path(str(p)) for p in folder.iterdir() if p.name.endswith(".toml")}
 
 
-def load(name_or_path: str | Path) -> Scenario:
-    """Load a shipped scenario by name, or a TOML file by path.
+def _override(data: dict, assignment: str, path: Path) -> None:
+    """Apply ``dotted.key=value`` (value in TOML syntax, or a bare string) to the raw table."""
+    key, sep, text = assignment.partition("=")
+    if not sep or not key.strip():
+        raise ScenarioError(f"{path}: override {assignment!r} is not KEY=VALUE")
+    try:
+        value = tomllib.loads(f"v = {text.strip()}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = text.strip()
+    *parents, leaf = key.strip().split(".")
+    table = data
+    for i, part in enumerate(parents):
+        table = table.setdefault(part, {})
+        if not isinstance(table, dict):
+            raise ScenarioError(f"{path}: override {key!r}: '{'.'.join(parents[: i + 1])}' is not a table")
+    table[leaf] = value
+
+
+def load(name_or_path: str | Path, overrides: list[str] | tuple[str, ...] = ()) -> Scenario:
+    """Load a shipped scenario by name, or a TOML file by path, with ``KEY=VALUE`` overrides.
+
+    Overrides are applied to the file's tables before validation, so a
+    mistyped key is reported like a typo in the file.
 
     Raises:
         ScenarioError: unknown name, unreadable or invalid TOML, or a schema error.
@@ -210,10 +242,14 @@ def load(name_or_path: str | Path) -> Scenario:
     if not path.suffix and str(name_or_path) in shipped():
         path = shipped()[str(name_or_path)]
     if not path.exists():
-        raise ScenarioError(f"{name_or_path}: no such scenario file or shipped scenario "
-                            f"(shipped: {', '.join(sorted(shipped()))})")
+        raise ScenarioError(
+            f"{name_or_path}: no such scenario file or shipped scenario "
+            f"(shipped: {', '.join(sorted(shipped()))})"
+        )
     try:
         data = tomllib.loads(path.read_text())
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{path}: not valid TOML: {exc}") from None
+    for assignment in overrides:
+        _override(data, assignment, path)
     return build(Scenario, data, path)

@@ -44,8 +44,9 @@ def build(cls: type[T], data: Any, file: Path | str, key: str = "") -> T:
     fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
     for name in data:
         if name not in fields:
-            raise ScenarioError(f"{file}: unknown key '{_join(key, name)}' "
-                                f"(expected one of: {', '.join(fields)})")
+            raise ScenarioError(
+                f"{file}: unknown key '{_join(key, name)}' (expected one of: {', '.join(fields)})"
+            )
     kwargs = {}
     for name, field in fields.items():
         if name in data:
@@ -81,7 +82,9 @@ def _convert(value: Any, hint: Any, file: Path | str, key: str) -> Any:
             return tuple(_convert(v, args[0], file, f"{key}[{i}]") for i, v in enumerate(value))
         if len(value) != len(args):
             raise ScenarioError(f"{file}: '{key}' expected an array of {len(args)} items, got {len(value)}")
-        return tuple(_convert(v, a, file, f"{key}[{i}]") for i, (v, a) in enumerate(zip(value, args, strict=True)))
+        return tuple(
+            _convert(v, a, file, f"{key}[{i}]") for i, (v, a) in enumerate(zip(value, args, strict=True))
+        )
     if origin is dict or hint is dict:
         if not isinstance(value, dict):
             raise ScenarioError(f"{file}: '{key}' expected a table, got {_kind(value)}")
@@ -96,8 +99,10 @@ def _convert(value: Any, hint: Any, file: Path | str, key: str) -> Any:
         return value
     if hint in (str, bool):
         if not isinstance(value, hint):
-            raise ScenarioError(f"{file}: '{key}' expected {'a string' if hint is str else 'true or false'}, "
-                                f"got {_kind(value)}")
+            raise ScenarioError(
+                f"{file}: '{key}' expected {'a string' if hint is str else 'true or false'}, "
+                f"got {_kind(value)}"
+            )
         return value
     raise TypeError(f"schema type {hint!r} of '{key}' is not supported")  # a bug in our dataclasses
 
@@ -107,7 +112,13 @@ def _join(key: str, name: str) -> str:
 
 
 def _kind(value: Any) -> str:
-    names = {bool: "a boolean", int: "an integer", float: "a number", str: "a string", list: "an array",
-             dict: "a table"}
+    names = {
+        bool: "a boolean",
+        int: "an integer",
+        float: "a number",
+        str: "a string",
+        list: "an array",
+        dict: "a table",
+    }
     text = repr(value) if not isinstance(value, (list, dict)) else ""
     return f"{names.get(type(value), type(value).__name__)} {text}".strip()

@@ -15,7 +15,7 @@ def buses(request):
 
 
 def test_a_message_reaches_every_matching_subscriber_including_its_own_publisher(buses):
-    a, b, c = buses
+    a, _b, c = buses
     subs = [bus.subscribe("swarm/x/robot/*/symbols") for bus in buses]
     other = c.subscribe("swarm/x/robot/*/heartbeat")
     a.publish("swarm/x/robot/0/symbols", b"hello")
@@ -44,10 +44,18 @@ def test_closed_subscription_and_bus(buses):
         a.publish("k", b"x")
 
 
-@pytest.mark.parametrize(("pattern", "key", "expected"), [
-    ("a/*/c", "a/b/c", True), ("a/*/c", "a/b/d/c", False), ("a/**/c", "a/c", True),
-    ("a/**/c", "a/b/d/c", True), ("a/**", "a", True), ("*", "a/b", False), ("a/b", "a/b", True),
-])
+@pytest.mark.parametrize(
+    ("pattern", "key", "expected"),
+    [
+        ("a/*/c", "a/b/c", True),
+        ("a/*/c", "a/b/d/c", False),
+        ("a/**/c", "a/c", True),
+        ("a/**/c", "a/b/d/c", True),
+        ("a/**", "a", True),
+        ("*", "a/b", False),
+        ("a/b", "a/b", True),
+    ],
+)
 def test_key_expressions(pattern, key, expected):
     assert key_matches(pattern, key) is expected
 
