@@ -28,15 +28,15 @@ from agents.eightstar import StarCodec
 from agents.estimator import EstimatorConfig
 from agents.follower import FollowerBrain
 from agents.formation import formation_offsets
-from agents.kinematics import AckermannLimits, DiffDriveLimits, Fleet
+from agents.kinematics import Fleet
 from agents.leader import LeaderBrain, symbols_key
 from agents.pursuit import PursuitConfig
 from comms.bus import LocalNetwork
 from swarm.imu import ImuArray, ImuConfig
 from swarm.motion import make_motion
 from swarm.runmetrics import run_metrics
-from swarm.scenario import RobotSpec, Scenario
-from swarm.schema import ScenarioError, build
+from swarm.scenario import Scenario, robot_limits
+from swarm.schema import ScenarioError
 from swarm.world import CircleObstacle, PolygonObstacle, RobotBody, World
 
 
@@ -51,11 +51,6 @@ class Trace:
     def arrays(self) -> tuple[NDArray, NDArray, NDArray]:
         """``(t (T,), poses (T, n, 3), leader estimate (T, 2))``."""
         return np.array(self.t), np.array(self.poses), np.array(self.estimate).reshape(-1, 2)
-
-
-def _limits(spec: RobotSpec, file: str, key: str) -> DiffDriveLimits | AckermannLimits:
-    cls = DiffDriveLimits if spec.kind == "diff" else AckermannLimits
-    return build(cls, spec.limits, file, key)
 
 
 def start_poses(scenario: Scenario) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -101,19 +96,21 @@ class Run:
             seed=scenario.seed if seed is None else seed,
             duration=scenario.duration if duration is None else duration,
         )
+        object.__setattr__(self.scenario, "source", scenario.source)  # replace() does not copy it
         sc = self.scenario
         self.out = Path(out)
         self.rng = np.random.Generator(np.random.PCG64(sc.seed))
         robots = sc.expanded_robots()
         self.n = len(robots)
         self.lead = sc.leader.robot
-        where = sc.name
-        fleet = Fleet([_limits(r, where, f"robots[{i}].limits") for i, r in enumerate(robots)])
+        where = sc.source or sc.name
+        fleet = Fleet([robot_limits(r) for r in robots])
         self.poses0, self.offsets = start_poses(sc)
         obstacles = [
             CircleObstacle(o.x, o.y, o.radius) if o.kind == "circle" else PolygonObstacle(o.vertices)
             for o in sc.world.obstacles
         ]
+        # What the schema cannot check: placement in the arena, the motion's parameters.
         try:
             self.world = World(
                 sc.world.arena,
@@ -125,13 +122,16 @@ class Run:
                 substeps=sc.world.substeps,
                 friction=sc.world.friction,
             )
-            params = {k: v for k, v in sc.leader.motion.items() if k != "kind"}
-            if sc.leader.motion.get("kind") == "pattern":  # the route starts where the leader stands
-                params.setdefault("origin", list(self.poses0[self.lead, :2]))
-                params.setdefault("heading", float(self.poses0[self.lead, 2]))
-            self.motion = make_motion(sc.leader.motion.get("kind", ""), params, self.rng, sc.world.arena)
         except ValueError as exc:
-            raise ScenarioError(f"{where}: {exc}") from None
+            raise ScenarioError(f"{where}: world and robots: {exc}") from None
+        params = {k: v for k, v in sc.leader.motion.items() if k != "kind"}
+        if sc.leader.motion.get("kind") == "pattern":  # the route starts where the leader stands
+            params.setdefault("origin", list(self.poses0[self.lead, :2]))
+            params.setdefault("heading", float(self.poses0[self.lead, 2]))
+        try:
+            self.motion = make_motion(sc.leader.motion.get("kind", ""), params, self.rng, sc.world.arena)
+        except (ValueError, TypeError) as exc:
+            raise ScenarioError(f"{where}: 'leader.motion': {exc}") from None
         imu = ImuConfig.datasheet() if sc.imu.preset == "datasheet" else ImuConfig.noiseless()
         imu = replace(imu, rate_hz=sc.imu.rate_hz, gyro_enabled=sc.imu.gyro)
         self.imu = ImuArray(imu, self.n, self.rng)

@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 
+from agents.kinematics import AckermannLimits, DiffDriveLimits
 from swarm.schema import ScenarioError, build
 
 KINDS = ("diff", "ackermann")
@@ -186,6 +187,8 @@ class Scenario:
     estimator: EstimatorSpec = EstimatorSpec()
     follower: FollowerSpec = FollowerSpec()
     output: OutputSpec = OutputSpec()
+    source: str = field(default="", init=False, compare=False)
+    """The file it was loaded from, for error messages (not a key of the file)."""
 
     def __post_init__(self) -> None:
         if not self.duration > 0:
@@ -252,4 +255,16 @@ def load(name_or_path: str | Path, overrides: list[str] | tuple[str, ...] = ()) 
         raise ScenarioError(f"{path}: not valid TOML: {exc}") from None
     for assignment in overrides:
         _override(data, assignment, path)
-    return build(Scenario, data, path)
+    scenario = build(Scenario, data, path)
+    for i, spec in enumerate(scenario.robots):
+        build(_LIMITS[spec.kind], spec.limits, path, f"robots[{i}].limits")
+    object.__setattr__(scenario, "source", str(path))
+    return scenario
+
+
+_LIMITS = {"diff": DiffDriveLimits, "ackermann": AckermannLimits}
+
+
+def robot_limits(spec: RobotSpec) -> DiffDriveLimits | AckermannLimits:
+    """The kinematic limits of a robot spec (checked against its kind when the file was loaded)."""
+    return _LIMITS[spec.kind](**spec.limits)

@@ -1,0 +1,146 @@
+"""Whole runs: outputs, determinism, the log, replay, interruption, and frame independence."""
+
+import hashlib
+import json
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+
+from swarm import scenario
+from swarm.cli import main
+from swarm.runlog import read_log
+from swarm.runner import Run, execute
+
+
+def quick(name, tmp_path, *overrides, duration=8.0):
+    sc = scenario.load(name, list(overrides))
+    run = Run(sc, tmp_path / name, duration=duration)
+    return run, execute(run, progress=False)
+
+
+def fingerprint(run):
+    t, poses, estimate = run.trace.arrays()
+    digest = hashlib.sha256()
+    for array in (t, poses, estimate, *[np.array(b.reference) for b in run.followers]):
+        digest.update(np.ascontiguousarray(array).tobytes())
+    return digest.hexdigest()
+
+
+@pytest.mark.parametrize("name", ["experiment1", "wedge"])
+def test_a_run_writes_metrics_plot_and_log(name, tmp_path):
+    run, metrics = quick(name, tmp_path)
+    out = tmp_path / name
+    assert json.loads((out / "metrics.json").read_text()) == json.loads(json.dumps(metrics))
+    assert (out / "trajectory.png").stat().st_size > 10_000
+    followers = metrics["followers"]
+    assert len(followers) == run.n - 1
+    for f in followers.values():
+        assert f["samples"] >= 70  # 10 Hz for 8 s, less the first tick
+        for part in ("codec", "estimation", "tracking", "end_to_end"):
+            assert np.isfinite(f[part]["rms_m"]) and f[part]["max_m"] >= f[part]["rms_m"]
+    assert set(metrics["collisions"]) == {"robot", "wall", "obstacle"}
+
+
+def test_same_seed_same_run_and_another_seed_another(tmp_path):
+    a, _ = quick("experiment1", tmp_path / "a")
+    b, _ = quick("experiment1", tmp_path / "b")
+    c = Run(scenario.load("experiment1"), tmp_path / "c", seed=99, duration=8.0)
+    execute(c, progress=False)
+    assert fingerprint(a) == fingerprint(b)
+    assert fingerprint(a) != fingerprint(c)
+    ma = json.loads((tmp_path / "a" / "experiment1" / "metrics.json").read_text())
+    mb = json.loads((tmp_path / "b" / "experiment1" / "metrics.json").read_text())
+    assert ma == mb
+
+
+def test_noiseless_pipeline_is_centimetre_accurate(tmp_path):
+    _, metrics = quick("experiment1", tmp_path, "imu.preset=noiseless", duration=30.0)
+    f = metrics["followers"]["robot_1"]
+    assert f["codec"]["rms_m"] < 0.03
+    assert f["estimation"]["rms_m"] < 0.05
+    assert f["end_to_end"]["rms_m"] < 0.15
+
+
+def test_the_follower_does_not_need_to_know_where_the_leader_starts(tmp_path):
+    """Leader ahead, behind or beside the follower: the follower replays the same path just as well."""
+    errors = []
+    for leader in ("[18.0, 10.0, 0.0]", "[12.0, 10.0, 0.0]", "[15.0, 13.0, 0.0]"):
+        robots = f"robots=[{{kind='diff', start={leader}}}, {{kind='diff', start=[15.0, 10.0, 0.0]}}]"
+        motion = "leader.motion={kind='scripted', segments=[[0.0, 6.0, 0.4, 0.2], [6.0, 10.0, 0.4, -0.3]]}"
+        sc = scenario.load("experiment1", ["imu.preset=noiseless", "formation.frame=start", robots, motion])
+        run = Run(sc, tmp_path / leader, duration=12.0)
+        errors.append(execute(run, progress=False)["followers"]["robot_1"]["end_to_end"]["rms_m"])
+    assert max(errors) - min(errors) < 0.01
+    assert max(errors) < 0.1
+
+
+def test_the_log_has_the_listed_channels_and_replays(tmp_path, capsys):
+    quick("experiment1", tmp_path)
+    log = tmp_path / "experiment1" / "run.mcap"
+    with open(log, "rb") as fh:
+        summary = make_reader(fh).get_summary()
+    topics = {c.topic: summary.schemas[c.schema_id].name for c in summary.channels.values()}
+    assert topics["/tf"] == "foxglove.FrameTransforms"
+    assert topics["/scene"] == "foxglove.SceneUpdate"
+    assert topics["/log"] == "foxglove.Log"
+    assert topics["/reference/robot_1"] == "foxglove.PosesInFrame"
+    for topic in ("/poses", "/imu", "/symbols", "/commands", "/events", "/robots", "/metrics"):
+        assert topic in topics
+    record = read_log(log)
+    assert record.metrics()["status"] == "complete"
+    assert any(e["kind"] == "leader" for e in record.events())
+    assert main(["replay", str(log), "--out", str(tmp_path / "replay")]) == 0
+    assert (tmp_path / "replay" / "trajectory.png").stat().st_size > 10_000
+
+
+def test_gif_on_request(tmp_path):
+    sc = scenario.load("experiment1", ["output.log=false"])
+    run = Run(sc, tmp_path / "g", duration=3.0)
+    execute(run, progress=False, gif=True)
+    assert (tmp_path / "g" / "run.gif").read_bytes()[:3] == b"GIF"
+
+
+def test_ctrl_c_leaves_a_readable_log_and_partial_metrics(tmp_path):
+    out = tmp_path / "interrupted"
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "swarm.cli",
+            "run",
+            "experiment1",
+            "--out",
+            str(out),
+            "--duration",
+            "600",
+            "--quiet",
+        ],
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    log = out / "run.mcap"
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and (not log.exists() or log.stat().st_size < 200_000):
+        time.sleep(0.1)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["status"] == "interrupted" and 0 < metrics["simulated_s"] < 600
+    record = read_log(log)
+    t, poses = record.poses()
+    assert len(t) > 10 and record.metrics()["status"] == "interrupted"
+    assert (out / "trajectory.png").exists()
+
+
+def test_run_command_end_to_end(tmp_path, capsys):
+    assert main(["run", "experiment2", "--duration", "5", "--quiet", "--out", str(tmp_path / "e2")]) == 0
+    assert "end-to-end RMS" in capsys.readouterr().out
+    assert main(["run", "nosuch"]) == 2
+    assert "no such scenario" in capsys.readouterr().err
