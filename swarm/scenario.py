@@ -143,10 +143,14 @@ class CodecSpec:
 
 @dataclass(frozen=True)
 class EstimatorSpec:
-    """The leader's estimator (see :mod:`agents.estimator`)."""
+    """The leader's estimator (see :mod:`agents.estimator`).
+
+    ``calibrate_s`` must fit in the leader's warm-up at rest; the default uses
+    all but its last sample period.
+    """
 
     mode: str = "fused"
-    calibrate_s: float = 1.0
+    calibrate_s: float = 1.9
 
 
 @dataclass(frozen=True)
@@ -195,6 +199,11 @@ class Scenario:
             raise ValueError("duration must be positive")
         if not self.robots:
             raise ValueError("a scenario needs at least one robot")
+        if self.estimator.calibrate_s > self.leader.warmup:
+            raise ValueError(
+                f"estimator.calibrate_s ({self.estimator.calibrate_s} s) must not exceed "
+                f"leader.warmup ({self.leader.warmup} s): the leader calibrates at rest"
+            )
         if not 0 <= self.leader.robot < self.robot_count:
             raise ValueError(f"leader.robot {self.leader.robot} is not one of the {self.robot_count} robots")
 

@@ -134,7 +134,7 @@ def test_ctrl_c_leaves_a_readable_log_and_partial_metrics(tmp_path):
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["status"] == "interrupted" and 0 < metrics["simulated_s"] < 600
     record = read_log(log)
-    t, poses = record.poses()
+    t, _ = record.poses()
     assert len(t) > 10 and record.metrics()["status"] == "interrupted"
     assert (out / "trajectory.png").exists()
 

@@ -78,14 +78,14 @@ def test_mistakes_are_one_line_naming_file_and_key(tmp_path, edit, message):
 def test_bad_toml_and_unknown_names(tmp_path):
     with pytest.raises(ScenarioError, match="not valid TOML"):
         scenario.load(write(tmp_path, "name = "))
-    with pytest.raises(ScenarioError, match="shipped: .*wedge"):
+    with pytest.raises(ScenarioError, match=r"shipped: .*wedge"):
         scenario.load("wedgee")
 
 
 def test_overrides_are_validated_like_the_file(tmp_path):
     path = write(tmp_path, GOOD)
     assert scenario.load(path, ["imu.preset=noiseless", "duration=7"]).duration == 7.0
-    with pytest.raises(ScenarioError, match="unknown key 'imu.presett'"):
+    with pytest.raises(ScenarioError, match=r"unknown key 'imu\.presett'"):
         scenario.load(path, ["imu.presett=noiseless"])
 
 

@@ -1,0 +1,114 @@
+"""The robot brains over a bus: leader → symbols → follower, bad messages, formations, pursuit."""
+
+import math
+
+import numpy as np
+import pytest
+
+from agents.eightstar import StarCodec
+from agents.estimator import EstimatorConfig, LeaderEstimator
+from agents.follower import FollowerBrain
+from agents.formation import formation_offsets
+from agents.leader import LeaderBrain, symbols_key
+from agents.messages import SymbolMessage, decode_symbols, encode_symbols
+from agents.pursuit import PursuitConfig, pursuit_command
+from comms.bus import LocalNetwork
+
+CODEC = StarCodec(feedback=True)
+
+
+def leader_and_follower(start=(0.0, 0.0, 0.0), offset=(0.0, 0.0)):
+    network = LocalNetwork()
+    leader = LeaderBrain(0, CODEC, EstimatorConfig("fused", 0.0), network.connect(), "t", period=0.1)
+    follower = FollowerBrain(1, CODEC, network.connect(), symbols_key("t", 0), start, offset, PursuitConfig())
+    return network, leader, follower
+
+
+def test_the_follower_rebuilds_what_the_leader_estimates_to_within_the_codec():
+    _, leader, follower = leader_and_follower()
+    estimates = []
+    for k in range(1, 301):  # a 30 s drive: speed up, turn, slow down
+        t = k * 0.1
+        accel = [0.3 * math.cos(0.2 * t), 0.2 * math.sin(0.3 * t)]
+        leader.on_imu(t, accel, 0.1 * math.sin(0.1 * t))
+        estimates.append(leader.estimator.position.copy())
+        leader.tick()
+        follower.receive()
+    assert len(follower.leader_path) == 300
+    gap = np.hypot(*(np.array(follower.leader_path) - np.array(estimates)).T)
+    assert gap.max() < 0.05  # centimetres after 30 s: the error feedback at work
+    assert follower.dropped == 0 and follower.missed == 0
+
+
+def test_the_reference_is_anchored_at_the_followers_own_start():
+    _, leader, follower = leader_and_follower(start=(5.0, -2.0, math.pi / 2), offset=(0.0, 0.0))
+    for k in range(1, 21):
+        leader.on_imu(k * 0.1, [1.0, 0.0], 0.0)  # straight ahead, along the leader's start heading
+        leader.tick()
+        follower.receive()
+    ref = np.array(follower.reference)
+    assert ref[0].tolist() == pytest.approx([5.0, -2.0])
+    assert np.allclose(ref[:, 0], 5.0, atol=0.05)  # the follower faces +y, so "ahead" is +y for it
+    assert ref[-1, 1] > -2.0 + 1.5
+
+
+def test_malformed_stale_and_missing_messages_are_counted_not_fatal():
+    network, leader, follower = leader_and_follower()
+    rogue = network.connect()
+    key = symbols_key("t", 0)
+    for k in range(1, 4):
+        leader.on_imu(k * 0.1, [0.1, 0.0], 0.0)
+        leader.tick()
+    rogue.publish(key, b"\x01garbage")
+    rogue.publish(key, b"")
+    good = SymbolMessage(0, 1, 0.2, 0.1, CODEC.quantise(np.zeros((1, 2))))
+    rogue.publish(key, encode_symbols(good, CODEC))  # an old sequence number: a replay
+    assert follower.receive() == 3
+    assert follower.dropped == 3
+    leader.seq += 2  # two messages lost on the way
+    leader.on_imu(0.4, [0.1, 0.0], 0.0)
+    leader.tick()
+    follower.receive()
+    assert follower.missed == 2
+
+
+@pytest.mark.parametrize("cut", [0, 5, 20, 23, 24])
+def test_decode_rejects_truncated_messages(cut):
+    data = encode_symbols(SymbolMessage(3, 7, 1.0, 0.1, CODEC.quantise(np.ones((3, 2)))), CODEC)
+    assert decode_symbols(data, CODEC).seq == 7
+    with pytest.raises(ValueError):
+        decode_symbols(data[:cut], CODEC)
+
+
+def test_fused_estimator_calibrates_and_turns_samples_into_the_start_frame():
+    est = LeaderEstimator(EstimatorConfig("fused", calibrate_s=1.0))
+    bias = np.array([0.2, -0.1])
+    for k in range(1, 11):  # at rest: only the bias
+        assert est.push(k * 0.1, bias, 0.05).tolist() == [0.0, 0.0]
+    assert est.accel_bias.tolist() == pytest.approx(bias.tolist())
+    nav = est.push(1.1, bias + np.array([1.0, 0.0]), 0.05 + math.pi / 2 / 0.1)  # turned left 90° meanwhile
+    assert nav.tolist() == pytest.approx([0.0, 1.0], abs=1e-9)
+    with pytest.raises(ValueError, match="gyro"):
+        LeaderEstimator(EstimatorConfig("fused", 0.0)).push(0.1, [0.0, 0.0])
+
+
+def test_formations():
+    circle = formation_offsets("circle", 4, spacing=2.0)
+    assert np.allclose(np.hypot(*circle.T), 2.0)
+    assert circle[0].tolist() == pytest.approx([-2.0, 0.0])  # the first one behind
+    assert formation_offsets("custom", 1, custom=[[1.0, 2.0]]).tolist() == [[1.0, 2.0]]
+    with pytest.raises(ValueError, match="custom formation needs 2"):
+        formation_offsets("custom", 2, custom=[[1.0, 2.0]])
+    with pytest.raises(ValueError, match="unknown formation"):
+        formation_offsets("diamond", 3)
+
+
+def test_pursuit_turns_in_place_or_loops_round_by_kinematics():
+    behind = np.array([-2.0, 0.5])
+    v, w = pursuit_command(np.zeros(3), behind, np.zeros(2), PursuitConfig())
+    assert v == 0.0 and w > 0  # a diff-drive robot turns on the spot towards it
+    car = PursuitConfig(max_speed=1.0, min_turning_radius=0.8)
+    v, w = pursuit_command(np.zeros(3), behind, np.zeros(2), car)
+    assert v > 0 and w / v == pytest.approx(1 / 0.8)  # a car loops round at full lock
+    v, w = pursuit_command(np.zeros(3), np.array([0.02, 0.0]), np.zeros(2), PursuitConfig())
+    assert (v, w) == (0.0, 0.0)  # at a standing slot: stop
