@@ -14,8 +14,10 @@ the formation does not turn with the leader: the follower then replays the
 leader's path shifted by its offset, as in the reference paper). This holds wherever
 the leader starts, beside, ahead or behind.
 
-Malformed messages are dropped and counted; gaps in the sequence numbers are
-counted as missed messages (recovery comes with the Zenoh transport).
+Malformed, forged and replayed frames are dropped and counted (``comms.wire.Inbox``);
+gaps in the sequence numbers are counted as missed messages, and after one (or
+when joining a stream late) the follower takes over the state of the next
+keyframe, which is exactly what it would have integrated had it missed nothing.
 """
 
 from __future__ import annotations
@@ -26,10 +28,11 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from agents.eightstar import StarCodec
-from agents.messages import decode_symbols
+from agents.messages import Keyframe, decode_keyframe, decode_symbols
 from agents.pursuit import PursuitConfig, pursuit_command
 from agents.reconstruct import VerletStream
 from comms.bus import Bus
+from comms.wire import Inbox, Kind
 
 MOVING = 0.05
 """m/s: below this the reconstructed leader is taken as standing, its heading kept."""
@@ -48,6 +51,7 @@ class FollowerBrain:
         pursuit: controller gains and this robot's limits.
         turn_with_leader: whether the offset turns with the leader's heading (a
             formation) or stays as it was at the start (replaying the path).
+        key: the swarm's key; frames without a valid tag are dropped.
     """
 
     def __init__(
@@ -60,8 +64,10 @@ class FollowerBrain:
         offset: ArrayLike,
         pursuit: PursuitConfig,
         turn_with_leader: bool = True,
+        key: bytes | None = None,
     ) -> None:
         self.turn_with_leader = turn_with_leader
+        self.inbox = Inbox(key)
         self.robot = robot
         self.codec = codec
         self.start = np.asarray(start_pose, dtype=np.float64)
@@ -71,12 +77,19 @@ class FollowerBrain:
         self._stream = VerletStream()
         self._heading = 0.0
         self._next_seq: int | None = None
-        self.dropped = 0
+        self.bad_payloads = 0
         self.missed = 0
+        self.reanchors = 0
+        self._lost = False
         self.times: list[float] = []
         self.leader_path: list[NDArray[np.float64]] = []
         self.reference: list[NDArray[np.float64]] = []
         self._slot_velocity = np.zeros(2)
+
+    @property
+    def dropped(self) -> int:
+        """Messages dropped: malformed, unauthenticated, forged, replayed, or with a bad payload."""
+        return sum(self.inbox.dropped.values()) + self.bad_payloads
 
     def _anchor(self, displacement: NDArray[np.float64]) -> NDArray[np.float64]:
         c, s = math.cos(self.start[2]), math.sin(self.start[2])
@@ -88,21 +101,41 @@ class FollowerBrain:
         """Drain the bus and extend the reference; return how many samples arrived."""
         arrived = 0
         for message in self._sub.drain():
+            frame = self.inbox.accept(message.payload)
+            if frame is None:
+                continue  # malformed, forged or replayed: counted by the inbox
             try:
-                decoded = decode_symbols(message.payload, self.codec)
+                if frame.kind == Kind.KEYFRAME:
+                    self._keyframe(decode_keyframe(frame))
+                    continue
+                decoded = decode_symbols(frame, self.codec)
             except ValueError:
-                self.dropped += 1
+                self.bad_payloads += 1
                 continue
-            if self._next_seq is not None and decoded.seq < self._next_seq:
-                self.dropped += 1  # old or duplicate
-                continue
-            if self._next_seq is not None:
+            if self._next_seq is None and decoded.seq > 0:
+                self._lost = True  # joined late: wait for a keyframe to anchor
+            if self._next_seq is not None and decoded.seq > self._next_seq:
                 self.missed += decoded.seq - self._next_seq
+                self._lost = True
             self._next_seq = decoded.seq + 1
+            last = self._stream.state()[0]
             for t, accel in zip(decoded.times, self.codec.decode(decoded.symbols), strict=True):
+                if last is not None and t <= last:
+                    continue  # already covered by a keyframe taken over
                 self._add_sample(float(t), accel)
                 arrived += 1
         return arrived
+
+    def _keyframe(self, keyframe: Keyframe) -> None:
+        """Take over the leader's lossless integrator state if ours went wrong."""
+        if not self._lost:
+            return
+        last = self._stream.state()[0]
+        if last is not None and keyframe.t < last:
+            return  # older than what we have; the next one will do
+        self._stream.restore(keyframe.t, keyframe.position, keyframe.velocity, keyframe.accel)
+        self._lost = False
+        self.reanchors += 1
 
     def _add_sample(self, t: float, accel: NDArray[np.float64]) -> None:
         position = self._stream.push(t, accel)

@@ -1,7 +1,10 @@
 """The leader's brain: IMU samples → estimator → eight-star encoder → symbols on the bus.
 
-It publishes at most one message per tick, holding every sample taken since
-the previous tick, on ``symbols_key(swarm, leader)``.
+It publishes at most one ``SYMBOLS`` frame per tick, holding every sample
+taken since the previous tick, on ``symbols_key(swarm, leader)``, and every
+``keyframe_every`` samples a ``KEYFRAME`` on the same key: the exact state a
+follower that missed nothing has integrated, so one that lost symbols or joined
+late can take it over.
 """
 
 from __future__ import annotations
@@ -13,7 +16,8 @@ from numpy.typing import ArrayLike
 
 from agents.eightstar import StarCodec, StarEncoder, Symbols
 from agents.estimator import EstimatorConfig, LeaderEstimator
-from agents.messages import SymbolMessage, encode_symbols
+from agents.messages import Keyframe, SymbolMessage, encode_keyframe, encode_symbols
+from agents.reconstruct import VerletStream
 from comms.bus import Bus
 
 
@@ -37,6 +41,9 @@ class LeaderBrain:
         swarm: the swarm's name (part of every key).
         period: the IMU's sample period, seconds.
         t0: when the leader's clock starts.
+        key: the swarm's key, to tag every frame (``None``: untagged).
+        term: the leadership term this leader serves (carried by every frame).
+        keyframe_every: send a keyframe after every this many samples (0: never).
     """
 
     def __init__(
@@ -48,6 +55,9 @@ class LeaderBrain:
         swarm: str,
         period: float,
         t0: float = 0.0,
+        key: bytes | None = None,
+        term: int = 0,
+        keyframe_every: int = 10,
     ) -> None:
         if codec.bits is None:
             raise ValueError("a leader needs a codec with quantised magnitudes (bits) to send symbols")
@@ -57,14 +67,23 @@ class LeaderBrain:
         self.estimator = LeaderEstimator(estimator, t0)
         self._encoder = StarEncoder(codec)
         self._bus = bus
-        self._key = symbols_key(swarm, robot)
+        self._topic = symbols_key(swarm, robot)
+        self.key = key
+        self.term = term
         self._pending: list[tuple[float, int, float, int | None]] = []
         self.seq = 0
+        self.keyframe_every = keyframe_every
+        self._mirror = VerletStream()  # what a follower that missed nothing has integrated
+        self._samples = 0
+        self._keyframe_seq = 0
 
     def on_imu(self, t: float, accel_body: ArrayLike, gyro_z: float = math.nan) -> None:
         """Take one IMU sample."""
         nav = self.estimator.push(t, accel_body, gyro_z)
-        self._pending.append((t, *self._encoder.push(nav)))
+        direction, magnitude, level = self._encoder.push(nav)
+        self._mirror.push(t, magnitude * self.codec.basis[direction])
+        self._samples += 1
+        self._pending.append((t, direction, magnitude, level))
 
     def tick(self) -> SymbolMessage | None:
         """Publish what was sampled since the last tick; return the message sent, if any."""
@@ -74,8 +93,15 @@ class LeaderBrain:
         symbols = Symbols(
             np.array(directions, dtype=np.int64), np.array(magnitudes), np.array(levels, dtype=np.int64)
         )
-        message = SymbolMessage(self.robot, self.seq, times[0], self.period, symbols)
-        self._bus.publish(self._key, encode_symbols(message, self.codec))
+        message = SymbolMessage(self.robot, self.term, self.seq, times[0], self.period, symbols)
+        self._bus.publish(self._topic, encode_symbols(message, self.codec, self.key))
         self.seq += 1
+        if self.keyframe_every and self._samples // self.keyframe_every > self._keyframe_seq:
+            self._keyframe_seq = self._samples // self.keyframe_every
+            t, position, velocity, accel = self._mirror.state()
+            keyframe = Keyframe(
+                self.robot, self.term, self._keyframe_seq, t, tuple(position), tuple(velocity), tuple(accel)
+            )
+            self._bus.publish(self._topic, encode_keyframe(keyframe, self.key))
         self._pending.clear()
         return message

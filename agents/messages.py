@@ -1,14 +1,13 @@
-"""The symbol message a leader broadcasts: a few samples of one leader's stream.
+"""The payloads a leader broadcasts, carried in ``comms.wire`` frames.
 
-Until the versioned wire format of ``comms`` lands, this fixed little layout
-carries the symbols (big-endian)::
+A ``SYMBOLS`` frame's payload holds a few consecutive samples of the leader's
+stream (big-endian)::
 
-    u8  version (1)      u16 leader id      u32 sequence number
-    f64 time of the first sample (s)        f64 sample period (s)
-    u16 sample count     ...  packed symbols, log2(n) + bits each (StarCodec.to_bytes)
+    f64 time of the first sample (s)   f64 sample period (s)   u16 sample count
+    ... the packed symbols, log2(n) + bits each (StarCodec.to_bytes)
 
-:func:`decode_symbols` raises ``ValueError`` for anything malformed, so a
-follower can drop and count a bad message instead of crashing.
+The frame's header carries the leader's id, its term and a sequence number, so
+a follower can drop stale or replayed streams and count gaps.
 """
 
 from __future__ import annotations
@@ -21,16 +20,17 @@ import numpy as np
 from numpy.typing import NDArray
 
 from agents.eightstar import StarCodec, Symbols
+from comms.wire import Frame, Kind, encode
 
-VERSION = 1
-_HEADER = struct.Struct(">BHIddH")
+_SYMBOLS = struct.Struct(">ddH")
 
 
 @dataclass(frozen=True)
 class SymbolMessage:
-    """Samples ``t0, t0 + period, ...`` of leader ``leader``'s stream, with sequence ``seq``."""
+    """Samples ``t0, t0 + period, ...`` of leader ``leader``'s stream in term ``term``."""
 
     leader: int
+    term: int
     seq: int
     t0: float
     period: float
@@ -42,27 +42,71 @@ class SymbolMessage:
         return self.t0 + self.period * np.arange(len(self.symbols))
 
 
-def encode_symbols(message: SymbolMessage, codec: StarCodec) -> bytes:
-    """Serialise a message; ``codec`` must be the one both ends agreed on."""
-    header = _HEADER.pack(
-        VERSION, message.leader, message.seq, message.t0, message.period, len(message.symbols)
+def encode_symbols(message: SymbolMessage, codec: StarCodec, key: bytes | None = None) -> bytes:
+    """A wire frame holding ``message``; ``codec`` must be the one the swarm agreed on."""
+    payload = _SYMBOLS.pack(message.t0, message.period, len(message.symbols)) + codec.to_bytes(
+        message.symbols
     )
-    return header + codec.to_bytes(message.symbols)
+    frame = Frame(Kind.SYMBOLS, message.term, message.leader, message.seq, message.t0, payload)
+    return encode(frame, key)
 
 
-def decode_symbols(data: bytes, codec: StarCodec) -> SymbolMessage:
-    """Parse a message.
+def decode_symbols(frame: Frame, codec: StarCodec) -> SymbolMessage:
+    """Parse the payload of a ``SYMBOLS`` frame.
 
     Raises:
-        ValueError: wrong version, truncated or padded data, non-finite times,
-            or a symbol out of range.
+        ValueError: not a symbols frame, a truncated or padded payload,
+            non-finite times, or a symbol out of range.
     """
-    if len(data) < _HEADER.size:
-        raise ValueError(f"symbol message too short: {len(data)} bytes")
-    version, leader, seq, t0, period, count = _HEADER.unpack_from(data)
-    if version != VERSION:
-        raise ValueError(f"unknown symbol message version {version}")
+    if frame.kind != Kind.SYMBOLS:
+        raise ValueError(f"expected a SYMBOLS frame, got {frame.kind.name}")
+    if len(frame.payload) < _SYMBOLS.size:
+        raise ValueError(f"symbols payload too short: {len(frame.payload)} bytes")
+    t0, period, count = _SYMBOLS.unpack_from(frame.payload)
     if not (math.isfinite(t0) and math.isfinite(period) and period > 0):
-        raise ValueError("symbol message has a non-finite time or a non-positive period")
-    symbols = codec.from_bytes(data[_HEADER.size :], count)
-    return SymbolMessage(leader, seq, t0, period, symbols)
+        raise ValueError("symbols payload has a non-finite time or a non-positive period")
+    symbols = codec.from_bytes(frame.payload[_SYMBOLS.size :], count)
+    return SymbolMessage(frame.sender, frame.term, frame.seq, t0, period, symbols)
+
+
+_KEYFRAME = struct.Struct(">7d")
+
+
+@dataclass(frozen=True)
+class Keyframe:
+    """The state a lossless follower's integrator has after the leader's sample at ``t``.
+
+    The leader runs the followers' decoder on its own symbols, so this is
+    exactly what a follower that missed nothing holds: a follower that lost
+    symbols (or joined late) takes it over and is back on the stream.
+    """
+
+    leader: int
+    term: int
+    seq: int
+    t: float
+    position: tuple[float, float]
+    velocity: tuple[float, float]
+    accel: tuple[float, float]
+
+
+def encode_keyframe(keyframe: Keyframe, key: bytes | None = None) -> bytes:
+    """A ``KEYFRAME`` wire frame."""
+    payload = _KEYFRAME.pack(keyframe.t, *keyframe.position, *keyframe.velocity, *keyframe.accel)
+    return encode(
+        Frame(Kind.KEYFRAME, keyframe.term, keyframe.leader, keyframe.seq, keyframe.t, payload), key
+    )
+
+
+def decode_keyframe(frame: Frame) -> Keyframe:
+    """Parse the payload of a ``KEYFRAME`` frame.
+
+    Raises:
+        ValueError: not a keyframe, a payload of the wrong size, or non-finite values.
+    """
+    if frame.kind != Kind.KEYFRAME or len(frame.payload) != _KEYFRAME.size:
+        raise ValueError(f"not a keyframe payload ({frame.kind.name}, {len(frame.payload)} bytes)")
+    t, x, y, vx, vy, ax, ay = _KEYFRAME.unpack(frame.payload)
+    if not all(math.isfinite(v) for v in (t, x, y, vx, vy, ax, ay)):
+        raise ValueError("keyframe has non-finite values")
+    return Keyframe(frame.sender, frame.term, frame.seq, t, (x, y), (vx, vy), (ax, ay))

@@ -163,3 +163,14 @@ class VerletStream:
             self.velocity = v_half + a * (h * 0.5)
         self._t, self._a = float(t), a
         return self.position.copy()
+
+    def state(self) -> tuple[float | None, NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        """``(t, position, velocity, accel)`` after the last sample: all it needs to go on."""
+        return self._t, self.position.copy(), self.velocity.copy(), self._a.copy()
+
+    def restore(self, t: float, position: ArrayLike, velocity: ArrayLike, accel: ArrayLike) -> None:
+        """Take over a state from :meth:`state` (another stream's, e.g. from a keyframe)."""
+        self._t = float(t)
+        self.position = np.asarray(position, dtype=np.float64).copy()
+        self.velocity = np.asarray(velocity, dtype=np.float64).copy()
+        self._a = np.asarray(accel, dtype=np.float64).copy()

@@ -1,6 +1,7 @@
 """The robot brains over a bus: leader → symbols → follower, bad messages, formations, pursuit."""
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -13,6 +14,7 @@ from agents.leader import LeaderBrain, symbols_key
 from agents.messages import SymbolMessage, decode_symbols, encode_symbols
 from agents.pursuit import PursuitConfig, pursuit_command
 from comms.bus import LocalNetwork
+from comms.wire import decode
 
 CODEC = StarCodec(feedback=True)
 
@@ -52,19 +54,26 @@ def test_the_reference_is_anchored_at_the_followers_own_start():
     assert ref[-1, 1] > -2.0 + 1.5
 
 
-def test_malformed_stale_and_missing_messages_are_counted_not_fatal():
-    network, leader, follower = leader_and_follower()
+def test_malformed_forged_replayed_and_missing_messages_are_counted_not_fatal():
+    network = LocalNetwork()
+    key = b"swarm key"
+    leader = LeaderBrain(0, CODEC, EstimatorConfig("fused", 0.0), network.connect(), "t", period=0.1, key=key)
+    follower = FollowerBrain(
+        1, CODEC, network.connect(), symbols_key("t", 0), (0, 0, 0), (0, 0), PursuitConfig(), key=key
+    )
     rogue = network.connect()
-    key = symbols_key("t", 0)
+    topic = symbols_key("t", 0)
     for k in range(1, 4):
         leader.on_imu(k * 0.1, [0.1, 0.0], 0.0)
         leader.tick()
-    rogue.publish(key, b"\x01garbage")
-    rogue.publish(key, b"")
-    good = SymbolMessage(0, 1, 0.2, 0.1, CODEC.quantise(np.zeros((1, 2))))
-    rogue.publish(key, encode_symbols(good, CODEC))  # an old sequence number: a replay
+    rogue.publish(topic, b"\x01garbage")
+    old = SymbolMessage(0, 0, 1, 0.2, 0.1, CODEC.quantise(np.zeros((1, 2))))
+    rogue.publish(topic, encode_symbols(old, CODEC, key))  # a replayed sequence number
+    rogue.publish(topic, encode_symbols(replace(old, seq=50), CODEC, b"wrong key"))  # forged
+    rogue.publish(topic, encode_symbols(replace(old, seq=51), CODEC))  # untagged
     assert follower.receive() == 3
-    assert follower.dropped == 3
+    assert follower.dropped == 4
+    assert dict(follower.inbox.dropped) == {"malformed": 1, "replayed": 1, "forged": 1, "unauthenticated": 1}
     leader.seq += 2  # two messages lost on the way
     leader.on_imu(0.4, [0.1, 0.0], 0.0)
     leader.tick()
@@ -72,12 +81,13 @@ def test_malformed_stale_and_missing_messages_are_counted_not_fatal():
     assert follower.missed == 2
 
 
-@pytest.mark.parametrize("cut", [0, 5, 20, 23, 24])
-def test_decode_rejects_truncated_messages(cut):
-    data = encode_symbols(SymbolMessage(3, 7, 1.0, 0.1, CODEC.quantise(np.ones((3, 2)))), CODEC)
-    assert decode_symbols(data, CODEC).seq == 7
+@pytest.mark.parametrize("cut", [0, 5, 17, 18, 19])
+def test_decode_rejects_truncated_payloads(cut):
+    data = encode_symbols(SymbolMessage(3, 1, 7, 1.0, 0.1, CODEC.quantise(np.ones((3, 2)))), CODEC)
+    frame = decode(data)
+    assert decode_symbols(frame, CODEC).seq == 7
     with pytest.raises(ValueError):
-        decode_symbols(data[:cut], CODEC)
+        decode_symbols(replace(frame, payload=frame.payload[:cut]), CODEC)
 
 
 def test_fused_estimator_calibrates_and_turns_samples_into_the_start_frame():
@@ -112,3 +122,55 @@ def test_pursuit_turns_in_place_or_loops_round_by_kinematics():
     assert v > 0 and w / v == pytest.approx(1 / 0.8)  # a car loops round at full lock
     v, w = pursuit_command(np.zeros(3), np.array([0.02, 0.0]), np.zeros(2), PursuitConfig())
     assert (v, w) == (0.0, 0.0)  # at a standing slot: stop
+
+
+class _Lossy:
+    """A bus whose subscriptions lose the listed deliveries (by arrival index)."""
+
+    def __init__(self, inner, lose):
+        self.inner, self.lose = inner, set(lose)
+
+    def subscribe(self, pattern):
+        sub, lose, count = self.inner.subscribe(pattern), self.lose, [0]
+
+        class Sub:
+            def drain(self):
+                out = []
+                for m in sub.drain():
+                    if count[0] not in lose:
+                        out.append(m)
+                    count[0] += 1
+                return out
+
+            def close(self):
+                sub.close()
+
+        return Sub()
+
+
+def test_after_a_gap_a_keyframe_puts_the_follower_back_on_the_lossless_stream():
+    network = LocalNetwork()
+    leader = LeaderBrain(
+        0, CODEC, EstimatorConfig("fused", 0.0), network.connect(), "t", period=0.1, keyframe_every=10
+    )
+    clean = FollowerBrain(
+        1, CODEC, network.connect(), symbols_key("t", 0), (0, 0, 0), (0, 0), PursuitConfig()
+    )
+    lossy = FollowerBrain(
+        2,
+        CODEC,
+        _Lossy(network.connect(), range(3, 7)),
+        symbols_key("t", 0),
+        (0, 0, 0),
+        (0, 0),
+        PursuitConfig(),
+    )
+    for k in range(1, 41):
+        leader.on_imu(k * 0.1, [0.5 * math.sin(0.3 * k), 0.3], 0.0)
+        leader.tick()
+        clean.receive()
+        lossy.receive()
+    assert lossy.missed > 0 and lossy.reanchors == 1
+    tail_clean = np.array(clean.leader_path)[-25:]
+    tail_lossy = np.array(lossy.leader_path)[-25:]
+    assert np.array_equal(tail_clean, tail_lossy)  # exactly back, not approximately
