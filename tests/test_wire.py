@@ -1,5 +1,6 @@
 """The wire format: round trips, fuzzing, authentication, replays, and the document."""
 
+import contextlib
 from pathlib import Path
 
 import pytest
@@ -39,10 +40,8 @@ def test_round_trip(frame, key):
 
 
 def only_wire_errors(data, key):
-    try:
+    with contextlib.suppress(WireError):  # anything else propagates and fails the test
         decode(data, key)
-    except WireError:
-        pass  # anything else propagates and fails the test
 
 
 @settings(max_examples=500)
