@@ -132,6 +132,9 @@ class LocalNetwork:
         """A new bus on this network (one per robot, like a Zenoh session)."""
         return LocalBus(self)
 
+    def settle(self, timeout: float = 0.0) -> None:
+        """The per-tick barrier; a no-op here, since delivery happens inside ``publish``."""
+
     def _deliver(self, message: Message) -> None:
         for sub in self._subscriptions:
             if key_matches(sub.pattern, message.key):

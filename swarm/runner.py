@@ -26,12 +26,12 @@ from numpy.typing import NDArray
 
 from agents.eightstar import StarCodec
 from agents.estimator import EstimatorConfig
-from agents.follower import FollowerBrain
 from agents.formation import formation_offsets
 from agents.kinematics import Fleet
-from agents.leader import LeaderBrain, symbols_key
 from agents.pursuit import PursuitConfig
-from comms.bus import LocalNetwork
+from agents.robot import AgentConfig, RobotAgent
+from comms.bus import Bus, LocalNetwork
+from comms.faults import FaultSpec, FaultyBus, robot_from_key
 from swarm.imu import ImuArray, ImuConfig
 from swarm.motion import make_motion
 from swarm.runmetrics import run_metrics
@@ -136,25 +136,16 @@ class Run:
         imu = replace(imu, rate_hz=sc.imu.rate_hz, gyro_enabled=sc.imu.gyro)
         self.imu = ImuArray(imu, self.n, self.rng)
         self.codec = StarCodec(directions=sc.codec.directions, bits=sc.codec.bits, feedback=sc.codec.feedback)
-        network = LocalNetwork()
-        self.leader = LeaderBrain(
-            self.lead,
-            self.codec,
-            EstimatorConfig(sc.estimator.mode, sc.estimator.calibrate_s),
-            network.connect(),
-            sc.swarm,
-            imu.period,
-        )
+        self.network = LocalNetwork()
         follow = sc.follower
-        self.followers = [
-            FollowerBrain(
-                i,
-                self.codec,
-                network.connect(),
-                symbols_key(sc.swarm, self.lead),
-                self.poses0[i],
-                self.offsets[i],
-                PursuitConfig(
+        self.configs = [
+            AgentConfig(
+                robot=i,
+                leader=self.lead,
+                swarm=sc.swarm,
+                codec=self.codec,
+                estimator=EstimatorConfig(sc.estimator.mode, sc.estimator.calibrate_s),
+                pursuit=PursuitConfig(
                     lookahead_s=follow.lookahead_s,
                     min_lookahead=follow.min_lookahead,
                     gain=follow.gain,
@@ -162,12 +153,27 @@ class Run:
                     max_speed=float(fleet.max_speed[i]),
                     min_turning_radius=float(fleet.min_turning_radius[i]),
                 ),
+                period=imu.period,
+                start_pose=tuple(self.poses0[i]),
+                offset=tuple(self.offsets[i]),
                 turn_with_leader=sc.formation.frame == "leader",
+                key=sc.comms.key.encode() or None,
+                keyframe_every=sc.comms.keyframe_every,
             )
             for i in range(self.n)
-            if i != self.lead
         ]
+        self.agents = [RobotAgent(config, self._bus(config.robot)) for config in self.configs]
+        self.leader = self.agents[self.lead].leader
+        self.followers = [agent.follower for agent in self.agents if agent.follower is not None]
         self.trace = Trace()
+
+    def _bus(self, robot: int) -> Bus:
+        """Robot ``robot``'s connection, behind the scenario's faults if it has any."""
+        bus = self.network.connect()
+        faults = self.scenario.comms.faults
+        if faults == FaultSpec.none():
+            return bus
+        return FaultyBus(bus, robot, faults, self.scenario.seed, lambda: self.world.t, robot_from_key)
 
     def step(self) -> None:
         """One tick: receive, command, physics, sense, publish."""
@@ -176,20 +182,23 @@ class Run:
         t_move = world.t - self.scenario.leader.warmup
         if t_move >= 0 and not self.motion.done:
             cmd_v[self.lead], cmd_w[self.lead] = self.motion.command(t_move, world.pose[self.lead])
-        for brain in self.followers:
-            brain.receive()
-            cmd_v[brain.robot], cmd_w[brain.robot] = brain.command(world.pose[brain.robot])
+        for agent in self.agents:
+            command = agent.command(world.pose[agent.robot])
+            if command is not None:
+                cmd_v[agent.robot], cmd_w[agent.robot] = command
         self.commands = (cmd_v, cmd_w)
         world.step(cmd_v, cmd_w)
         samples = self.imu.update(world.t, world.velocity[:, :2], world.pose[:, 2], world.velocity[:, 2])
         self.samples = samples
         if samples is not None:
-            for k in np.flatnonzero(samples.robot == self.lead):
-                self.leader.on_imu(float(samples.t[k]), samples.accel[k], float(samples.gyro[k]))
-                self.trace.t.append(float(samples.t[k]))
-                self.trace.poses.append(world.pose.copy())
-                self.trace.estimate.append(self.leader.estimator.position.copy())
-        self.message = self.leader.tick()
+            for k, robot in enumerate(samples.robot):
+                self.agents[robot].on_imu(float(samples.t[k]), samples.accel[k], float(samples.gyro[k]))
+                if robot == self.lead:
+                    self.trace.t.append(float(samples.t[k]))
+                    self.trace.poses.append(world.pose.copy())
+                    self.trace.estimate.append(self.leader.estimator.position.copy())
+        self.message = self.agents[self.lead].publish()
+        self.network.settle()
 
     def metrics(self, status: str) -> dict:
         """Every error of the run so far, as written to ``metrics.json``."""

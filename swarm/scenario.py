@@ -18,6 +18,7 @@ from importlib import resources
 from pathlib import Path
 
 from agents.kinematics import AckermannLimits, DiffDriveLimits
+from comms.faults import FaultSpec
 from swarm.schema import ScenarioError, build
 
 KINDS = ("diff", "ackermann")
@@ -164,6 +165,33 @@ class FollowerSpec:
 
 
 @dataclass(frozen=True)
+class CommsSpec:
+    """How the robots talk.
+
+    Args:
+        transport: ``zenoh`` (one Zenoh session per robot, on loopback by
+            default) or ``local`` (the in-process network: same contract, faster).
+        key: the swarm's secret; when set, every frame carries a truncated
+            HMAC-SHA256 tag and untagged or forged frames are dropped.
+        keyframe_every: the leader sends a keyframe after this many samples (0: never).
+        faults: what goes wrong on the way (see :class:`comms.faults.FaultSpec`).
+        zenoh: Zenoh settings (see :class:`comms.zenoh_bus.ZenohConfig`).
+    """
+
+    transport: str = "zenoh"
+    key: str = ""
+    keyframe_every: int = 10
+    faults: FaultSpec = FaultSpec()
+    zenoh: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.transport not in ("zenoh", "local"):
+            raise ValueError(f"transport must be 'zenoh' or 'local', got {self.transport!r}")
+        if self.keyframe_every < 0:
+            raise ValueError("keyframe_every must be >= 0")
+
+
+@dataclass(frozen=True)
 class OutputSpec:
     """What a run writes besides ``metrics.json``."""
 
@@ -190,6 +218,7 @@ class Scenario:
     codec: CodecSpec = CodecSpec()
     estimator: EstimatorSpec = EstimatorSpec()
     follower: FollowerSpec = FollowerSpec()
+    comms: CommsSpec = CommsSpec()
     output: OutputSpec = OutputSpec()
     source: str = field(default="", init=False, compare=False)
     """The file it was loaded from, for error messages (not a key of the file)."""
