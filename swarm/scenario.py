@@ -181,7 +181,7 @@ class CommsSpec:
     transport: str = "zenoh"
     key: str = ""
     keyframe_every: int = 10
-    faults: FaultSpec = FaultSpec()
+    faults: FaultSpec = field(default_factory=FaultSpec)
     zenoh: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
