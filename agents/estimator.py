@@ -105,3 +105,24 @@ class LeaderEstimator:
                 nav = a
         self.position = self.path.push(t, nav)
         return nav
+
+    def rebase(self) -> tuple[float | None, NDArray[np.float64], NDArray[np.float64]]:
+        """Make the robot's current pose the origin of a new navigation frame, keeping its motion.
+
+        A robot that takes over the lead mid-motion starts a new stream: its
+        new frame is its body frame now, its displacement restarts at zero and
+        its velocity is what it has integrated itself since it stood still,
+        turned into the new frame. The biases it calibrated at the start stay.
+
+        Returns:
+            ``(t, velocity, accel)`` in the new frame, for the stream's first keyframe.
+        """
+        t, _, velocity, accel = self.path.state()
+        c, s = math.cos(-self.heading), math.sin(-self.heading)
+        turn = np.array([[c, -s], [s, c]])
+        velocity, accel = turn @ velocity, turn @ accel
+        self.heading = 0.0
+        if t is not None:
+            self.path.restore(t, np.zeros(2), velocity, accel)
+        self.position = np.zeros(2)
+        return t, velocity, accel

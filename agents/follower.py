@@ -52,6 +52,8 @@ class FollowerBrain:
         turn_with_leader: whether the offset turns with the leader's heading (a
             formation) or stays as it was at the start (replaying the path).
         key: the swarm's key; frames without a valid tag are dropped.
+        await_keyframe: ignore symbols until a keyframe anchors the stream (a new
+            leader that took over mid-motion opens its stream with one).
     """
 
     def __init__(
@@ -65,6 +67,7 @@ class FollowerBrain:
         pursuit: PursuitConfig,
         turn_with_leader: bool = True,
         key: bytes | None = None,
+        await_keyframe: bool = False,
     ) -> None:
         self.turn_with_leader = turn_with_leader
         self.inbox = Inbox(key)
@@ -80,7 +83,8 @@ class FollowerBrain:
         self.bad_payloads = 0
         self.missed = 0
         self.reanchors = 0
-        self._lost = False
+        self._lost = await_keyframe
+        self._awaiting = await_keyframe
         self.times: list[float] = []
         self.leader_path: list[NDArray[np.float64]] = []
         self.reference: list[NDArray[np.float64]] = []
@@ -118,6 +122,8 @@ class FollowerBrain:
                 self.missed += decoded.seq - self._next_seq
                 self._lost = True
             self._next_seq = decoded.seq + 1
+            if self._awaiting:
+                continue
             last = self._stream.state()[0]
             for t, accel in zip(decoded.times, self.codec.decode(decoded.symbols), strict=True):
                 if last is not None and t <= last:
@@ -134,7 +140,7 @@ class FollowerBrain:
         if last is not None and keyframe.t < last:
             return  # older than what we have; the next one will do
         self._stream.restore(keyframe.t, keyframe.position, keyframe.velocity, keyframe.accel)
-        self._lost = False
+        self._lost = self._awaiting = False
         self.reanchors += 1
 
     def _add_sample(self, t: float, accel: NDArray[np.float64]) -> None:

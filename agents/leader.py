@@ -50,7 +50,7 @@ class LeaderBrain:
         self,
         robot: int,
         codec: StarCodec,
-        estimator: EstimatorConfig,
+        estimator: EstimatorConfig | LeaderEstimator,
         bus: Bus,
         swarm: str,
         period: float,
@@ -64,7 +64,9 @@ class LeaderBrain:
         self.robot = robot
         self.codec = codec
         self.period = period
-        self.estimator = LeaderEstimator(estimator, t0)
+        self.estimator = (
+            estimator if isinstance(estimator, LeaderEstimator) else LeaderEstimator(estimator, t0)
+        )
         self._encoder = StarEncoder(codec)
         self._bus = bus
         self._topic = symbols_key(swarm, robot)
@@ -76,6 +78,19 @@ class LeaderBrain:
         self._mirror = VerletStream()  # what a follower that missed nothing has integrated
         self._samples = 0
         self._keyframe_seq = 0
+        self._keyframe_now = False
+
+    def take_over(self) -> None:
+        """Start this leader's stream mid-motion: from where it is, at the speed it has.
+
+        The estimator (which has run since the robot stood still at the start)
+        is re-based on the robot's current pose; the first tick sends a
+        keyframe with the velocity it carries, so followers anchor on it.
+        """
+        t, velocity, accel = self.estimator.rebase()
+        if t is not None:
+            self._mirror.restore(t, np.zeros(2), velocity, accel)
+        self._keyframe_now = True
 
     def on_imu(self, t: float, accel_body: ArrayLike, gyro_z: float = math.nan) -> None:
         """Take one IMU sample."""
@@ -86,22 +101,24 @@ class LeaderBrain:
         self._pending.append((t, direction, magnitude, level))
 
     def tick(self) -> SymbolMessage | None:
-        """Publish what was sampled since the last tick; return the message sent, if any."""
-        if not self._pending:
-            return None
-        times, directions, magnitudes, levels = zip(*self._pending, strict=True)
-        symbols = Symbols(
-            np.array(directions, dtype=np.int64), np.array(magnitudes), np.array(levels, dtype=np.int64)
-        )
-        message = SymbolMessage(self.robot, self.term, self.seq, times[0], self.period, symbols)
-        self._bus.publish(self._topic, encode_symbols(message, self.codec, self.key))
-        self.seq += 1
-        if self.keyframe_every and self._samples // self.keyframe_every > self._keyframe_seq:
-            self._keyframe_seq = self._samples // self.keyframe_every
+        """Publish what was sampled since the last tick; return the symbols sent, if any."""
+        message = None
+        if self._pending:
+            times, directions, magnitudes, levels = zip(*self._pending, strict=True)
+            symbols = Symbols(
+                np.array(directions, dtype=np.int64), np.array(magnitudes), np.array(levels, dtype=np.int64)
+            )
+            message = SymbolMessage(self.robot, self.term, self.seq, times[0], self.period, symbols)
+            self._bus.publish(self._topic, encode_symbols(message, self.codec, self.key))
+            self.seq += 1
+            self._pending.clear()
+        due = self.keyframe_every and self._samples // self.keyframe_every > self._keyframe_seq
+        if (due or self._keyframe_now) and self._mirror.state()[0] is not None:
+            self._keyframe_seq = max(self._keyframe_seq + 1, self._samples // max(self.keyframe_every, 1))
             t, position, velocity, accel = self._mirror.state()
             keyframe = Keyframe(
                 self.robot, self.term, self._keyframe_seq, t, tuple(position), tuple(velocity), tuple(accel)
             )
             self._bus.publish(self._topic, encode_keyframe(keyframe, self.key))
-        self._pending.clear()
+            self._keyframe_now = False
         return message

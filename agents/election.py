@@ -1,0 +1,674 @@
+"""Who leads: Raft's leader election (with PreVote and leadership transfer), without the log.
+
+The swarm needs one leader at a time and a new one soon after the old one
+dies. Raft's election gives both with messages alone: terms only grow, every
+robot votes at most once per term, and a candidate needs a majority, so two
+majorities of the same membership always share a voter and **no term ever
+has two leaders**. There is no log to replicate, so Raft's "up-to-date" check
+is replaced by a *leadership score* the caller computes (battery, distance to
+the goal, audibility, kinematics; higher is better, in [0, 1]): a voter
+refuses a candidate whose score is below its own by more than a margin, and a
+high score shortens the election timeout, so the best-placed robot tends to
+time out, and win, first.
+
+**PreVote** (Raft thesis §9.6): before raising its term a robot asks whether
+it *could* win; a voter says yes only if it has not heard from a current
+leader within the minimum election timeout. A robot cut off by a partition
+therefore keeps its term while it is alone and cannot depose a healthy leader
+when it returns. Voters are also *sticky*: a follower that heard its leader
+within the minimum timeout ignores a real vote request from a higher term
+(unless a leadership transfer forced it).
+
+**Transfer** (Raft's TimeoutNow): the leader names a successor, which starts
+an election at once in the next term; the old leader steps down on seeing it.
+If no new leader appears within the transfer timeout the transfer fails and
+the old leader steps down anyway, so a normal election follows.
+
+**Membership** comes from the caller (presence/liveliness) each tick. With
+``quorum`` on a candidate needs a majority of it, itself included. A robot
+that leaves the membership still counts in the denominator for
+``membership_grace`` seconds, so the quorum never shrinks in the middle of the
+elections that were running when a robot crashed (two majorities of
+memberships that differ by more than one robot need not intersect). With
+``quorum`` off a candidate needs a majority only of the robots it has heard
+from lately: a robot that hears nobody leads alone, at the price of safety
+(two sides of a partition may each elect a leader, possibly in the same term).
+
+**Restarts.** Raft keeps ``term`` and ``voted_for`` on stable storage; pass
+them back (``term=``, ``voted_for=``) to a restarted robot. A robot that lost
+them must not vote again in a term it may already have voted in: give it
+``quiet=`` seconds (two maximum election timeouts is plenty) during which it
+follows leaders and adopts terms but neither votes nor campaigns.
+
+Keys (all carry ``robot/<sender>``, so ``comms.faults.robot_from_key`` finds
+the sender for partitions)::
+
+    swarm/<swarm>/robot/<sender>/election           heartbeats, pre-vote and vote requests
+    swarm/<swarm>/robot/<sender>/election/<target>  pre-vote and vote answers, transfers
+
+Every message is a ``comms.wire`` frame whose header term is: the leader's
+term (``HEARTBEAT``, ``TRANSFER``), the term the candidate asks for
+(``PREVOTE_REQUEST``: its term + 1, which no one adopts; ``VOTE_REQUEST``), the
+term asked for (``PREVOTE``) or the voter's term (``VOTE``). Payloads,
+big-endian::
+
+    HEARTBEAT        f32 leader's score
+    PREVOTE_REQUEST  f32 candidate's score, u8 flags (bit 0: forced by a transfer)
+    VOTE_REQUEST     f32 candidate's score, u8 flags
+    PREVOTE, VOTE    u16 candidate, u32 voter's term, u8 granted (0 or 1)
+    TRANSFER         u16 successor
+
+Sequence numbers follow the clock (``max(last + 1, ⌊1000·t⌋)``), so a robot
+that restarts without its state still sends frames the others' replay guards
+accept; they fit 32 bits for 49 days of clock.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+from collections.abc import Collection
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from comms.bus import Bus, check_key
+from comms.wire import Frame, Inbox, Kind, encode
+
+FOLLOWER = "follower"
+CANDIDATE = "candidate"
+LEADER = "leader"
+
+HEARTBEAT = struct.Struct(">f")
+REQUEST = struct.Struct(">fB")
+ANSWER = struct.Struct(">HIB")
+TRANSFER = struct.Struct(">H")
+FORCED = 0x01
+
+EVENT_KINDS = frozenset(
+    {
+        "term",  # this robot entered a new term (details: reason, source)
+        "prevote",  # it started a pre-election for term + 1
+        "prevote_rejected",  # it refused a pre-vote (details: candidate, why)
+        "vote",  # it granted its vote (details: candidate)
+        "vote_rejected",  # it refused a vote (details: candidate, why)
+        "leader",  # it took office (details: votes, electorate)
+        "step_down",  # it stopped leading (details: reason)
+        "transfer",  # it, the leader, handed over (details: successor, reason)
+        "transfer_failed",  # no new leader within the transfer timeout (details: successor)
+    }
+)
+_EPS = 1e-9
+
+
+def election_key(swarm: str, robot: int) -> str:
+    """Where ``robot`` broadcasts heartbeats and requests.
+
+    >>> election_key("demo", 3)
+    'swarm/demo/robot/3/election'
+    """
+    return check_key(f"swarm/{swarm}/robot/{robot}/election")
+
+
+def direct_key(swarm: str, sender: int, target: int) -> str:
+    """Where ``sender`` sends an answer or a transfer meant for ``target`` alone.
+
+    >>> direct_key("demo", 3, 1)
+    'swarm/demo/robot/3/election/1'
+    """
+    return check_key(f"swarm/{swarm}/robot/{sender}/election/{target}")
+
+
+def election_patterns(swarm: str, robot: int) -> tuple[str, str]:
+    """The two patterns ``robot`` subscribes to: everyone's broadcasts, and what is meant for it.
+
+    >>> election_patterns("demo", 1)
+    ('swarm/demo/robot/*/election', 'swarm/demo/robot/*/election/1')
+    """
+    return (
+        check_key(f"swarm/{swarm}/robot/*/election", pattern=True),
+        check_key(f"swarm/{swarm}/robot/*/election/{robot}", pattern=True),
+    )
+
+
+def _positive(name: str, value: float) -> None:
+    if isinstance(value, bool) or not isinstance(value, int | float) or not 0 < value < math.inf:
+        raise ValueError(f"ElectionConfig.{name} must be a positive number of seconds, got {value!r}")
+
+
+@dataclass(frozen=True)
+class ElectionConfig:
+    """How the election behaves; the defaults suit a 100 Hz simulation on a good radio.
+
+    Args:
+        heartbeat: the leader's heartbeat period, seconds.
+        election_timeout: (min, max) of the randomised election timeout,
+            seconds, redrawn every time the timer restarts. Randomness spreads
+            the candidates so one usually asks before the others do; the
+            minimum must exceed the heartbeat period, or followers would time
+            out between heartbeats.
+        prevote: run a pre-election before raising the term (Raft §9.6).
+        quorum: a candidate needs a majority of the membership; off, only of
+            the robots it heard lately (available, not safe).
+        transfer_timeout: how long a leader waits for its successor to take
+            office before it gives up and steps down, seconds.
+        score_margin: a voter refuses a candidate whose score is below its own
+            by more than this.
+        score_weight: the share of the timeout range the score decides (0: the
+            score does not shorten the timeout; 1: the timeout is set by the
+            score alone, no randomness). With ``w`` the timeout is
+            ``min + (max - min)·((1 - w)·u + w·(1 - score))``, ``u`` uniform.
+        membership_grace: seconds a robot that left the membership still
+            counts towards the quorum's denominator.
+    """
+
+    heartbeat: float = 0.1
+    election_timeout: tuple[float, float] = (0.5, 1.0)
+    prevote: bool = True
+    quorum: bool = True
+    transfer_timeout: float = 0.5
+    score_margin: float = 0.1
+    score_weight: float = 0.5
+    membership_grace: float = 2.0
+
+    def __post_init__(self) -> None:
+        _positive("heartbeat", self.heartbeat)
+        _positive("transfer_timeout", self.transfer_timeout)
+        try:
+            lo, hi = (float(x) for x in self.election_timeout)
+        except (TypeError, ValueError):
+            raise ValueError(
+                f"ElectionConfig.election_timeout must be (min, max) seconds, got {self.election_timeout!r}"
+            ) from None
+        if not self.heartbeat < lo <= hi < math.inf:
+            raise ValueError(
+                f"ElectionConfig.election_timeout must satisfy heartbeat ({self.heartbeat}) < min <= max, "
+                f"got {self.election_timeout!r}"
+            )
+        object.__setattr__(self, "election_timeout", (lo, hi))
+        if not 0.0 <= self.score_margin < math.inf:
+            raise ValueError(f"ElectionConfig.score_margin must be >= 0, got {self.score_margin!r}")
+        if not 0.0 <= self.score_weight <= 1.0:
+            raise ValueError(f"ElectionConfig.score_weight must be in [0, 1], got {self.score_weight!r}")
+        if not 0.0 <= self.membership_grace < math.inf:
+            raise ValueError(f"ElectionConfig.membership_grace must be >= 0, got {self.membership_grace!r}")
+        for name in ("prevote", "quorum"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"ElectionConfig.{name} must be a bool, got {getattr(self, name)!r}")
+
+
+@dataclass(frozen=True)
+class ElectionEvent:
+    """Something an elector did, for the run's event log.
+
+    Attributes:
+        t: when, seconds.
+        kind: one of :data:`EVENT_KINDS`.
+        term: the robot's term after the event.
+        robot: the robot that did it.
+        details: kind-specific, JSON-ready values.
+    """
+
+    t: float
+    kind: str
+    term: int
+    robot: int
+    details: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.kind not in EVENT_KINDS:
+            raise ValueError(f"unknown election event kind {self.kind!r}")
+
+    def as_dict(self) -> dict:
+        """One JSON line's worth: ``t``, ``kind``, ``term``, ``robot``, then the details.
+
+        >>> ElectionEvent(1.5, "leader", 3, 2, {"votes": 3}).as_dict()
+        {'t': 1.5, 'kind': 'leader', 'term': 3, 'robot': 2, 'votes': 3}
+        """
+        return {"t": self.t, "kind": self.kind, "term": self.term, "robot": self.robot, **self.details}
+
+
+class Elector:
+    """One robot's side of the election; call :meth:`tick` once per simulation tick.
+
+    Args:
+        robot: this robot's id.
+        bus: its connection; the elector opens two subscriptions on it.
+        swarm: the swarm's name (part of every key).
+        config: timing and rules, the same on every robot.
+        rng: the source of its randomised timeouts.
+        key: the swarm's key: frames are tagged with it, and untagged or
+            forged ones are dropped.
+        term: the term it saved before a restart (0 on first boot).
+        voted_for: whom it voted for in ``term``, saved likewise.
+        quiet: seconds after its first tick during which it neither votes nor
+            campaigns; for a robot that restarted without its saved state.
+    """
+
+    def __init__(
+        self,
+        robot: int,
+        bus: Bus,
+        swarm: str,
+        config: ElectionConfig,
+        rng: np.random.Generator,
+        key: bytes | None = None,
+        *,
+        term: int = 0,
+        voted_for: int | None = None,
+        quiet: float = 0.0,
+    ) -> None:
+        if isinstance(robot, bool) or not isinstance(robot, int) or not 0 <= robot < 2**16:
+            raise ValueError(f"robot must be an id in 0..65535, got {robot!r}")
+        if not isinstance(config, ElectionConfig):
+            raise ValueError(f"config must be an ElectionConfig, got {config!r}")
+        if not isinstance(rng, np.random.Generator):
+            raise ValueError("rng must be a numpy.random.Generator")
+        if isinstance(term, bool) or not isinstance(term, int) or not 0 <= term < 2**32:
+            raise ValueError(f"term must be an int in 0..2**32-1, got {term!r}")
+        if not 0.0 <= quiet < math.inf:
+            raise ValueError(f"quiet must be >= 0 seconds, got {quiet!r}")
+        self.robot = robot
+        self.config = config
+        self.swarm = swarm
+        self._bus = bus
+        self._rng = rng
+        self._key = key
+        self._own_key = election_key(swarm, robot)
+        self._direct: dict[int, str] = {}
+        self._subs = [bus.subscribe(p) for p in election_patterns(swarm, robot)]
+        self.inbox = Inbox(key)
+        self._lo, self._hi = config.election_timeout
+        self._term = term
+        self._voted_for = voted_for
+        self._role = FOLLOWER
+        self._leader: int | None = None
+        self._leader_known = False  # a leader of this term was heard: refuse votes to anyone else
+        self._leader_seen = -math.inf
+        self._prevoting = False
+        self._grants: set[int] = set()
+        self._deadline: float | None = None  # None until the first tick
+        self._next_heartbeat = math.inf
+        self._next_retry = math.inf
+        self._forced = False  # the current candidacy was started by a transfer
+        self._rejected: tuple[str, int, int] | None = None  # the last rejection reported, not to repeat it
+        self._transfer: tuple[int, float, int] | None = None  # successor, deadline, term
+        self._quiet = quiet
+        self._quiet_until = math.inf
+        self._members_seen: object = None
+        self._members: frozenset[int] = frozenset()
+        self._departed: dict[int, float] = {}  # robot -> when it stops counting
+        self._electorate: frozenset[int] = frozenset({robot})
+        self._heard: dict[int, float] = {}
+        self._seq = 0
+        self._t = 0.0
+        self._score = 0.0
+        self._events: list[ElectionEvent] = []
+        self._handlers = {
+            Kind.HEARTBEAT: self._on_heartbeat,
+            Kind.PREVOTE_REQUEST: self._on_prevote_request,
+            Kind.PREVOTE: self._on_prevote,
+            Kind.VOTE_REQUEST: self._on_vote_request,
+            Kind.VOTE: self._on_vote,
+            Kind.TRANSFER: self._on_transfer,
+        }
+
+    # -- what the caller reads -------------------------------------------------------------------
+
+    @property
+    def role(self) -> str:
+        """``"follower"``, ``"candidate"`` or ``"leader"`` (a pre-candidate is a follower)."""
+        return self._role
+
+    @property
+    def term(self) -> int:
+        """The current term; it never decreases."""
+        return self._term
+
+    @property
+    def leader(self) -> int | None:
+        """The leader this robot follows in its term (itself when leading), or ``None``."""
+        return self._leader
+
+    @property
+    def voted_for(self) -> int | None:
+        """Whom it voted for in its current term."""
+        return self._voted_for
+
+    @property
+    def prevoting(self) -> bool:
+        """Whether a pre-election of its own is under way."""
+        return self._prevoting
+
+    @property
+    def saved(self) -> tuple[int, int | None]:
+        """``(term, voted_for)``: what stable storage would keep across a restart."""
+        return self._term, self._voted_for
+
+    # -- what the caller calls -------------------------------------------------------------------
+
+    def tick(self, t: float, members: Collection[int], score: float) -> list[ElectionEvent]:
+        """Handle what arrived, fire the timers, send what is due; return what happened.
+
+        Args:
+            t: the current time, seconds (non-decreasing).
+            members: the robots known to be alive (this robot need not be listed).
+            score: this robot's leadership score now, in [0, 1].
+        """
+        if not 0.0 <= score <= 1.0:
+            raise ValueError(f"score must be in [0, 1], got {score!r}")
+        self._t, self._score = t, score
+        self._events = events = []
+        if self._deadline is None:
+            self._quiet_until = t + self._quiet
+            self._reset_timer()
+        if members is not self._members_seen:
+            self._update_members(members, t)
+        if self._departed and t >= min(self._departed.values()):
+            self._departed = {r: until for r, until in self._departed.items() if until > t}
+            self._rebuild_electorate()
+        own, accept = self._own_key, self.inbox.accept
+        for sub in self._subs:
+            for message in sub.drain():
+                if message.key == own:
+                    continue
+                frame = accept(message.payload)
+                if frame is not None and frame.sender != self.robot:
+                    self._heard[frame.sender] = t
+                    self._handlers[frame.kind](frame)
+        if self._role == LEADER:
+            if t + _EPS >= self._next_heartbeat:
+                self._send(Kind.HEARTBEAT, self._term, HEARTBEAT.pack(score))
+                period = self.config.heartbeat
+                while self._next_heartbeat <= t + _EPS:
+                    self._next_heartbeat += period
+        elif t >= self._deadline:
+            self._campaign()
+        elif (self._prevoting or self._role == CANDIDATE) and t + _EPS >= self._next_retry:
+            self._request()  # a lost request or answer costs a heartbeat period, not a whole timeout
+        if self._transfer is not None:
+            self._check_transfer()
+        return events
+
+    def transfer(self, t: float, successor: int, reason: str) -> list[ElectionEvent]:
+        """Hand leadership to ``successor``: it starts an election in the next term at once.
+
+        Raises:
+            RuntimeError: this robot is not the leader, or a transfer is under way.
+            ValueError: ``successor`` is this robot.
+        """
+        if self._role != LEADER:
+            raise RuntimeError(f"robot {self.robot} is not the leader, it cannot transfer leadership")
+        if self._transfer is not None:
+            raise RuntimeError(f"robot {self.robot} is already transferring to {self._transfer[0]}")
+        if successor == self.robot:
+            raise ValueError("a leader cannot transfer leadership to itself")
+        self._t = t
+        self._events = events = []
+        self._transfer = (successor, t + self.config.transfer_timeout, self._term)
+        self._send(Kind.TRANSFER, self._term, TRANSFER.pack(successor), to=successor)
+        self._emit("transfer", successor=successor, reason=reason)
+        return events
+
+    def step_down(self, t: float, reason: str) -> list[ElectionEvent]:
+        """Stop leading, keeping the term, so that the others elect someone else; no-op if not leading."""
+        self._t = t
+        self._events = events = []
+        if self._role == LEADER:
+            self._resign(reason)
+        return events
+
+    def close(self) -> None:
+        """Close the elector's subscriptions (the bus is the caller's)."""
+        for sub in self._subs:
+            sub.close()
+
+    # -- state changes ---------------------------------------------------------------------------
+
+    def _emit(self, kind: str, **details: object) -> None:
+        self._events.append(ElectionEvent(self._t, kind, self._term, self.robot, details))
+
+    def _reset_timer(self) -> None:
+        w = self.config.score_weight
+        frac = (1.0 - w) * self._rng.random() + w * (1.0 - self._score)
+        self._deadline = self._t + self._lo + (self._hi - self._lo) * frac
+
+    def _enter_term(self, term: int, reason: str, source: int) -> None:
+        was_leader = self._role == LEADER
+        self._term = term
+        self._voted_for = None
+        self._leader = None
+        self._leader_known = False
+        self._leader_seen = -math.inf
+        self._prevoting = False
+        self._grants = set()
+        self._role = FOLLOWER
+        self._next_heartbeat = math.inf
+        self._emit("term", reason=reason, source=source)
+        if was_leader:
+            self._emit("step_down", reason="higher term")
+            self._reset_timer()
+
+    def _resign(self, reason: str) -> None:
+        self._role = FOLLOWER
+        self._leader = None
+        self._leader_seen = -math.inf
+        self._next_heartbeat = math.inf
+        # Time out after every follower would, so that one of them, not this robot, takes over.
+        self._deadline = self._t + self._hi + (self._hi - self._lo) * self._rng.random()
+        self._emit("step_down", reason=reason)
+
+    def _update_members(self, members: Collection[int], t: float) -> None:
+        self._members_seen = members
+        current = members if isinstance(members, frozenset) else frozenset(members)
+        if current == self._members:
+            return
+        grace = self.config.membership_grace
+        for r in self._members - current:
+            self._departed[r] = t + grace
+        for r in current:
+            self._departed.pop(r, None)
+        self._members = current
+        if self._leader is not None and self._leader != self.robot and self._leader not in current:
+            self._leader = None  # its lease is void; the term still had a leader, so no vote in it
+            self._leader_seen = -math.inf
+        self._rebuild_electorate()
+
+    def _rebuild_electorate(self) -> None:
+        self._electorate = self._members | self._departed.keys() | {self.robot}
+
+    def _need(self) -> int:
+        """Grants that make a majority: of the electorate, or without quorum of those heard lately."""
+        if self.config.quorum:
+            return len(self._electorate) // 2 + 1
+        since = self._t - self._hi
+        heard = sum(1 for r in self._electorate if r != self.robot and self._heard.get(r, -math.inf) >= since)
+        return (1 + heard) // 2 + 1
+
+    def _won(self) -> bool:
+        return len(self._grants & self._electorate) >= self._need()
+
+    def _campaign(self) -> None:
+        if self._t < self._quiet_until:
+            self._reset_timer()
+        elif self.config.prevote:
+            self._role = FOLLOWER
+            self._prevoting = True
+            self._grants = {self.robot}
+            self._reset_timer()
+            self._emit("prevote", proposed=self._term + 1)
+            self._request()
+            if self._won():
+                self._start_election(forced=False)
+        else:
+            self._start_election(forced=False)
+
+    def _start_election(self, forced: bool) -> None:
+        self._enter_term(self._term + 1, "transfer" if forced else "campaign", self.robot)
+        self._role = CANDIDATE
+        self._voted_for = self.robot
+        self._grants = {self.robot}
+        self._forced = forced
+        self._reset_timer()
+        self._request()
+        if self._won():
+            self._take_office()
+
+    def _request(self) -> None:
+        """(Re)send this round's request; voters answer a repeat exactly as they did the first time."""
+        self._next_retry = self._t + self.config.heartbeat
+        if self._prevoting:
+            self._send(Kind.PREVOTE_REQUEST, self._term + 1, REQUEST.pack(self._score, 0))
+        else:
+            flags = FORCED if self._forced else 0
+            self._send(Kind.VOTE_REQUEST, self._term, REQUEST.pack(self._score, flags))
+
+    def _take_office(self) -> None:
+        self._role = LEADER
+        self._leader = self.robot
+        self._leader_known = True
+        self._prevoting = False
+        self._deadline = math.inf
+        self._emit("leader", votes=sorted(self._grants), electorate=len(self._electorate))
+        self._send(Kind.HEARTBEAT, self._term, HEARTBEAT.pack(self._score))
+        self._next_heartbeat = self._t + self.config.heartbeat
+
+    def _check_transfer(self) -> None:
+        successor, deadline, term = self._transfer
+        if self._term > term and self._leader is not None:
+            self._transfer = None  # someone took office in a later term: handed over
+        elif self._t >= deadline:
+            self._transfer = None
+            self._emit("transfer_failed", successor=successor)
+            if self._role == LEADER:
+                self._resign("transfer failed")
+
+    # -- messages --------------------------------------------------------------------------------
+
+    def _send(self, kind: Kind, term: int, payload: bytes, to: int | None = None) -> None:
+        self._seq = max(self._seq + 1, int(self._t * 1000.0))
+        data = encode(Frame(kind, term, self.robot, self._seq, self._t, payload), self._key)
+        if to is None:
+            key = self._own_key
+        else:
+            key = self._direct.get(to)
+            if key is None:
+                key = self._direct[to] = direct_key(self.swarm, self.robot, to)
+        self._bus.publish(key, data)
+
+    def _unpack(self, layout: struct.Struct, frame: Frame, scored: bool = False) -> tuple | None:
+        """The payload's fields, or ``None`` (counted as ``bad_payload``) if it does not fit its kind."""
+        try:
+            values = layout.unpack(frame.payload)
+        except struct.error:
+            values = None
+        if values is None or (scored and not math.isfinite(values[0])):
+            self.inbox.dropped["bad_payload"] += 1
+            return None
+        return values
+
+    def _reject(self, kind: str, candidate: int, term: int, why: str) -> None:
+        if self._rejected != (kind, candidate, term):  # a retried request is refused, and reported, once
+            self._rejected = (kind, candidate, term)
+            self._emit(kind, candidate=candidate, why=why)
+
+    def _lease_held(self) -> bool:
+        """Whether a current leader was heard within the minimum election timeout (or this is it)."""
+        return self._role == LEADER or (self._leader is not None and self._t - self._leader_seen < self._lo)
+
+    def _on_heartbeat(self, frame: Frame) -> None:
+        if frame.term < self._term or self._unpack(HEARTBEAT, frame, scored=True) is None:
+            return  # a deposed leader; it will hear the current one's heartbeats
+        if frame.term > self._term:
+            self._enter_term(frame.term, "heartbeat", frame.sender)
+        if self._role == LEADER:
+            return  # two leaders in one term cannot happen; never yield to one
+        self._role = FOLLOWER
+        self._prevoting = False
+        self._leader = frame.sender
+        self._leader_known = True
+        self._leader_seen = self._t
+        self._reset_timer()
+
+    def _on_prevote_request(self, frame: Frame) -> None:
+        request = self._unpack(REQUEST, frame, scored=True)
+        if request is None:
+            return
+        why = None
+        if self._t < self._quiet_until:
+            why = "quiet"
+        elif frame.term <= self._term:
+            why = "stale term"
+        elif self._lease_held():
+            why = "leader alive"
+        elif request[0] < self._score - self.config.score_margin:
+            why = "score"
+        self._send(
+            Kind.PREVOTE, frame.term, ANSWER.pack(frame.sender, self._term, why is None), to=frame.sender
+        )
+        if why is not None:
+            self._reject("prevote_rejected", frame.sender, frame.term, why)
+
+    def _on_prevote(self, frame: Frame) -> None:
+        answer = self._unpack(ANSWER, frame)
+        if answer is None or answer[0] != self.robot:
+            return
+        _, voter_term, granted = answer
+        if granted:
+            if self._prevoting and frame.term == self._term + 1:
+                self._grants.add(frame.sender)
+                if self._won():
+                    self._start_election(forced=False)
+        elif voter_term > self._term:
+            self._enter_term(voter_term, "prevote answer", frame.sender)
+
+    def _on_vote_request(self, frame: Frame) -> None:
+        request = self._unpack(REQUEST, frame, scored=True)
+        if request is None:
+            return
+        candidate, forced = frame.sender, bool(request[1] & FORCED)
+        if frame.term > self._term:
+            if not forced and self._role != LEADER and self._lease_held():
+                self._reject("vote_rejected", candidate, frame.term, "leader alive")
+                return  # sticky: not even the term is taken
+            self._enter_term(frame.term, "vote request", candidate)
+        why = None
+        if frame.term < self._term:
+            why = "stale term"
+        elif self._t < self._quiet_until:
+            why = "quiet"
+        elif self._voted_for != candidate and (self._voted_for is not None or self._leader_known):
+            why = "voted" if self._voted_for is not None else "leader known"
+        elif not forced and request[0] < self._score - self.config.score_margin:
+            why = "score"
+        if why is None:
+            if self._voted_for != candidate:
+                self._voted_for = candidate
+                self._emit("vote", candidate=candidate)
+            self._reset_timer()
+        else:
+            self._reject("vote_rejected", candidate, frame.term, why)
+        self._send(Kind.VOTE, self._term, ANSWER.pack(candidate, self._term, why is None), to=candidate)
+
+    def _on_vote(self, frame: Frame) -> None:
+        answer = self._unpack(ANSWER, frame)
+        if answer is None:
+            return
+        if frame.term > self._term:
+            self._enter_term(frame.term, "vote answer", frame.sender)
+            return
+        if answer[0] == self.robot and answer[2] and self._role == CANDIDATE and frame.term == self._term:
+            self._grants.add(frame.sender)
+            if self._won():
+                self._take_office()
+
+    def _on_transfer(self, frame: Frame) -> None:
+        answer = self._unpack(TRANSFER, frame)
+        if answer is None or answer[0] != self.robot or frame.term < self._term:
+            return
+        if self._t - frame.stamp > self.config.transfer_timeout:
+            return  # the old leader has given up on it by now; starting an election would only disrupt
+        if frame.term > self._term:
+            self._enter_term(frame.term, "transfer", frame.sender)
+        if self._role != LEADER and self._t >= self._quiet_until:
+            self._start_election(forced=True)
