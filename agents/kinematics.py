@@ -212,8 +212,11 @@ def rate_limit(current: ArrayLike, target: ArrayLike, max_delta: ArrayLike) -> F
     [0.02, -0.01, 1.02]
     """
     current = np.asarray(current, dtype=np.float64)
+    target = np.asarray(target, dtype=np.float64)
     max_delta = np.asarray(max_delta, dtype=np.float64)
-    return current + np.clip(np.asarray(target, dtype=np.float64) - current, -max_delta, max_delta)
+    step = target - current
+    # Land on the target exactly when it is in reach: current + (target − current) can round past it.
+    return np.where(np.abs(step) <= max_delta, target, current + np.clip(step, -max_delta, max_delta))
 
 
 def diff_drive_limit(
