@@ -174,3 +174,37 @@ def test_after_a_gap_a_keyframe_puts_the_follower_back_on_the_lossless_stream():
     tail_clean = np.array(clean.leader_path)[-25:]
     tail_lossy = np.array(lossy.leader_path)[-25:]
     assert np.array_equal(tail_clean, tail_lossy)  # exactly back, not approximately
+
+
+def test_a_leader_taking_over_mid_motion_opens_with_its_velocity():
+    network = LocalNetwork()
+    own = LeaderEstimator(EstimatorConfig("fused", 0.0))
+    for k in range(1, 21):  # it has been driving: 2 s at 0.5 m/s², turning left at 0.2 rad/s
+        own.push(k * 0.1, [0.5, 0.0], 0.2)
+    heading = own.heading
+    world_velocity = own.path.state()[2]
+    leader = LeaderBrain(4, CODEC, own, network.connect(), "t", period=0.1, term=3)
+    follower = FollowerBrain(
+        1,
+        CODEC,
+        network.connect(),
+        symbols_key("t", 4),
+        (0, 0, 0),
+        (0, 0),
+        PursuitConfig(),
+        await_keyframe=True,
+    )
+    leader.take_over()
+    leader.tick()
+    assert follower.receive() == 0 and follower.reanchors == 1
+    c, s = math.cos(-heading), math.sin(-heading)
+    expected = [c * world_velocity[0] - s * world_velocity[1], s * world_velocity[0] + c * world_velocity[1]]
+    assert follower._stream.velocity.tolist() == pytest.approx(expected)  # in the new leader's body frame now
+    speed = float(np.hypot(*world_velocity))
+    assert speed > 0.9  # about 0.5 m/s² for 1.9 s (the first sample starts the clock)
+    leader.on_imu(2.1, [0.0, 0.0], 0.0)
+    leader.tick()
+    assert follower.receive() == 1
+    step = follower.leader_path[-1]
+    assert np.hypot(*step) == pytest.approx(0.1 * speed, rel=0.05)  # it goes on at the speed it had
+    assert step[0] > 0.9 * np.hypot(*step)  # and roughly straight ahead of where it took over
