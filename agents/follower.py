@@ -54,6 +54,7 @@ class FollowerBrain:
         key: the swarm's key; frames without a valid tag are dropped.
         await_keyframe: ignore symbols until a keyframe anchors the stream (a new
             leader that took over mid-motion opens its stream with one).
+        term: the term of the leader followed; frames of older terms are dropped.
     """
 
     def __init__(
@@ -68,7 +69,9 @@ class FollowerBrain:
         turn_with_leader: bool = True,
         key: bytes | None = None,
         await_keyframe: bool = False,
+        term: int = 0,
     ) -> None:
+        self.term = term
         self.turn_with_leader = turn_with_leader
         self.inbox = Inbox(key)
         self.robot = robot
@@ -81,6 +84,7 @@ class FollowerBrain:
         self._heading = 0.0
         self._next_seq: int | None = None
         self.bad_payloads = 0
+        self.stale = 0
         self.missed = 0
         self.reanchors = 0
         self._lost = await_keyframe
@@ -92,8 +96,8 @@ class FollowerBrain:
 
     @property
     def dropped(self) -> int:
-        """Messages dropped: malformed, unauthenticated, forged, replayed, or with a bad payload."""
-        return sum(self.inbox.dropped.values()) + self.bad_payloads
+        """Messages dropped: malformed, forged, replayed, of an old term, or with a bad payload."""
+        return sum(self.inbox.dropped.values()) + self.bad_payloads + self.stale
 
     def _anchor(self, displacement: NDArray[np.float64]) -> NDArray[np.float64]:
         c, s = math.cos(self.start[2]), math.sin(self.start[2])
@@ -108,6 +112,9 @@ class FollowerBrain:
             frame = self.inbox.accept(message.payload)
             if frame is None:
                 continue  # malformed, forged or replayed: counted by the inbox
+            if frame.term < self.term:
+                self.stale += 1  # a deposed leader's stream
+                continue
             try:
                 if frame.kind == Kind.KEYFRAME:
                     self._keyframe(decode_keyframe(frame))

@@ -16,7 +16,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from agents.eightstar import StarCodec
-from agents.estimator import EstimatorConfig
+from agents.estimator import EstimatorConfig, LeaderEstimator
 from agents.follower import FollowerBrain
 from agents.leader import LeaderBrain, symbols_key
 from agents.messages import SymbolMessage
@@ -58,47 +58,86 @@ class AgentConfig:
 
 
 class RobotAgent:
-    """A robot's brain: IMU samples and odometry in, wheel commands and messages out."""
+    """A robot's brain: IMU samples and odometry in, wheel commands and messages out.
+
+    Every robot runs its estimator from the start (it calibrates standing still
+    with the others), so whichever robot is elected later can lead at once,
+    with the velocity it has integrated itself.
+    """
 
     def __init__(self, config: AgentConfig, bus: Bus) -> None:
         self.config = config
         self.robot = config.robot
         self.bus = bus
+        self.estimator = LeaderEstimator(config.estimator)
         self.leader: LeaderBrain | None = None
         self.follower: FollowerBrain | None = None
+        self.term = 0
         if config.robot == config.leader:
-            self.leader = LeaderBrain(
-                config.robot,
-                config.codec,
-                config.estimator,
-                bus,
-                config.swarm,
-                config.period,
-                key=config.key,
-                keyframe_every=config.keyframe_every,
-            )
+            self.lead(0)
         else:
-            self.follower = FollowerBrain(
-                config.robot,
-                config.codec,
-                bus,
-                symbols_key(config.swarm, config.leader),
-                config.start_pose,
-                config.offset,
-                config.pursuit,
-                turn_with_leader=config.turn_with_leader,
-                key=config.key,
-            )
+            self.follow(config.leader, 0, config.start_pose, config.offset, await_keyframe=False)
 
     @property
     def is_leader(self) -> bool:
         """Whether this robot leads."""
         return self.leader is not None
 
+    def lead(self, term: int) -> None:
+        """Take the lead in ``term``: open a stream from where the robot is, at the speed it has."""
+        self._stop_following()
+        c = self.config
+        self.term = term
+        self.leader = LeaderBrain(
+            c.robot,
+            c.codec,
+            self.estimator,
+            self.bus,
+            c.swarm,
+            c.period,
+            key=c.key,
+            term=term,
+            keyframe_every=c.keyframe_every,
+        )
+        self.leader.take_over()
+
+    def follow(
+        self, leader: int, term: int, start_pose: ArrayLike, offset: ArrayLike, await_keyframe: bool = True
+    ) -> None:
+        """Follow ``leader`` (serving ``term``) in the slot ``offset``, anchored at ``start_pose``.
+
+        ``start_pose`` is where the slot is now in this robot's odometry frame,
+        facing the leader's way; frames of an older term are dropped.
+        """
+        self._stop_following()
+        self.leader = None
+        c = self.config
+        self.term = term
+        self.follower = FollowerBrain(
+            c.robot,
+            c.codec,
+            self.bus,
+            symbols_key(c.swarm, leader),
+            start_pose,
+            offset,
+            c.pursuit,
+            turn_with_leader=c.turn_with_leader,
+            key=c.key,
+            await_keyframe=await_keyframe,
+            term=term,
+        )
+
+    def _stop_following(self) -> None:
+        if self.follower is not None:
+            self.follower.close()
+            self.follower = None
+
     def on_imu(self, t: float, accel_body: ArrayLike, gyro_z: float = math.nan) -> None:
-        """Take one of this robot's IMU samples (only the leader's are used, for now)."""
+        """Take one of this robot's IMU samples."""
         if self.leader is not None:
             self.leader.on_imu(t, accel_body, gyro_z)
+        else:
+            self.estimator.push(t, accel_body, gyro_z)
 
     def command(self, pose: ArrayLike) -> tuple[float, float] | None:
         """Read the bus and return the wheel command; ``None`` for a leader, which is driven from outside."""
@@ -113,6 +152,6 @@ class RobotAgent:
 
     def close(self) -> None:
         """Stop listening and close the bus."""
-        if self.follower is not None:
-            self.follower.close()
+        self._stop_following()
+        self.leader = None
         self.bus.close()
