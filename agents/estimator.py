@@ -106,13 +106,17 @@ class LeaderEstimator:
         self.position = self.path.push(t, nav)
         return nav
 
-    def rebase(self) -> tuple[float | None, NDArray[np.float64], NDArray[np.float64]]:
+    def rebase(
+        self, velocity_body: ArrayLike | None = None
+    ) -> tuple[float | None, NDArray[np.float64], NDArray[np.float64]]:
         """Make the robot's current pose the origin of a new navigation frame, keeping its motion.
 
         A robot that takes over the lead mid-motion starts a new stream: its
-        new frame is its body frame now, its displacement restarts at zero and
-        its velocity is what it has integrated itself since it stood still,
-        turned into the new frame. The biases it calibrated at the start stay.
+        new frame is its body frame now and its displacement restarts at zero.
+        Its velocity is what its wheel odometry says (``velocity_body``) if it
+        has one: the velocity it integrated from its own IMU while it followed
+        (bumping into others, saturating) is far worse. The biases it
+        calibrated at the start stay.
 
         Returns:
             ``(t, velocity, accel)`` in the new frame, for the stream's first keyframe.
@@ -121,6 +125,8 @@ class LeaderEstimator:
         c, s = math.cos(-self.heading), math.sin(-self.heading)
         turn = np.array([[c, -s], [s, c]])
         velocity, accel = turn @ velocity, turn @ accel
+        if velocity_body is not None:
+            velocity = np.asarray(velocity_body, dtype=np.float64).copy()
         self.heading = 0.0
         if t is not None:
             self.path.restore(t, np.zeros(2), velocity, accel)

@@ -80,14 +80,18 @@ class LeaderBrain:
         self._keyframe_seq = 0
         self._keyframe_now = False
 
-    def take_over(self) -> None:
+    def take_over(self, velocity_body: ArrayLike | None = None) -> None:
         """Start this leader's stream mid-motion: from where it is, at the speed it has.
 
         The estimator (which has run since the robot stood still at the start)
         is re-based on the robot's current pose; the first tick sends a
         keyframe with the velocity it carries, so followers anchor on it.
+
+        Args:
+            velocity_body: the robot's velocity from its wheel odometry, in its
+                body frame, if it has odometry (see :meth:`LeaderEstimator.rebase`).
         """
-        t, velocity, accel = self.estimator.rebase()
+        t, velocity, accel = self.estimator.rebase(velocity_body)
         if t is not None:
             self._mirror.restore(t, np.zeros(2), velocity, accel)
         self._keyframe_now = True

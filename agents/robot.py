@@ -83,8 +83,11 @@ class RobotAgent:
         """Whether this robot leads."""
         return self.leader is not None
 
-    def lead(self, term: int) -> None:
-        """Take the lead in ``term``: open a stream from where the robot is, at the speed it has."""
+    def lead(self, term: int, velocity_body: ArrayLike | None = None) -> None:
+        """Take the lead in ``term``: open a stream from where the robot is, at the speed it has.
+
+        ``velocity_body`` is the robot's velocity from its wheel odometry, if it has one.
+        """
         self._stop_following()
         c = self.config
         self.term = term
@@ -99,7 +102,7 @@ class RobotAgent:
             term=term,
             keyframe_every=c.keyframe_every,
         )
-        self.leader.take_over()
+        self.leader.take_over(velocity_body)
 
     def follow(
         self, leader: int, term: int, start_pose: ArrayLike, offset: ArrayLike, await_keyframe: bool = True

@@ -106,8 +106,9 @@ def plot_run(
     poses: NDArray[np.float64],
     leader: int,
     references: dict[int, NDArray[np.float64]],
+    leaders: NDArray[np.int64] | None = None,
 ) -> None:
-    """The trajectories of a run: the leader's true path, each follower's path and reference.
+    """The trajectories of a run: every robot's path, the leader's thick, and the followers' references.
 
     Args:
         out: PNG path.
@@ -116,27 +117,40 @@ def plot_run(
         obstacles: ``{"kind": "circle", "x", "y", "radius"}`` or ``{"kind": "polygon", "vertices"}``.
         robots: ``{"id", "name", "kind"}`` per robot, in row order.
         poses: ``(T, n, 3)`` poses over time.
-        leader: the leader's row.
-        references: per follower row, its reference ``(m, 2)`` (its slot on the reconstructed path).
+        leader: the leader's row (when leadership does not move).
+        references: per follower row, its latest reference ``(m, 2)`` (its slot on the reconstructed path).
+        leaders: ``(T,)`` who led at each pose, when leadership moves: each robot's time as leader is
+            drawn thick in its colour, and every handover is marked with its term.
     """
     fig = Figure(figsize=(8, 7), layout="constrained")
     ax = fig.add_subplot()
     _draw_world(ax, arena, obstacles)
     xs, ys = poses[..., 0], poses[..., 1]
-    ax.plot(
-        xs[:, leader], ys[:, leader], color="k", lw=2.2, label=f"leader: {robots[leader]['name']} (truth)"
-    )
+    if leaders is None:
+        leaders = np.full(len(poses), leader)
     for i, robot in enumerate(robots):
-        if i == leader:
-            continue
-        color = f"C{i % 10}"
+        color = "k" if i == leader and len(set(leaders.tolist())) == 1 else f"C{i % 10}"
         ref = references.get(i)
         if ref is not None and len(ref):
             ax.plot(ref[:, 0], ref[:, 1], color=color, lw=0.9, ls="--", alpha=0.8)
-        ax.plot(xs[:, i], ys[:, i], color=color, lw=1.4, label=f"{robot['name']} ({robot['kind']})")
+        ax.plot(xs[:, i], ys[:, i], color=color, lw=1.2, label=f"{robot['name']} ({robot['kind']})")
+        leading = np.where(leaders == i, 1.0, np.nan)
+        ax.plot(xs[:, i] * leading, ys[:, i] * leading, color=color, lw=3.2, alpha=0.9)
         ax.plot(xs[0, i], ys[0, i], "o", color=color, ms=4)
-    ax.plot(xs[0, leader], ys[0, leader], "ko", ms=6)
+    changes = np.flatnonzero(np.diff(leaders) != 0) + 1
+    for term, k in enumerate(changes, start=1):
+        ax.plot(xs[k, leaders[k]], ys[k, leaders[k]], "*", color="k", ms=11)
+        ax.annotate(
+            f"{term}",
+            (xs[k, leaders[k]], ys[k, leaders[k]]),
+            textcoords="offset points",
+            xytext=(5, 5),
+            fontsize=8,
+        )
+    ax.plot([], [], color="0.4", lw=3.2, label="while leading")
     ax.plot([], [], color="0.4", ls="--", label="reference from symbols")
+    if len(changes):
+        ax.plot([], [], "k*", ms=9, label="handover (new leader)")
     ax.set_title(title, fontsize=10)
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")

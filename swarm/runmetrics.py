@@ -102,3 +102,74 @@ def run_metrics(
         for part in ("codec", "estimation", "tracking", "end_to_end")
     }
     return report
+
+
+def formation_errors(
+    poses: NDArray[np.float64],
+    leaders: NDArray[np.int64],
+    offsets: NDArray[np.float64],
+    alive: NDArray[np.bool_],
+) -> NDArray[np.float64]:
+    """``(T, n)`` distance of every follower from its slot around whoever led at each sample; NaN otherwise."""
+    lead_pose = poses[np.arange(len(leaders)), leaders]
+    c, s = np.cos(lead_pose[:, 2])[:, None], np.sin(lead_pose[:, 2])[:, None]
+    slot_x = lead_pose[:, 0, None] + c * offsets[..., 0] - s * offsets[..., 1]
+    slot_y = lead_pose[:, 1, None] + s * offsets[..., 0] + c * offsets[..., 1]
+    err = np.hypot(poses[..., 0] - slot_x, poses[..., 1] - slot_y)
+    follower = alive.copy()
+    follower[np.arange(len(leaders)), leaders] = False
+    return np.where(follower, err, np.nan)
+
+
+def leadership_metrics(
+    t: NDArray[np.float64],
+    poses: NDArray[np.float64],
+    leaders: NDArray[np.int64],
+    offsets: NDArray[np.float64],
+    alive: NDArray[np.bool_],
+    handovers: list[dict],
+    threshold: float,
+    period: float,
+) -> dict:
+    """Formation error around the current leader, time as leader, and every handover's transient.
+
+    The transient of a handover at ``t_h``: the peak of the mean formation error
+    until the next handover, and the recovery time, from ``t_h`` to the first
+    sample after that peak where the mean error is below ``threshold`` metres
+    (``None`` if it never gets there before the next handover or the end).
+    """
+    err = formation_errors(poses, leaders, offsets, alive)
+    with np.errstate(invalid="ignore"):
+        mean = np.nanmean(np.where(np.isnan(err), np.nan, err), axis=1) if err.size else np.zeros(0)
+    per_robot = {}
+    for i in range(poses.shape[1]):
+        e = err[:, i][~np.isnan(err[:, i])]
+        per_robot[f"robot_{i}"] = {**_stats(e), "time_as_leader_s": float(np.sum(leaders == i) * period)}
+    transients = []
+    starts = [h["t"] for h in handovers] + [math.inf]
+    for h, end in zip(handovers, starts[1:], strict=True):
+        window = (t >= h["t"]) & (t < end) & ~np.isnan(mean)
+        if not window.any():
+            continue
+        tw, ew = t[window], mean[window]
+        peak = int(np.argmax(ew))
+        below = np.flatnonzero(ew[peak:] < threshold)
+        recovery = float(tw[peak + below[0]] - h["t"]) if len(below) else None
+        transients.append(
+            {
+                "t": h["t"],
+                "term": h["term"],
+                "robot": h["robot"],
+                "from": h["from"],
+                "reason": h["reason"],
+                "peak_formation_error_m": float(ew[peak]),
+                "recovery_s": recovery,
+            }
+        )
+    valid = mean[~np.isnan(mean)]
+    return {
+        "formation": {**_stats(valid), "threshold_m": threshold},
+        "robots": per_robot,
+        "handovers": transients,
+        "terms": int(max((h["term"] for h in handovers), default=0)),
+    }

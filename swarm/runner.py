@@ -33,8 +33,9 @@ from agents.robot import AgentConfig, RobotAgent
 from comms.bus import Bus, LocalNetwork
 from comms.faults import FaultSpec, FaultyBus, robot_from_key
 from swarm.imu import ImuArray, ImuConfig
+from swarm.leadership import Leadership
 from swarm.motion import make_motion
-from swarm.runmetrics import run_metrics
+from swarm.runmetrics import leadership_metrics, run_metrics
 from swarm.scenario import Scenario, robot_limits
 from swarm.schema import ScenarioError
 from swarm.world import CircleObstacle, PolygonObstacle, RobotBody, World
@@ -47,6 +48,9 @@ class Trace:
     t: list[float] = field(default_factory=list)
     poses: list[NDArray[np.float64]] = field(default_factory=list)
     estimate: list[NDArray[np.float64]] = field(default_factory=list)
+    leaders: list[int] = field(default_factory=list)
+    offsets: list[NDArray[np.float64]] = field(default_factory=list)
+    alive: list[NDArray[np.bool_]] = field(default_factory=list)
 
     def arrays(self) -> tuple[NDArray, NDArray, NDArray]:
         """``(t (T,), poses (T, n, 3), leader estimate (T, 2))``."""
@@ -163,9 +167,10 @@ class Run:
             for i in range(self.n)
         ]
         self.agents = [RobotAgent(config, self._bus(config.robot)) for config in self.configs]
-        self.leader = self.agents[self.lead].leader
         self.followers = [agent.follower for agent in self.agents if agent.follower is not None]
         self.trace = Trace()
+        self.events: list[dict] = []
+        self.leadership = Leadership(self) if sc.leadership.enabled else None
 
     def _bus(self, robot: int) -> Bus:
         """Robot ``robot``'s connection, behind the scenario's faults if it has any."""
@@ -175,34 +180,72 @@ class Run:
             return bus
         return FaultyBus(bus, robot, faults, self.scenario.seed, lambda: self.world.t, robot_from_key)
 
+    @property
+    def current_leader(self) -> int | None:
+        """Who leads now (``None`` between a leader's crash and the next election)."""
+        if self.leadership is None:
+            return self.lead
+        lead = self.leadership.leader
+        return lead if lead is not None and self.leadership.alive[lead] else None
+
     def step(self) -> None:
-        """One tick: receive, command, physics, sense, publish."""
+        """One tick: leadership, receive, command, physics, sense, publish."""
         world = self.world
+        self.events = self.leadership.tick(world.t) if self.leadership else []
+        alive = self.leadership.alive if self.leadership else np.ones(self.n, dtype=bool)
+        lead = self.current_leader
         cmd_v, cmd_w = np.zeros(self.n), np.zeros(self.n)
         t_move = world.t - self.scenario.leader.warmup
-        if t_move >= 0 and not self.motion.done:
-            cmd_v[self.lead], cmd_w[self.lead] = self.motion.command(t_move, world.pose[self.lead])
+        if lead is not None and t_move >= 0 and not self.motion.done:
+            cmd_v[lead], cmd_w[lead] = self.motion.command(t_move, world.pose[lead])
         for agent in self.agents:
-            command = agent.command(world.pose[agent.robot])
-            if command is not None:
-                cmd_v[agent.robot], cmd_w[agent.robot] = command
+            if alive[agent.robot] and agent.robot != lead:
+                command = agent.command(world.pose[agent.robot])
+                if command is not None and t_move >= 0:  # everyone calibrates at rest during the warm-up
+                    cmd_v[agent.robot], cmd_w[agent.robot] = command
         self.commands = (cmd_v, cmd_w)
         world.step(cmd_v, cmd_w)
         samples = self.imu.update(world.t, world.velocity[:, :2], world.pose[:, 2], world.velocity[:, 2])
         self.samples = samples
         if samples is not None:
             for k, robot in enumerate(samples.robot):
+                if not alive[robot]:
+                    continue
                 self.agents[robot].on_imu(float(samples.t[k]), samples.accel[k], float(samples.gyro[k]))
-                if robot == self.lead:
+                if robot == lead:
                     self.trace.t.append(float(samples.t[k]))
                     self.trace.poses.append(world.pose.copy())
-                    self.trace.estimate.append(self.leader.estimator.position.copy())
-        self.message = self.agents[self.lead].publish()
+                    self.trace.estimate.append(self.agents[robot].estimator.position.copy())
+                    self.trace.leaders.append(robot)
+                    self.trace.offsets.append(self.offsets.copy())
+                    self.trace.alive.append(alive.copy())
+        self.message = None
+        for agent in self.agents:
+            if alive[agent.robot]:
+                message = agent.publish()
+                if agent.robot == lead:
+                    self.message = message
         self.network.settle()
 
     def metrics(self, status: str) -> dict:
         """Every error of the run so far, as written to ``metrics.json``."""
         t, poses, estimate = self.trace.arrays()
+        if self.leadership is not None:
+            report = run_metrics(
+                self.scenario, status, self.lead, self.offsets, t[:0], poses[:0], estimate[:0], [], self.world
+            )
+            if len(t):
+                report["leadership"] = leadership_metrics(
+                    t,
+                    poses,
+                    np.array(self.trace.leaders),
+                    np.array(self.trace.offsets),
+                    np.array(self.trace.alive),
+                    self.leadership.handovers,
+                    self.scenario.leadership.recovery_threshold,
+                    self.configs[0].period,
+                )
+            return report
         return run_metrics(
             self.scenario, status, self.lead, self.offsets, t, poses, estimate, self.followers, self.world
         )
@@ -255,13 +298,25 @@ def execute(run: Run, progress: bool = True, gif: bool | None = None) -> dict:
     pose_every = max(1, round(1.0 / (sc.output.pose_rate_hz * sc.world.dt)))
     reference_every = max(1, round(REFERENCE_EVERY_S / sc.world.dt))
     status = "complete"
+    events_file = open(run.out / "events.jsonl", "w")  # noqa: SIM115 (closed in the finally below)
+
+    def record(event: dict) -> None:
+        events_file.write(json.dumps(event) + "\n")
+        if log:
+            details = {k: v for k, v in event.items() if k not in ("t", "kind", "robot")}
+            log.event(event["t"], event["kind"], event["robot"], **details)
+
     if log:
         log.scene(0.0, sc.world.arena, obstacles, robots)
-        log.event(0.0, "leader", run.lead, term=0, reason="scenario")
         log.poses(0.0, world.pose, world.velocity)
+    record({"t": 0.0, "kind": "leader", "term": 0, "robot": run.lead, "reason": "scenario"})
     try:
         for i in tqdm(range(steps), desc=sc.name, unit="step", disable=not progress, mininterval=0.5):
             run.step()
+            for event in run.events:
+                record(event)
+            if run.events:
+                events_file.flush()
             if log is None:
                 continue
             t = world.t
@@ -283,15 +338,28 @@ def execute(run: Run, progress: bool = True, gif: bool | None = None) -> dict:
                     m.symbols.magnitude.tolist(),
                 )
             for tc, a, b, kind in world.drain_collisions():
-                log.event(tc, "collision", a, other=b, against=kind)
+                record(
+                    {
+                        "t": tc,
+                        "kind": "collision",
+                        "term": run.leadership.term if run.leadership else 0,
+                        "robot": a,
+                        "other": b,
+                        "against": kind,
+                    }
+                )
             if (i + 1) % reference_every == 0:
-                for brain in run.followers:
-                    log.reference(t, brain.robot, np.array(brain.reference).reshape(-1, 2))
+                for agent in run.agents:
+                    if agent.follower is not None:
+                        log.reference(t, agent.robot, np.array(agent.follower.reference).reshape(-1, 2))
     except KeyboardInterrupt:
         status = "interrupted"
     finally:
+        events_file.close()
         metrics = run.write_metrics(status)
-        references = {b.robot: np.array(b.reference).reshape(-1, 2) for b in run.followers}
+        references = {
+            a.robot: np.array(a.follower.reference).reshape(-1, 2) for a in run.agents if a.follower
+        }
         if log:
             for robot, points in references.items():
                 log.reference(world.t, robot, points)
@@ -299,6 +367,7 @@ def execute(run: Run, progress: bool = True, gif: bool | None = None) -> dict:
             log.close()
     t, poses, _ = run.trace.arrays()
     if sc.output.plot and len(t):
+        leaders = np.array(run.trace.leaders) if run.leadership else None
         plot_run(
             run.out / "trajectory.png",
             f"{sc.name}: {sc.description}",
@@ -308,6 +377,7 @@ def execute(run: Run, progress: bool = True, gif: bool | None = None) -> dict:
             poses,
             run.lead,
             references,
+            leaders=leaders,
         )
     if (sc.output.gif if gif is None else gif) and len(t):
         animate_run(run.out / "run.gif", sc.world.arena, obstacles, robots, t, poses, run.lead)

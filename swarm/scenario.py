@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 
+from agents.election import ElectionConfig
 from agents.kinematics import AckermannLimits, DiffDriveLimits
 from comms.faults import FaultSpec
 from swarm.schema import ScenarioError, build
@@ -192,6 +193,75 @@ class CommsSpec:
 
 
 @dataclass(frozen=True)
+class CrashSpec:
+    """A robot that fails at ``t``: ``robot = -1`` means whoever leads then.
+
+    It stops (its brain, its bus and its presence go); with ``restart > 0`` it
+    comes back that many seconds later, as a follower that has kept its term.
+    """
+
+    t: float
+    robot: int = -1
+    restart: float = 0.0
+
+
+@dataclass(frozen=True)
+class CommandSpec:
+    """An operator's command at ``t``: hand the lead to ``robot``."""
+
+    t: float
+    robot: int
+
+
+@dataclass(frozen=True)
+class BatterySpec:
+    """Batteries as a fraction of full charge, drained by time and by distance driven.
+
+    Args:
+        start: charge at start; one value for all, or use ``starts``.
+        starts: per robot, overriding ``start``.
+        per_s: drain per second (electronics, radio), fraction.
+        per_m: drain per metre driven, fraction.
+        leader_per_s: extra drain per second while leading (it broadcasts), fraction.
+        low: below this the leader hands over (reason ``battery``).
+    """
+
+    start: float = 1.0
+    starts: tuple[float, ...] = ()
+    per_s: float = 0.0005
+    per_m: float = 0.002
+    leader_per_s: float = 0.0
+    low: float = 0.2
+
+
+@dataclass(frozen=True)
+class LeadershipSpec:
+    """Who may lead and when leadership moves.
+
+    With ``enabled`` every robot runs the election of :mod:`agents.election`
+    from the start (the scenario's ``leader.robot`` starts best placed and
+    usually wins the first term), and the lead moves on a schedule
+    (``rotate_every`` seconds, round robin), on low battery, on a crash, on a
+    command, or to a robot nearer the goal (``goal``, by more than
+    ``goal_margin`` metres).
+    """
+
+    enabled: bool = False
+    election: ElectionConfig = field(default_factory=ElectionConfig)
+    rotate_every: float = 0.0
+    battery: BatterySpec = BatterySpec()
+    crashes: tuple[CrashSpec, ...] = ()
+    commands: tuple[CommandSpec, ...] = ()
+    goal: tuple[float, float] | None = None
+    goal_margin: float = 2.0
+    recovery_threshold: float = 1.0
+
+    def __post_init__(self) -> None:
+        if self.rotate_every < 0 or self.goal_margin < 0 or self.recovery_threshold <= 0:
+            raise ValueError("rotate_every and goal_margin must be >= 0 and recovery_threshold positive")
+
+
+@dataclass(frozen=True)
 class OutputSpec:
     """What a run writes besides ``metrics.json``."""
 
@@ -219,6 +289,7 @@ class Scenario:
     estimator: EstimatorSpec = EstimatorSpec()
     follower: FollowerSpec = FollowerSpec()
     comms: CommsSpec = CommsSpec()
+    leadership: LeadershipSpec = LeadershipSpec()
     output: OutputSpec = OutputSpec()
     source: str = field(default="", init=False, compare=False)
     """The file it was loaded from, for error messages (not a key of the file)."""

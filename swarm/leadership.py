@@ -1,0 +1,259 @@
+"""Rotating leadership inside a run: elections, triggers, crashes, handovers.
+
+Every robot runs an :class:`agents.election.Elector` on its own bus. This
+module is the simulator's side of it: it drains batteries, crashes and
+restarts robots on the scenario's schedule, asks the leader for a planned
+handover (schedule, low battery, operator command, a robot nearer the goal),
+and, when a new leader takes office, hands the swarm over to it:
+
+* the new leader opens its stream from where it is, at the speed it has
+  (:meth:`agents.robot.RobotAgent.lead`);
+* the formation is laid out around it and reassigned with minimal total motion
+  (``scipy.optimize.linear_sum_assignment`` over the robots' distances to the
+  slots); the old leader becomes a follower like the others;
+* each follower re-anchors on the new stream at its new slot and drops frames
+  of older terms.
+
+The assignment uses the robots' positions, which in the simulator are their
+true poses (perfect odometry); on real robots they would come from each
+robot's own odometry in the formation's frame.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from agents.election import LEADER, Elector
+from agents.formation import formation_offsets
+from agents.robot import RobotAgent
+
+if TYPE_CHECKING:
+    from swarm.runner import Run
+
+MIN_TERM_S = 2.0
+"""A planned handover waits until the leader has led this long (no thrashing)."""
+
+
+class Leadership:
+    """The leadership side of a :class:`swarm.runner.Run`."""
+
+    def __init__(self, run: Run) -> None:
+        self.run = run
+        self.spec = spec = run.scenario.leadership
+        sc = run.scenario
+        n = run.n
+        self._rngs = run.rng.spawn(n)
+        self.key = sc.comms.key.encode() or None
+        self.electors = [
+            Elector(i, run.agents[i].bus, sc.swarm, spec.election, self._rngs[i], self.key) for i in range(n)
+        ]
+        b = spec.battery
+        self.battery = np.array(b.starts if b.starts else [b.start] * n, dtype=np.float64)
+        if len(self.battery) != n:
+            raise ValueError(f"leadership.battery.starts has {len(self.battery)} values for {n} robots")
+        self.alive = np.ones(n, dtype=bool)
+        self.leader: int | None = run.lead
+        self.term = 0
+        self.term_start = 0.0
+        self._pending_until = -math.inf
+        self._crashes = sorted(spec.crashes, key=lambda c: c.t)
+        self._commands = sorted(spec.commands, key=lambda c: c.t)
+        self._restarts: list[tuple[float, int]] = []
+        self._last_xy = run.world.pose[:, :2].copy()
+        self._last_transfer_reason: dict[int, str] = {}
+        self.handovers: list[dict] = []
+        kinds = [r.kind for r in sc.expanded_robots()]
+        self._suits = np.array([1.0 if k == "diff" else 0.7 for k in kinds])
+        self._designated = run.lead
+
+    # -- scores and batteries -------------------------------------------------------------------
+
+    def scores(self) -> np.ndarray:
+        """Each robot's leadership score in [0, 1]: battery, nearness to the goal, kinematics.
+
+        The scenario's designated leader gets a small bonus before the first
+        election, so it usually wins the first term.
+        """
+        score = 0.6 * np.clip(self.battery, 0.0, 1.0) + 0.2 * self._suits
+        if self.spec.goal is not None:
+            d = np.hypot(*(self.run.world.pose[:, :2] - np.asarray(self.spec.goal)).T)
+            score += 0.2 * (1.0 - d / max(float(d.max()), 1e-9))
+        else:
+            score += 0.2
+        if self.term == 0:
+            score[self._designated] += 0.3
+        return np.clip(score / 1.1, 0.0, 1.0)
+
+    def _drain(self, dt: float) -> None:
+        b = self.spec.battery
+        xy = self.run.world.pose[:, :2]
+        moved = np.hypot(*(xy - self._last_xy).T)
+        self._last_xy = xy.copy()
+        self.battery -= (b.per_s * dt + b.per_m * moved) * self.alive
+        if self.leader is not None:
+            self.battery[self.leader] -= b.leader_per_s * dt
+
+    # -- the tick ---------------------------------------------------------------------------------
+
+    def tick(self, t: float) -> list[dict]:
+        """Crashes, restarts, elections, triggers and handovers due at ``t``; the events, as dicts."""
+        events: list[dict] = []
+        self._drain(self.run.world.dt)
+        while self._crashes and self._crashes[0].t <= t:
+            events += self._crash(t, self._crashes.pop(0))
+        while self._restarts and self._restarts[0][0] <= t:
+            events += self._restart(t, self._restarts.pop(0)[1])
+        members = [int(i) for i in np.flatnonzero(self.alive)]
+        scores = self.scores()
+        for i in members:
+            for event in self.electors[i].tick(t, members, float(scores[i])):
+                events.append(event.as_dict())
+                if event.kind == "transfer":
+                    self._last_transfer_reason[event.robot] = str(event.details.get("reason", "transfer"))
+        leaders = [(self.electors[i].term, i) for i in members if self.electors[i].role == LEADER]
+        if leaders:
+            term, new = max(leaders)
+            if term > self.term:
+                events += self._handover(t, new, term)
+        if self.leader is not None and self.alive[self.leader]:
+            events += self._planned(t, scores)
+        return events
+
+    def _planned(self, t: float, scores: np.ndarray) -> list[dict]:
+        """Ask the leader to hand over if a trigger says so."""
+        lead = self.leader
+        if t < self._pending_until or t - self.term_start < MIN_TERM_S or self.electors[lead].role != LEADER:
+            return []
+        others = [int(i) for i in np.flatnonzero(self.alive) if i != lead]
+        if not others:
+            return []
+        successor, reason = None, ""
+        if self._commands and self._commands[0].t <= t:
+            command = self._commands.pop(0)
+            if command.robot in others:
+                successor, reason = command.robot, "command"
+        elif self.battery[lead] < self.spec.battery.low:
+            successor, reason = max(others, key=lambda i: (self.battery[i], -i)), "battery"
+        elif self.spec.goal is not None and self._nearer_goal(lead, others) is not None:
+            successor, reason = self._nearer_goal(lead, others), "goal"
+        elif self.spec.rotate_every and t - self.term_start >= self.spec.rotate_every:
+            successor, reason = min(others, key=lambda i: (i - lead) % self.run.n), "schedule"
+        if successor is None:
+            return []
+        e = self.spec.election
+        self._pending_until = t + e.transfer_timeout + e.election_timeout[1] + 1.0
+        self._last_transfer_reason[lead] = reason
+        return [event.as_dict() for event in self.electors[lead].transfer(t, successor, reason)]
+
+    def _nearer_goal(self, lead: int, others: list[int]) -> int | None:
+        pose = self.run.world.pose
+        d = np.hypot(*(pose[:, :2] - np.asarray(self.spec.goal)).T)
+        best = min(others, key=lambda i: d[i])
+        return best if d[best] < d[lead] - self.spec.goal_margin else None
+
+    # -- what happens to robots -----------------------------------------------------------------
+
+    def _crash(self, t: float, crash) -> list[dict]:
+        robot = self.leader if crash.robot < 0 else crash.robot
+        if robot is None or not self.alive[robot]:
+            return []
+        self.alive[robot] = False
+        self.electors[robot].close()
+        self.run.agents[robot].close()  # its bus, so its presence, go with it
+        if crash.restart > 0:
+            self._restarts.append((t + crash.restart, robot))
+            self._restarts.sort()
+        return [
+            {
+                "t": t,
+                "kind": "crash",
+                "term": self.electors[robot].term,
+                "robot": robot,
+                "was_leader": robot == self.leader,
+            }
+        ]
+
+    def _restart(self, t: float, robot: int) -> list[dict]:
+        run = self.run
+        saved_term, saved_vote = self.electors[robot].saved
+        agent = RobotAgent(run.configs[robot], run._bus(robot))
+        run.agents[robot] = agent
+        self.electors[robot] = Elector(
+            robot,
+            agent.bus,
+            run.scenario.swarm,
+            self.spec.election,
+            self._rngs[robot],
+            self.key,
+            term=saved_term,
+            voted_for=saved_vote,
+        )
+        self.alive[robot] = True
+        if self.leader is not None and self.alive[self.leader] and self.leader != robot:
+            self._assign(self.leader, self.term)  # everyone: the formation has one more slot now
+        return [{"t": t, "kind": "restart", "term": saved_term, "robot": robot}]
+
+    def _handover(self, t: float, new: int, term: int) -> list[dict]:
+        old = self.leader
+        if new == old and self.alive[old]:  # re-elected: the same stream goes on in the new term
+            self.run.agents[new].leader.term = self.term = term
+            return []
+        if old is not None and not self.alive[old]:
+            reason = "crash"
+        elif old is not None and old in self._last_transfer_reason:
+            reason = self._last_transfer_reason.pop(old)
+        else:
+            reason = "election"
+        x, y, th = self.run.world.pose[new]
+        vx, vy = self.run.world.velocity[new, :2]
+        odometry = (math.cos(th) * vx + math.sin(th) * vy, -math.sin(th) * vx + math.cos(th) * vy)
+        self.run.agents[new].lead(term, odometry)  # perfect wheel odometry, in the simulator
+        assignment = self._assign(new, term)
+        self.leader, self.term, self.term_start = new, term, t
+        self._pending_until = -math.inf
+        record = {
+            "t": t,
+            "kind": "handover",
+            "term": term,
+            "robot": new,
+            "from": old,
+            "reason": reason,
+            "slots": {str(k): v for k, v in assignment.items()},
+        }
+        self.handovers.append(record)
+        return [record]
+
+    def _assign(self, leader: int, term: int) -> dict[int, int]:
+        """Lay the formation out around ``leader`` and give each follower a slot, least total motion."""
+        run = self.run
+        f = run.scenario.formation
+        followers = [int(i) for i in np.flatnonzero(self.alive) if i != leader]
+        slots = _offsets(f.shape, len(followers), f.spacing, f.offsets)
+        pose = run.world.pose
+        x, y, th = pose[leader]
+        c, s = math.cos(th), math.sin(th)
+        world = np.array([[x + c * ox - s * oy, y + s * ox + c * oy] for ox, oy in slots]).reshape(-1, 2)
+        if not followers:
+            return {}
+        cost = np.hypot(
+            pose[followers, None, 0] - world[None, :, 0], pose[followers, None, 1] - world[None, :, 1]
+        )
+        rows, cols = linear_sum_assignment(cost)
+        assignment = {followers[r]: int(k) for r, k in zip(rows, cols, strict=True)}
+        for robot, k in assignment.items():
+            run.offsets[robot] = slots[k]
+            run.agents[robot].follow(
+                leader, term, (world[k, 0], world[k, 1], th), slots[k], await_keyframe=True
+            )
+        return assignment
+
+
+def _offsets(shape: str, count: int, spacing: float, custom: tuple) -> np.ndarray:
+    """Slots for ``count`` followers; a custom list is cut to the robots left."""
+    if shape == "custom":
+        return np.asarray(custom[:count], dtype=np.float64).reshape(-1, 2)
+    return formation_offsets(shape, count, spacing)
