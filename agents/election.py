@@ -119,16 +119,15 @@ def direct_key(swarm: str, sender: int, target: int) -> str:
     return check_key(f"swarm/{swarm}/robot/{sender}/election/{target}")
 
 
-def election_patterns(swarm: str, robot: int) -> tuple[str, str]:
-    """The two patterns ``robot`` subscribes to: everyone's broadcasts, and what is meant for it.
+def election_pattern(swarm: str) -> str:
+    """The one pattern every elector subscribes to: all of the swarm's election traffic.
 
-    >>> election_patterns("demo", 1)
-    ('swarm/demo/robot/*/election', 'swarm/demo/robot/*/election/1')
+    It drops answers meant for other robots by their key, before decoding them.
+
+    >>> election_pattern("demo")
+    'swarm/demo/robot/*/election/**'
     """
-    return (
-        check_key(f"swarm/{swarm}/robot/*/election", pattern=True),
-        check_key(f"swarm/{swarm}/robot/*/election/{robot}", pattern=True),
-    )
+    return check_key(f"swarm/{swarm}/robot/*/election/**", pattern=True)
 
 
 def _positive(name: str, value: float) -> None:
@@ -160,6 +159,10 @@ class ElectionConfig:
             ``min + (max - min)·((1 - w)·u + w·(1 - score))``, ``u`` uniform.
         membership_grace: seconds a robot that left the membership still
             counts towards the quorum's denominator.
+        fast_failover: when the leader a follower follows leaves the
+            membership, restart its timer without the minimum timeout (the
+            randomised, score-weighted part only), since presence already
+            says what silence would take a timeout to prove.
     """
 
     heartbeat: float = 0.1
@@ -170,6 +173,7 @@ class ElectionConfig:
     score_margin: float = 0.1
     score_weight: float = 0.5
     membership_grace: float = 2.0
+    fast_failover: bool = True
 
     def __post_init__(self) -> None:
         _positive("heartbeat", self.heartbeat)
@@ -192,7 +196,7 @@ class ElectionConfig:
             raise ValueError(f"ElectionConfig.score_weight must be in [0, 1], got {self.score_weight!r}")
         if not 0.0 <= self.membership_grace < math.inf:
             raise ValueError(f"ElectionConfig.membership_grace must be >= 0, got {self.membership_grace!r}")
-        for name in ("prevote", "quorum"):
+        for name in ("prevote", "quorum", "fast_failover"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"ElectionConfig.{name} must be a bool, got {getattr(self, name)!r}")
 
@@ -233,7 +237,7 @@ class Elector:
 
     Args:
         robot: this robot's id.
-        bus: its connection; the elector opens two subscriptions on it.
+        bus: its connection; the elector opens one subscription on it.
         swarm: the swarm's name (part of every key).
         config: timing and rules, the same on every robot.
         rng: the source of its randomised timeouts.
@@ -276,7 +280,8 @@ class Elector:
         self._key = key
         self._own_key = election_key(swarm, robot)
         self._direct: dict[int, str] = {}
-        self._subs = [bus.subscribe(p) for p in election_patterns(swarm, robot)]
+        self._sub = bus.subscribe(election_pattern(swarm))
+        self._mine = f"/election/{robot}"
         self.inbox = Inbox(key)
         self._lo, self._hi = config.election_timeout
         self._term = term
@@ -287,6 +292,7 @@ class Elector:
         self._leader_seen = -math.inf
         self._prevoting = False
         self._grants: set[int] = set()
+        self._answered: set[int] = set()  # who answered this round, granted or not (for quorum off)
         self._deadline: float | None = None  # None until the first tick
         self._next_heartbeat = math.inf
         self._next_retry = math.inf
@@ -367,15 +373,15 @@ class Elector:
         if self._departed and t >= min(self._departed.values()):
             self._departed = {r: until for r, until in self._departed.items() if until > t}
             self._rebuild_electorate()
-        own, accept = self._own_key, self.inbox.accept
-        for sub in self._subs:
-            for message in sub.drain():
-                if message.key == own:
-                    continue
-                frame = accept(message.payload)
-                if frame is not None and frame.sender != self.robot:
-                    self._heard[frame.sender] = t
-                    self._handlers[frame.kind](frame)
+        own, mine, accept = self._own_key, self._mine, self.inbox.accept
+        for message in self._sub.drain():
+            key = message.key
+            if key == own or not (key.endswith("/election") or key.endswith(mine)):
+                continue  # its own broadcast, or an answer meant for another robot
+            frame = accept(message.payload)
+            if frame is not None and frame.sender != self.robot:
+                self._heard[frame.sender] = t
+                self._handlers[frame.kind](frame)
         if self._role == LEADER:
             if t + _EPS >= self._next_heartbeat:
                 self._send(Kind.HEARTBEAT, self._term, HEARTBEAT.pack(score))
@@ -385,7 +391,10 @@ class Elector:
         elif t >= self._deadline:
             self._campaign()
         elif (self._prevoting or self._role == CANDIDATE) and t + _EPS >= self._next_retry:
-            self._request()  # a lost request or answer costs a heartbeat period, not a whole timeout
+            if self._won(settled=True):
+                self._advance()
+            else:
+                self._request()  # a lost request or answer costs a heartbeat period, not a whole timeout
         if self._transfer is not None:
             self._check_transfer()
         return events
@@ -419,9 +428,8 @@ class Elector:
         return events
 
     def close(self) -> None:
-        """Close the elector's subscriptions (the bus is the caller's)."""
-        for sub in self._subs:
-            sub.close()
+        """Close the elector's subscription (the bus is the caller's)."""
+        self._sub.close()
 
     # -- state changes ---------------------------------------------------------------------------
 
@@ -472,21 +480,31 @@ class Elector:
         if self._leader is not None and self._leader != self.robot and self._leader not in current:
             self._leader = None  # its lease is void; the term still had a leader, so no vote in it
             self._leader_seen = -math.inf
+            if self.config.fast_failover and self._deadline is not None:
+                # Presence says the leader is gone: no need to wait out a whole timeout for silence to prove it.
+                before = self._deadline
+                self._reset_timer()
+                self._deadline = min(before, self._deadline - self._lo)
         self._rebuild_electorate()
 
     def _rebuild_electorate(self) -> None:
         self._electorate = self._members | self._departed.keys() | {self.robot}
 
-    def _need(self) -> int:
-        """Grants that make a majority: of the electorate, or without quorum of those heard lately."""
-        if self.config.quorum:
-            return len(self._electorate) // 2 + 1
-        since = self._t - self._hi
-        heard = sum(1 for r in self._electorate if r != self.robot and self._heard.get(r, -math.inf) >= since)
-        return (1 + heard) // 2 + 1
+    def _won(self, settled: bool = False) -> bool:
+        """Whether this round's grants make a majority.
 
-    def _won(self) -> bool:
-        return len(self._grants & self._electorate) >= self._need()
+        A majority of the electorate always does. Without ``quorum``, once the
+        round has had a retry period for its answers (``settled``), so does a
+        majority of the robots that can be reached: itself, those that
+        answered this round and those heard from within the maximum timeout.
+        """
+        if len(self._grants & self._electorate) > len(self._electorate) // 2:
+            return True
+        if self.config.quorum or not settled:
+            return False
+        since = self._t - self._hi
+        reachable = self._answered | {r for r, t in self._heard.items() if t >= since}
+        return len(self._grants) > len(reachable | {self.robot}) // 2
 
     def _campaign(self) -> None:
         if self._t < self._quiet_until:
@@ -495,6 +513,7 @@ class Elector:
             self._role = FOLLOWER
             self._prevoting = True
             self._grants = {self.robot}
+            self._answered = set()
             self._reset_timer()
             self._emit("prevote", proposed=self._term + 1)
             self._request()
@@ -508,10 +527,18 @@ class Elector:
         self._role = CANDIDATE
         self._voted_for = self.robot
         self._grants = {self.robot}
+        self._answered = set()
         self._forced = forced
         self._reset_timer()
         self._request()
         if self._won():
+            self._take_office()
+
+    def _advance(self) -> None:
+        """This round is won: from pre-election to election, or from election to office."""
+        if self._prevoting:
+            self._start_election(forced=False)
+        else:
             self._take_office()
 
     def _request(self) -> None:
@@ -583,10 +610,12 @@ class Elector:
             self._enter_term(frame.term, "heartbeat", frame.sender)
         if self._role == LEADER:
             return  # two leaders in one term cannot happen; never yield to one
+        self._leader_known = True
+        if frame.sender not in self._members:
+            return  # late news from a robot presence says is gone: it holds no lease
         self._role = FOLLOWER
         self._prevoting = False
         self._leader = frame.sender
-        self._leader_known = True
         self._leader_seen = self._t
         self._reset_timer()
 
@@ -614,12 +643,13 @@ class Elector:
         if answer is None or answer[0] != self.robot:
             return
         _, voter_term, granted = answer
-        if granted:
-            if self._prevoting and frame.term == self._term + 1:
+        if self._prevoting and frame.term == self._term + 1:
+            self._answered.add(frame.sender)
+            if granted:
                 self._grants.add(frame.sender)
                 if self._won():
                     self._start_election(forced=False)
-        elif voter_term > self._term:
+        if not granted and voter_term > self._term:
             self._enter_term(voter_term, "prevote answer", frame.sender)
 
     def _on_vote_request(self, frame: Frame) -> None:
@@ -657,10 +687,12 @@ class Elector:
         if frame.term > self._term:
             self._enter_term(frame.term, "vote answer", frame.sender)
             return
-        if answer[0] == self.robot and answer[2] and self._role == CANDIDATE and frame.term == self._term:
-            self._grants.add(frame.sender)
-            if self._won():
-                self._take_office()
+        if answer[0] == self.robot and self._role == CANDIDATE and frame.term == self._term:
+            self._answered.add(frame.sender)
+            if answer[2]:
+                self._grants.add(frame.sender)
+                if self._won():
+                    self._take_office()
 
     def _on_transfer(self, frame: Frame) -> None:
         answer = self._unpack(TRANSFER, frame)

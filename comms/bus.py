@@ -1,25 +1,46 @@
 """The bus contract every transport keeps, and the in-process transport.
 
-A robot holds one :class:`Bus` (for Zenoh: one session). It publishes bytes on
-a key and subscribes to key *patterns*; a subscription never calls back into
-the robot: arrivals wait in the subscription until the robot drains them,
-once per tick, so the simulation loop stays in control and a slow robot can
-never block the transport.
+A robot holds one :class:`Bus` (for Zenoh: one session), got from a
+:class:`Network` by ``network.connect()``. It publishes bytes on a key and
+subscribes to key *patterns*; a subscription never calls back into the robot:
+arrivals wait in the subscription until the robot drains them, once per tick,
+so the simulation loop stays in control and a slow robot can never block the
+transport. A bus also *announces* its presence on a key (a token) and
+*watches* a pattern to learn who comes and goes.
 
 Keys follow Zenoh's key-expression rules, so the same keys work on every
 transport: chunks separated by ``/``, no empty chunk, no leading or trailing
 ``/``; in a pattern ``*`` matches exactly one chunk and ``**`` any number of
-chunks (zero included).
+chunks (zero included). Chunks starting with ``@`` are refused: Zenoh keeps
+them verbatim (no wildcard matches them) and the transports use ``@swarm/...``
+for their own bookkeeping.
 
 The contract (tested against every transport by the same suite):
 
 1. a message published on ``key`` reaches every open subscription whose
-   pattern matches ``key``, including the publisher's own;
+   pattern matches ``key``, including the publisher's own; a subscription
+   hears everything published after ``subscribe`` returned;
 2. messages from one publisher arrive in the order they were published;
-3. :meth:`Subscription.drain` returns what arrived since the last drain, and
-   never blocks;
+3. :meth:`Subscription.drain` returns what arrived since the last drain and
+   never blocks. What one drain returns is grouped by publisher, in the order
+   the publishing buses connected to the network (:attr:`Bus.id`), each
+   publisher's messages in publication order; a message from outside the
+   network (no bus id) comes after, in arrival order;
 4. after ``close()`` a subscription receives nothing and a bus publishes
-   nothing (publishing raises :class:`BusClosedError`).
+   nothing (publishing raises :class:`BusClosedError`);
+5. ``network.settle()`` returns once everything the network's buses published,
+   announced or withdrew before the call has reached every matching
+   subscription and watch: the next drain returns it. With the in-process
+   network delivery is immediate and settling costs nothing;
+6. a key is *present* while at least one open token announces it;
+   :meth:`PresenceWatch.drain` returns ``(key, alive)`` changes, the keys
+   present when the watch was made first, as ``(key, True)``. One drain is
+   stably sorted by key, so each key's changes stay in order. ``token.close()``
+   or closing its bus withdraws a token.
+
+Items 3 and 5 make a simulation deterministic on every transport: if each
+tick publishes, then calls ``network.settle()``, then drains, every drain
+returns exactly the same messages in the same order on every transport.
 """
 
 from __future__ import annotations
@@ -29,11 +50,11 @@ from collections import deque
 from dataclasses import dataclass
 from typing import Protocol
 
-_CHUNK = re.compile(r"^[^/*$#?]+$")
+_CHUNK = re.compile(r"^[^/*$#?@][^/*$#?]*$")
 
 
 class BusClosedError(RuntimeError):
-    """Raised on publishing or subscribing through a closed bus."""
+    """Raised on using a closed bus."""
 
 
 @dataclass(frozen=True)
@@ -48,7 +69,7 @@ class Subscription(Protocol):
     """What :meth:`Bus.subscribe` returns."""
 
     def drain(self) -> list[Message]:
-        """Everything that arrived since the last drain, oldest first; never blocks."""
+        """Everything that arrived since the last drain (contract item 3); never blocks."""
         ...
 
     def close(self) -> None:
@@ -56,19 +77,68 @@ class Subscription(Protocol):
         ...
 
 
+class Token(Protocol):
+    """What :meth:`Bus.announce` returns: the key is present while the token is open."""
+
+    key: str
+
+    def close(self) -> None:
+        """Withdraw the announcement; idempotent."""
+        ...
+
+
+class PresenceWatch(Protocol):
+    """What :meth:`Bus.watch` returns."""
+
+    def drain(self) -> list[tuple[str, bool]]:
+        """``(key, alive)`` changes since the last drain (contract item 6); never blocks."""
+        ...
+
+    def close(self) -> None:
+        """Stop watching; idempotent."""
+        ...
+
+
 class Bus(Protocol):
     """One robot's connection to the others."""
+
+    id: int
+    """The bus's rank on its network (0, 1, ... in connection order): the drain order."""
 
     def publish(self, key: str, payload: bytes) -> None:
         """Send ``payload`` on ``key`` (a key, not a pattern)."""
         ...
 
     def subscribe(self, pattern: str) -> Subscription:
-        """Receive everything published on keys matching ``pattern``."""
+        """Receive everything published on keys matching ``pattern`` from now on."""
+        ...
+
+    def announce(self, key: str) -> Token:
+        """Be present on ``key`` until the token (or the bus) is closed."""
+        ...
+
+    def watch(self, pattern: str) -> PresenceWatch:
+        """Follow which keys matching ``pattern`` are present."""
         ...
 
     def close(self) -> None:
-        """Close every subscription and the connection; idempotent."""
+        """Close every subscription, watch and token, and the connection; idempotent."""
+        ...
+
+
+class Network(Protocol):
+    """Where buses come from: one per robot."""
+
+    def connect(self) -> Bus:
+        """A new bus that hears and is heard by every open bus of this network."""
+        ...
+
+    def settle(self, timeout: float = 5.0) -> None:
+        """Block until everything sent before the call is drainable (contract item 5)."""
+        ...
+
+    def close(self) -> None:
+        """Close every bus; idempotent."""
         ...
 
 
@@ -117,6 +187,15 @@ def _match(p: list[str], k: list[str]) -> bool:
     return bool(k) and (p[0] == "*" or p[0] == k[0]) and _match(p[1:], k[1:])
 
 
+def by_key(changes: list[tuple[str, bool]]) -> list[tuple[str, bool]]:
+    """Presence changes in the contract's order: stably sorted by key.
+
+    >>> by_key([("b", True), ("a", True), ("b", False)])
+    [('a', True), ('b', True), ('b', False)]
+    """
+    return sorted(changes, key=lambda change: change[0])
+
+
 class LocalNetwork:
     """An in-process medium: the buses connected to it hear each other, instantly.
 
@@ -127,31 +206,63 @@ class LocalNetwork:
 
     def __init__(self) -> None:
         self._subscriptions: list[_LocalSubscription] = []
+        self._watches: list[_LocalWatch] = []
+        self._present: dict[str, int] = {}
+        self._buses: list[LocalBus] = []
+        self._next_id = 0
 
     def connect(self) -> LocalBus:
         """A new bus on this network (one per robot, like a Zenoh session)."""
-        return LocalBus(self)
+        bus = LocalBus(self, self._next_id)
+        self._next_id += 1
+        self._buses.append(bus)
+        return bus
 
-    def settle(self, timeout: float = 0.0) -> None:
-        """The per-tick barrier; a no-op here, since delivery happens inside ``publish``."""
+    def settle(self, timeout: float = 5.0) -> None:
+        """Nothing to wait for: every delivery already happened inside ``publish``."""
+        if timeout <= 0:
+            raise ValueError(f"timeout must be positive, got {timeout}")
 
-    def _deliver(self, message: Message) -> None:
+    def close(self) -> None:
+        """Close every bus."""
+        for bus in list(self._buses):
+            bus.close()
+
+    def __enter__(self) -> LocalNetwork:
+        return self
+
+    def __exit__(self, *_: object) -> None:
+        self.close()
+
+    def _deliver(self, source: int, seq: int, message: Message) -> None:
         for sub in self._subscriptions:
             if key_matches(sub.pattern, message.key):
-                sub.queue.append(message)
+                sub.queue.append((source, seq, message))
+
+    def _presence(self, key: str, delta: int) -> None:
+        before = self._present.get(key, 0)
+        after = before + delta
+        if after:
+            self._present[key] = after
+        else:
+            del self._present[key]
+        if (before == 0) != (after == 0):
+            for watch in self._watches:
+                if key_matches(watch.pattern, key):
+                    watch.queue.append((key, after > 0))
 
 
 class _LocalSubscription:
     def __init__(self, network: LocalNetwork, pattern: str) -> None:
         self.pattern = pattern
-        self.queue: deque[Message] = deque()
+        self.queue: deque[tuple[int, int, Message]] = deque()
         self._network = network
         network._subscriptions.append(self)
 
     def drain(self) -> list[Message]:
-        out = list(self.queue)
+        out = sorted(self.queue, key=lambda item: item[:2])
         self.queue.clear()
-        return out
+        return [message for _, _, message in out]
 
     def close(self) -> None:
         if self in self._network._subscriptions:
@@ -159,31 +270,91 @@ class _LocalSubscription:
         self.queue.clear()
 
 
+class _LocalWatch:
+    def __init__(self, network: LocalNetwork, pattern: str) -> None:
+        self.pattern = pattern
+        self.queue: list[tuple[str, bool]] = [
+            (key, True) for key in network._present if key_matches(pattern, key)
+        ]
+        self._network = network
+        network._watches.append(self)
+
+    def drain(self) -> list[tuple[str, bool]]:
+        out = by_key(self.queue)
+        self.queue = []
+        return out
+
+    def close(self) -> None:
+        if self in self._network._watches:
+            self._network._watches.remove(self)
+        self.queue = []
+
+
+class _LocalToken:
+    def __init__(self, bus: LocalBus, key: str) -> None:
+        self.key = key
+        self._bus = bus
+        bus._network._presence(key, +1)
+
+    def close(self) -> None:
+        if self in self._bus._tokens:
+            self._bus._tokens.remove(self)
+            self._bus._network._presence(self.key, -1)
+
+
 class LocalBus:
     """A robot's connection to a :class:`LocalNetwork`."""
 
-    def __init__(self, network: LocalNetwork) -> None:
+    def __init__(self, network: LocalNetwork, bus_id: int) -> None:
+        self.id = bus_id
         self._network = network
         self._subscriptions: list[_LocalSubscription] = []
+        self._watches: list[_LocalWatch] = []
+        self._tokens: list[_LocalToken] = []
+        self._seq = 0
         self._closed = False
+
+    def _check_open(self, what: str) -> None:
+        if self._closed:
+            raise BusClosedError(f"{what} on a closed bus")
 
     def publish(self, key: str, payload: bytes) -> None:
         """Deliver ``payload`` to every matching subscription on the network."""
-        if self._closed:
-            raise BusClosedError("publish on a closed bus")
-        self._network._deliver(Message(check_key(key), bytes(payload)))
+        self._check_open("publish")
+        self._network._deliver(self.id, self._seq, Message(check_key(key), bytes(payload)))
+        self._seq += 1
 
     def subscribe(self, pattern: str) -> Subscription:
         """Subscribe to ``pattern``; drain the result once per tick."""
-        if self._closed:
-            raise BusClosedError("subscribe on a closed bus")
+        self._check_open("subscribe")
         sub = _LocalSubscription(self._network, check_key(pattern, pattern=True))
         self._subscriptions.append(sub)
         return sub
 
+    def announce(self, key: str) -> Token:
+        """Make ``key`` present for every watch on the network until the token closes."""
+        self._check_open("announce")
+        token = _LocalToken(self, check_key(key))
+        self._tokens.append(token)
+        return token
+
+    def watch(self, pattern: str) -> PresenceWatch:
+        """Follow the presence of keys matching ``pattern``; drain once per tick."""
+        self._check_open("watch")
+        watch = _LocalWatch(self._network, check_key(pattern, pattern=True))
+        self._watches.append(watch)
+        return watch
+
     def close(self) -> None:
-        """Close this bus and its subscriptions."""
+        """Close this bus, its subscriptions and watches, and withdraw its tokens."""
         for sub in self._subscriptions:
             sub.close()
+        for watch in self._watches:
+            watch.close()
+        for token in list(self._tokens):
+            token.close()
         self._subscriptions.clear()
+        self._watches.clear()
         self._closed = True
+        if self in self._network._buses:
+            self._network._buses.remove(self)

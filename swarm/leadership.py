@@ -208,7 +208,7 @@ class Leadership:
             reason = self._last_transfer_reason.pop(old)
         else:
             reason = "election"
-        x, y, th = self.run.world.pose[new]
+        th = self.run.world.pose[new, 2]
         vx, vy = self.run.world.velocity[new, :2]
         odometry = (math.cos(th) * vx + math.sin(th) * vy, -math.sin(th) * vx + math.cos(th) * vy)
         self.run.agents[new].lead(term, odometry)  # perfect wheel odometry, in the simulator

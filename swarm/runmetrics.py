@@ -110,7 +110,7 @@ def formation_errors(
     offsets: NDArray[np.float64],
     alive: NDArray[np.bool_],
 ) -> NDArray[np.float64]:
-    """``(T, n)`` distance of every follower from its slot around whoever led at each sample; NaN otherwise."""
+    """``(T, n)`` each follower's distance from its slot around whoever led then; NaN for non-followers."""
     lead_pose = poses[np.arange(len(leaders)), leaders]
     c, s = np.cos(lead_pose[:, 2])[:, None], np.sin(lead_pose[:, 2])[:, None]
     slot_x = lead_pose[:, 0, None] + c * offsets[..., 0] - s * offsets[..., 1]
