@@ -73,6 +73,7 @@ class RobotAgent:
         self.leader: LeaderBrain | None = None
         self.follower: FollowerBrain | None = None
         self.term = 0
+        self.following: int | None = None
         if config.robot == config.leader:
             self.lead(0)
         else:
@@ -89,6 +90,7 @@ class RobotAgent:
         ``velocity_body`` is the robot's velocity from its wheel odometry, if it has one.
         """
         self._stop_following()
+        self.following = None
         c = self.config
         self.term = term
         self.leader = LeaderBrain(
@@ -114,6 +116,7 @@ class RobotAgent:
         """
         self._stop_following()
         self.leader = None
+        self.following = leader
         c = self.config
         self.term = term
         self.follower = FollowerBrain(

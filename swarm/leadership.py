@@ -65,6 +65,8 @@ class Leadership:
         self._restarts: list[tuple[float, int]] = []
         self._last_xy = run.world.pose[:, :2].copy()
         self._last_transfer_reason: dict[int, str] = {}
+        self.assignment: dict[int, int] = {}
+        self.slots = np.zeros((0, 2))
         self.handovers: list[dict] = []
         kinds = [r.kind for r in sc.expanded_robots()]
         self._suits = np.array([1.0 if k == "diff" else 0.7 for k in kinds])
@@ -118,10 +120,41 @@ class Leadership:
         if leaders:
             term, new = max(leaders)
             if term > self.term:
-                events += self._handover(t, new, term)
+                events += self._new_term(t, new, term)
+        for i in members:
+            self._act_on_own_view(i)
         if self.leader is not None and self.alive[self.leader]:
             events += self._planned(t, scores)
         return events
+
+    def _act_on_own_view(self, robot: int) -> None:
+        """Make robot ``robot``'s brain do what its own elector believes.
+
+        A robot leads when its elector says it leads, and follows the leader its
+        elector knows once it has heard of it: a robot cut off by a partition
+        goes on with the leader it had until it hears of the new one. Slots come
+        from the assignment the new leader made when it took office.
+        """
+        elector, agent = self.electors[robot], self.run.agents[robot]
+        if elector.role == LEADER:
+            if not agent.is_leader:
+                agent.lead(elector.term, self._odometry(robot))
+            agent.leader.term = agent.term = elector.term
+            return
+        leader = elector.leader
+        if leader is None or leader == robot or not self.alive[leader] or agent.following == leader:
+            return
+        if leader != self.leader:
+            return  # a deposed or minority leader: wait to hear of the current one
+        if robot not in self.assignment:
+            self.assignment = self._assignment(leader)
+        self._follow(robot, leader, elector.term)
+
+    def _odometry(self, robot: int) -> tuple[float, float]:
+        """The robot's velocity in its body frame, from (perfect, simulated) wheel odometry."""
+        th = self.run.world.pose[robot, 2]
+        vx, vy = self.run.world.velocity[robot, :2]
+        return (math.cos(th) * vx + math.sin(th) * vy, -math.sin(th) * vx + math.cos(th) * vy)
 
     def _planned(self, t: float, scores: np.ndarray) -> list[dict]:
         """Ask the leader to hand over if a trigger says so."""
@@ -193,14 +226,14 @@ class Leadership:
             voted_for=saved_vote,
         )
         self.alive[robot] = True
-        if self.leader is not None and self.alive[self.leader] and self.leader != robot:
-            self._assign(self.leader, self.term)  # everyone: the formation has one more slot now
         return [{"t": t, "kind": "restart", "term": saved_term, "robot": robot}]
 
-    def _handover(self, t: float, new: int, term: int) -> list[dict]:
+    def _new_term(self, t: float, new: int, term: int) -> list[dict]:
+        """A leader took office in a term newer than any before: lay out its formation."""
         old = self.leader
-        if new == old and self.alive[old]:  # re-elected: the same stream goes on in the new term
-            self.run.agents[new].leader.term = self.term = term
+        self.leader, self.term, self.term_start = new, term, t
+        self._pending_until = -math.inf
+        if new == old:  # re-elected: its stream goes on in the new term, the formation stays
             return []
         if old is not None and not self.alive[old]:
             reason = "crash"
@@ -208,13 +241,7 @@ class Leadership:
             reason = self._last_transfer_reason.pop(old)
         else:
             reason = "election"
-        th = self.run.world.pose[new, 2]
-        vx, vy = self.run.world.velocity[new, :2]
-        odometry = (math.cos(th) * vx + math.sin(th) * vy, -math.sin(th) * vx + math.cos(th) * vy)
-        self.run.agents[new].lead(term, odometry)  # perfect wheel odometry, in the simulator
-        assignment = self._assign(new, term)
-        self.leader, self.term, self.term_start = new, term, t
-        self._pending_until = -math.inf
+        self.assignment = self._assignment(new)
         record = {
             "t": t,
             "kind": "handover",
@@ -222,34 +249,40 @@ class Leadership:
             "robot": new,
             "from": old,
             "reason": reason,
-            "slots": {str(k): v for k, v in assignment.items()},
+            "slots": {str(k): v for k, v in self.assignment.items()},
         }
         self.handovers.append(record)
         return [record]
 
-    def _assign(self, leader: int, term: int) -> dict[int, int]:
-        """Lay the formation out around ``leader`` and give each follower a slot, least total motion."""
-        run = self.run
-        f = run.scenario.formation
+    def _assignment(self, leader: int) -> dict[int, int]:
+        """Slots around ``leader`` for every other live robot, with the least total motion."""
+        f = self.run.scenario.formation
         followers = [int(i) for i in np.flatnonzero(self.alive) if i != leader]
-        slots = _offsets(f.shape, len(followers), f.spacing, f.offsets)
-        pose = run.world.pose
-        x, y, th = pose[leader]
-        c, s = math.cos(th), math.sin(th)
-        world = np.array([[x + c * ox - s * oy, y + s * ox + c * oy] for ox, oy in slots]).reshape(-1, 2)
+        self.slots = _offsets(f.shape, len(followers), f.spacing, f.offsets)
         if not followers:
             return {}
+        world = self._slot_positions(leader)
+        pose = self.run.world.pose
         cost = np.hypot(
             pose[followers, None, 0] - world[None, :, 0], pose[followers, None, 1] - world[None, :, 1]
         )
         rows, cols = linear_sum_assignment(cost)
-        assignment = {followers[r]: int(k) for r, k in zip(rows, cols, strict=True)}
-        for robot, k in assignment.items():
-            run.offsets[robot] = slots[k]
-            run.agents[robot].follow(
-                leader, term, (world[k, 0], world[k, 1], th), slots[k], await_keyframe=True
-            )
-        return assignment
+        return {followers[r]: int(k) for r, k in zip(rows, cols, strict=True)}
+
+    def _slot_positions(self, leader: int) -> np.ndarray:
+        x, y, th = self.run.world.pose[leader]
+        c, s = math.cos(th), math.sin(th)
+        return np.array([[x + c * ox - s * oy, y + s * ox + c * oy] for ox, oy in self.slots]).reshape(-1, 2)
+
+    def _follow(self, robot: int, leader: int, term: int) -> None:
+        """Point ``robot`` at its slot around ``leader``, re-anchored on the new stream where the slot is now."""
+        k = self.assignment[robot]
+        world = self._slot_positions(leader)
+        heading = self.run.world.pose[leader, 2]
+        self.run.offsets[robot] = self.slots[k]
+        self.run.agents[robot].follow(
+            leader, term, (world[k, 0], world[k, 1], heading), self.slots[k], await_keyframe=True
+        )
 
 
 def _offsets(shape: str, count: int, spacing: float, custom: tuple) -> np.ndarray:
