@@ -5,11 +5,13 @@ formation says: that it starts in its slot, ``offset`` in the leader's frame,
 facing the way the leader faces. So it anchors the reconstructed path at its
 own start pose: its slot at time ``t`` is
 
-    start + R(θ_start) · (p_L(t) + R(ψ_L(t))·offset − offset)
+    start + R(θ_start − ψ₀) · (p_L(t) − p₀ + R(ψ_L(t))·offset − R(ψ₀)·offset)
 
 where ``p_L`` is the leader's displacement reconstructed from the symbols (in
-the leader's starting frame) and ``ψ_L`` the leader's heading, taken as the
-direction of its reconstructed velocity while it moves (or held at zero when
+the frame its stream started in), ``ψ_L`` the leader's heading, taken as the
+direction of its reconstructed velocity while it moves, and ``p₀``, ``ψ₀``
+their values when the follower anchored (zero from the stream's start; a
+follower joining a running stream anchors on its next keyframe) (or held at zero when
 the formation does not turn with the leader: the follower then replays the
 leader's path shifted by its offset, as in the reference paper). This holds wherever
 the leader starts, beside, ahead or behind.
@@ -82,6 +84,8 @@ class FollowerBrain:
         self._sub = bus.subscribe(leader_key)
         self._stream = VerletStream()
         self._heading = 0.0
+        self._heading0 = 0.0  # the leader's heading in its stream's frame when we anchored
+        self._base = np.zeros(2)  # the stream's position when we anchored
         self._next_seq: int | None = None
         self.bad_payloads = 0
         self.stale = 0
@@ -100,7 +104,7 @@ class FollowerBrain:
         return sum(self.inbox.dropped.values()) + self.bad_payloads + self.stale
 
     def _anchor(self, displacement: NDArray[np.float64]) -> NDArray[np.float64]:
-        c, s = math.cos(self.start[2]), math.sin(self.start[2])
+        c, s = math.cos(self.start[2] - self._heading0), math.sin(self.start[2] - self._heading0)
         return self.start[:2] + np.array(
             [c * displacement[0] - s * displacement[1], s * displacement[0] + c * displacement[1]]
         )
@@ -147,6 +151,10 @@ class FollowerBrain:
         if last is not None and keyframe.t < last:
             return  # older than what we have; the next one will do
         self._stream.restore(keyframe.t, keyframe.position, keyframe.velocity, keyframe.accel)
+        if self._awaiting:  # joining: the slot is where we were told it is now, wherever the stream is
+            self._base = np.asarray(keyframe.position, dtype=np.float64)
+            if self.turn_with_leader and math.hypot(*keyframe.velocity) > MOVING:
+                self._heading = self._heading0 = math.atan2(keyframe.velocity[1], keyframe.velocity[0])
         self._lost = self._awaiting = False
         self.reanchors += 1
 
@@ -155,9 +163,7 @@ class FollowerBrain:
         velocity = self._stream.velocity
         if self.turn_with_leader and math.hypot(*velocity) > MOVING:
             self._heading = math.atan2(velocity[1], velocity[0])
-        c, s = math.cos(self._heading), math.sin(self._heading)
-        ox, oy = self.offset
-        slot = position + np.array([c * ox - s * oy, s * ox + c * oy]) - self.offset
+        slot = position - self._base + _turn(self.offset, self._heading) - _turn(self.offset, self._heading0)
         world = self._anchor(slot)
         if self.reference:
             dt = t - self.times[-1]
@@ -177,3 +183,8 @@ class FollowerBrain:
     def close(self) -> None:
         """Stop listening."""
         self._sub.close()
+
+
+def _turn(v: NDArray[np.float64], angle: float) -> NDArray[np.float64]:
+    c, s = math.cos(angle), math.sin(angle)
+    return np.array([c * v[0] - s * v[1], s * v[0] + c * v[1]])

@@ -77,18 +77,18 @@ class Leadership:
     def scores(self) -> np.ndarray:
         """Each robot's leadership score in [0, 1]: battery, nearness to the goal, kinematics.
 
-        The scenario's designated leader gets a small bonus before the first
-        election, so it usually wins the first term.
+        ``0.5·battery + 0.3·nearness + 0.2·suitability`` (a differential robot
+        suits leading better than an Ackermann one, which cannot turn on the
+        spot). Until the first election the scenario's designated leader gets
+        the missing 0.3 of a goal it does not have, so it usually goes first.
         """
-        score = 0.6 * np.clip(self.battery, 0.0, 1.0) + 0.2 * self._suits
+        score = 0.5 * np.clip(self.battery, 0.0, 1.0) + 0.2 * self._suits
         if self.spec.goal is not None:
             d = np.hypot(*(self.run.world.pose[:, :2] - np.asarray(self.spec.goal)).T)
-            score += 0.2 * (1.0 - d / max(float(d.max()), 1e-9))
-        else:
-            score += 0.2
-        if self.term == 0:
+            score += 0.3 * (1.0 - d / max(float(d.max()), 1e-9))
+        elif self.term == 0:
             score[self._designated] += 0.3
-        return np.clip(score / 1.1, 0.0, 1.0)
+        return np.clip(score, 0.0, 1.0)
 
     def _drain(self, dt: float) -> None:
         b = self.spec.battery
@@ -147,7 +147,7 @@ class Leadership:
         if leader != self.leader:
             return  # a deposed or minority leader: wait to hear of the current one
         if robot not in self.assignment:
-            self.assignment = self._assignment(leader)
+            self._add_slot(robot, leader)
         self._follow(robot, leader, elector.term)
 
     def _odometry(self, robot: int) -> tuple[float, float]:
@@ -268,6 +268,21 @@ class Leadership:
         )
         rows, cols = linear_sum_assignment(cost)
         return {followers[r]: int(k) for r, k in zip(rows, cols, strict=True)}
+
+    def _add_slot(self, robot: int, leader: int) -> None:
+        """A robot that came back (a reboot, a healed partition) takes the free slot nearest to it.
+
+        The others keep theirs: slots are numbered so that a formation for one
+        more robot has the same first slots.
+        """
+        f = self.run.scenario.formation
+        self.slots = _offsets(f.shape, len(self.assignment) + 1, f.spacing, f.offsets)
+        free = sorted(set(range(len(self.slots))) - set(self.assignment.values()))
+        if not free:
+            return
+        world = self._slot_positions(leader)
+        here = self.run.world.pose[robot, :2]
+        self.assignment[robot] = min(free, key=lambda k: float(np.hypot(*(world[k] - here))))
 
     def _slot_positions(self, leader: int) -> np.ndarray:
         x, y, th = self.run.world.pose[leader]
