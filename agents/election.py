@@ -17,22 +17,32 @@ leader within the minimum election timeout. A robot cut off by a partition
 therefore keeps its term while it is alone and cannot depose a healthy leader
 when it returns. Voters are also *sticky*: a follower that heard its leader
 within the minimum timeout ignores a real vote request from a higher term
-(unless a leadership transfer forced it).
+(unless a leadership transfer forced it), and one that knows its term's leader
+votes for no one else in that term (etcd's rule). A candidate repeats its
+request every heartbeat period until its round is decided, so a lost request
+or answer costs a period rather than a whole timeout.
 
 **Transfer** (Raft's TimeoutNow): the leader names a successor, which starts
-an election at once in the next term; the old leader steps down on seeing it.
-If no new leader appears within the transfer timeout the transfer fails and
-the old leader steps down anyway, so a normal election follows.
+an election at once in the next term, skipping PreVote and stickiness; the old
+leader steps down on seeing the higher term. If no new leader appears within
+the transfer timeout the transfer fails and the old leader steps down anyway,
+so a normal election follows (the successor ignores a transfer older than the
+timeout, so a slow one that wakes up late does not disrupt it).
 
 **Membership** comes from the caller (presence/liveliness) each tick. With
-``quorum`` on a candidate needs a majority of it, itself included. A robot
-that leaves the membership still counts in the denominator for
-``membership_grace`` seconds, so the quorum never shrinks in the middle of the
-elections that were running when a robot crashed (two majorities of
-memberships that differ by more than one robot need not intersect). With
-``quorum`` off a candidate needs a majority only of the robots it has heard
-from lately: a robot that hears nobody leads alone, at the price of safety
-(two sides of a partition may each elect a leader, possibly in the same term).
+``quorum`` on a candidate needs a majority of it, itself included. Heartbeats
+from a robot outside it hold no lease, and when the followed leader leaves it
+the election timer is shortened (``fast_failover``): presence already says
+what silence would take a timeout to prove. A robot that leaves still counts
+in the quorum's denominator for ``membership_grace`` seconds, so the quorum
+does not shrink under elections that were running when it crashed. That
+narrows, but cannot close, the one gap a changing membership opens in Raft's
+argument: majorities of two memberships that differ by more than one robot
+need not intersect (Raft changes membership one robot at a time, through its
+log, for this reason). With ``quorum`` off a candidate needs a majority only of
+the robots it can reach (that answered its round, or were heard lately): a
+robot that hears nobody leads alone, at the price of safety (two sides of a
+partition each elect a leader, possibly in the same term).
 
 **Restarts.** Raft keeps ``term`` and ``voted_for`` on stable storage; pass
 them back (``term=``, ``voted_for=``) to a restarted robot. A robot that lost
@@ -40,8 +50,10 @@ them must not vote again in a term it may already have voted in: give it
 ``quiet=`` seconds (two maximum election timeouts is plenty) during which it
 follows leaders and adopts terms but neither votes nor campaigns.
 
-Keys (all carry ``robot/<sender>``, so ``comms.faults.robot_from_key`` finds
-the sender for partitions)::
+One subscription, ``swarm/<swarm>/robot/*/election/**``, carries everything;
+every key names its sender, so ``comms.faults.robot_from_key`` finds it for
+partitions, and answers meant for other robots are dropped by key before
+they are decoded::
 
     swarm/<swarm>/robot/<sender>/election           heartbeats, pre-vote and vote requests
     swarm/<swarm>/robot/<sender>/election/<target>  pre-vote and vote answers, transfers
@@ -171,7 +183,7 @@ class ElectionConfig:
     quorum: bool = True
     transfer_timeout: float = 0.5
     score_margin: float = 0.1
-    score_weight: float = 0.5
+    score_weight: float = 0.7
     membership_grace: float = 2.0
     fast_failover: bool = True
 
@@ -270,6 +282,8 @@ class Elector:
             raise ValueError("rng must be a numpy.random.Generator")
         if isinstance(term, bool) or not isinstance(term, int) or not 0 <= term < 2**32:
             raise ValueError(f"term must be an int in 0..2**32-1, got {term!r}")
+        if voted_for is not None and (isinstance(voted_for, bool) or not isinstance(voted_for, int)):
+            raise ValueError(f"voted_for must be a robot id or None, got {voted_for!r}")
         if not 0.0 <= quiet < math.inf:
             raise ValueError(f"quiet must be >= 0 seconds, got {quiet!r}")
         self.robot = robot
@@ -358,7 +372,9 @@ class Elector:
 
         Args:
             t: the current time, seconds (non-decreasing).
-            members: the robots known to be alive (this robot need not be listed).
+            members: the robots known to be alive (this robot need not be
+                listed); pass the same ``frozenset`` while it does not change
+                and the elector does not even compare it.
             score: this robot's leadership score now, in [0, 1].
         """
         if not 0.0 <= score <= 1.0:
@@ -368,7 +384,7 @@ class Elector:
         if self._deadline is None:
             self._quiet_until = t + self._quiet
             self._reset_timer()
-        if members is not self._members_seen:
+        if members is not self._members_seen or not isinstance(members, frozenset):
             self._update_members(members, t)
         if self._departed and t >= min(self._departed.values()):
             self._departed = {r: until for r, until in self._departed.items() if until > t}
@@ -379,9 +395,14 @@ class Elector:
             if key == own or not (key.endswith("/election") or key.endswith(mine)):
                 continue  # its own broadcast, or an answer meant for another robot
             frame = accept(message.payload)
-            if frame is not None and frame.sender != self.robot:
-                self._heard[frame.sender] = t
-                self._handlers[frame.kind](frame)
+            if frame is None or frame.sender == self.robot:
+                continue
+            handler = self._handlers.get(frame.kind)
+            if handler is None:
+                self.inbox.dropped["wrong_kind"] += 1  # authentic, but not election traffic
+                continue
+            self._heard[frame.sender] = t
+            handler(frame)
         if self._role == LEADER:
             if t + _EPS >= self._next_heartbeat:
                 self._send(Kind.HEARTBEAT, self._term, HEARTBEAT.pack(score))
@@ -481,7 +502,7 @@ class Elector:
             self._leader = None  # its lease is void; the term still had a leader, so no vote in it
             self._leader_seen = -math.inf
             if self.config.fast_failover and self._deadline is not None:
-                # Presence says the leader is gone: no need to wait out a whole timeout for silence to prove it.
+                # Presence says the leader is gone: no need to wait a whole timeout for silence to say so.
                 before = self._deadline
                 self._reset_timer()
                 self._deadline = min(before, self._deadline - self._lo)

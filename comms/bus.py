@@ -32,11 +32,13 @@ The contract (tested against every transport by the same suite):
    announced or withdrew before the call has reached every matching
    subscription and watch: the next drain returns it. With the in-process
    network delivery is immediate and settling costs nothing;
-6. a key is *present* while at least one open token announces it;
-   :meth:`PresenceWatch.drain` returns ``(key, alive)`` changes, the keys
-   present when the watch was made first, as ``(key, True)``. One drain is
-   stably sorted by key, so each key's changes stay in order. ``token.close()``
-   or closing its bus withdraws a token.
+6. a key is *present* while at least one open token announces it
+   (``token.close()`` or closing its bus withdraws a token);
+   :meth:`PresenceWatch.drain` returns ``(key, present)`` for each key whose
+   presence differs from what the previous drain of that watch reported (the
+   first drain: every key present), sorted by key. A key that comes and goes
+   between two drains is not reported: the changes of different buses
+   interleave differently on a network, their outcome does not.
 
 Items 3 and 5 make a simulation deterministic on every transport: if each
 tick publishes, then calls ``network.settle()``, then drains, every drain
@@ -187,13 +189,13 @@ def _match(p: list[str], k: list[str]) -> bool:
     return bool(k) and (p[0] == "*" or p[0] == k[0]) and _match(p[1:], k[1:])
 
 
-def by_key(changes: list[tuple[str, bool]]) -> list[tuple[str, bool]]:
-    """Presence changes in the contract's order: stably sorted by key.
+def presence_changes(reported: set[str], present: set[str]) -> list[tuple[str, bool]]:
+    """What a watch's drain returns (contract item 6): the keys whose presence changed, sorted.
 
-    >>> by_key([("b", True), ("a", True), ("b", False)])
-    [('a', True), ('b', True), ('b', False)]
+    >>> presence_changes({"a", "b"}, {"b", "c"})
+    [('a', False), ('c', True)]
     """
-    return sorted(changes, key=lambda change: change[0])
+    return sorted((key, key in present) for key in reported ^ present)
 
 
 class LocalNetwork:
@@ -206,7 +208,6 @@ class LocalNetwork:
 
     def __init__(self) -> None:
         self._subscriptions: list[_LocalSubscription] = []
-        self._watches: list[_LocalWatch] = []
         self._present: dict[str, int] = {}
         self._buses: list[LocalBus] = []
         self._next_id = 0
@@ -240,16 +241,11 @@ class LocalNetwork:
                 sub.queue.append((source, seq, message))
 
     def _presence(self, key: str, delta: int) -> None:
-        before = self._present.get(key, 0)
-        after = before + delta
+        after = self._present.get(key, 0) + delta
         if after:
             self._present[key] = after
         else:
             del self._present[key]
-        if (before == 0) != (after == 0):
-            for watch in self._watches:
-                if key_matches(watch.pattern, key):
-                    watch.queue.append((key, after > 0))
 
 
 class _LocalSubscription:
@@ -273,21 +269,19 @@ class _LocalSubscription:
 class _LocalWatch:
     def __init__(self, network: LocalNetwork, pattern: str) -> None:
         self.pattern = pattern
-        self.queue: list[tuple[str, bool]] = [
-            (key, True) for key in network._present if key_matches(pattern, key)
-        ]
         self._network = network
-        network._watches.append(self)
+        self._reported: set[str] = set()
+        self._closed = False
 
     def drain(self) -> list[tuple[str, bool]]:
-        out = by_key(self.queue)
-        self.queue = []
+        if self._closed:
+            return []
+        present = {key for key in self._network._present if key_matches(self.pattern, key)}
+        out, self._reported = presence_changes(self._reported, present), present
         return out
 
     def close(self) -> None:
-        if self in self._network._watches:
-            self._network._watches.remove(self)
-        self.queue = []
+        self._closed = True
 
 
 class _LocalToken:

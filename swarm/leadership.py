@@ -290,7 +290,7 @@ class Leadership:
         return np.array([[x + c * ox - s * oy, y + s * ox + c * oy] for ox, oy in self.slots]).reshape(-1, 2)
 
     def _follow(self, robot: int, leader: int, term: int) -> None:
-        """Point ``robot`` at its slot around ``leader``, re-anchored on the new stream where the slot is now."""
+        """Point ``robot`` at its slot around ``leader``, anchored on the stream where the slot is now."""
         k = self.assignment[robot]
         world = self._slot_positions(leader)
         heading = self.run.world.pose[leader, 2]

@@ -10,7 +10,9 @@ generator, ``numpy.random.default_rng([seed, run])``:
 * faults, the same spec on every robot: loss up to 20 %, sometimes bursty
   (Gilbert-Elliott), delay up to 50 ms with jitter up to the delay,
   duplication and reordering up to 10 %, and up to two partitions that cut a
-  random minority (or two groups) off for 0.5–5 s, then heal;
+  random minority off (half the time a second group too, so that no side may
+  have a majority) for 0.5–5 s, then heal;
+* scores: each robot's, uniform in [0, 1], fixed for the run;
 * crashes: one to three of *the leader* (whoever leads when the time comes),
   up to two of random robots, and up to one leadership transfer to a random
   robot, alive or not. A crashed robot stops ticking and leaves the
@@ -18,11 +20,16 @@ generator, ``numpy.random.default_rng([seed, run])``:
   restarts 0.5–4 s later, half the time with its saved term and vote (a
   reboot that kept its state), half the time reset to term 0 (one that lost
   it), which then stays quiet, neither voting nor campaigning, for two maximum
-  election timeouts. At most ``robots - 2`` robots are down at once.
+  election timeouts. At most ``robots - 2`` robots are down at once; a
+  crash that would exceed it, or a leader crash while no one leads, is skipped.
 
 Over every event of every run it checks Raft's election safety, **at most one
 leader per term**, and it measures the re-election time after each leader
-crash: from the crash to the next ``leader`` event.
+crash: from the crash to the next ``leader`` event, whatever else is going
+on (the tail is partitions with no majority side and crashes piling up).
+
+``swarm stress --runs N --seed S`` is :func:`cli` (or :func:`add_arguments` and
+:func:`cmd_stress` under the main command).
 """
 
 from __future__ import annotations
@@ -385,17 +392,31 @@ def stress(
     )
 
 
-def cli(argv: Sequence[str] | None = None) -> int:
-    """``swarm stress [--runs N] [--seed S] [--robots R] [--duration T]``: exit 1 on any violation."""
-    parser = argparse.ArgumentParser(prog="swarm stress", description=__doc__.splitlines()[0])
-    parser.add_argument("--runs", type=int, default=200)
-    parser.add_argument("--seed", type=int, default=1)
-    parser.add_argument("--robots", type=int, default=5)
-    parser.add_argument("--duration", type=float, default=20.0)
-    args = parser.parse_args(argv)
-    try:
-        report = stress(args.runs, args.seed, args.robots, args.duration)
-    except ValueError as exc:
-        parser.error(str(exc))
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options of ``swarm stress``, for the subcommand's parser."""
+    parser.add_argument("--runs", type=int, default=200, help="randomised runs (default 200)")
+    parser.add_argument("--seed", type=int, default=1, help="the seed of the whole batch (default 1)")
+    parser.add_argument("--robots", type=int, default=5, help="robots per run (default 5)")
+    parser.add_argument("--duration", type=float, default=20.0, help="seconds per run (default 20)")
+
+
+def cmd_stress(args: argparse.Namespace) -> int:
+    """Run the batch ``args`` describe and print the report; exit status 1 on any violation.
+
+    Raises:
+        ValueError: for runs, robots or a duration ``stress`` refuses.
+    """
+    report = stress(args.runs, args.seed, args.robots, args.duration)
     print(report.format())
     return 1 if report.violations else 0
+
+
+def cli(argv: Sequence[str] | None = None) -> int:
+    """``swarm stress [--runs N] [--seed S] [--robots R] [--duration T]`` on its own."""
+    parser = argparse.ArgumentParser(prog="swarm stress", description=__doc__.splitlines()[0])
+    add_arguments(parser)
+    args = parser.parse_args(argv)
+    try:
+        return cmd_stress(args)
+    except ValueError as exc:
+        parser.error(str(exc))

@@ -1,47 +1,179 @@
-"""The bus contract, run against every transport (the Zenoh one joins when it lands)."""
+"""The bus contract (comms/bus.py), run against every transport by the same tests.
+
+Each test publishes, settles, then drains: the discipline under which every
+transport delivers exactly the same thing (contract item 5).
+"""
 
 import pytest
 
+from comms import keys
 from comms.bus import BusClosedError, LocalNetwork, check_key, key_matches
+from comms.zenoh_bus import ZenohConfig, ZenohNetwork
+
+TRANSPORTS = {
+    "local": LocalNetwork,
+    "zenoh": ZenohNetwork,
+    "zenoh-peer": lambda: ZenohNetwork(ZenohConfig(mode="peer")),
+}
 
 
-@pytest.fixture(params=["local"])
-def buses(request):
-    network = LocalNetwork()
-    made = [network.connect() for _ in range(3)]
-    yield made
-    for bus in made:
-        bus.close()
+@pytest.fixture(params=list(TRANSPORTS))
+def network(request):
+    net = TRANSPORTS[request.param]()
+    yield net
+    net.close()
 
 
-def test_a_message_reaches_every_matching_subscriber_including_its_own_publisher(buses):
+@pytest.fixture
+def buses(network):
+    return [network.connect() for _ in range(3)]
+
+
+def payloads(sub):
+    return [m.payload for m in sub.drain()]
+
+
+def test_a_message_reaches_every_matching_subscriber_including_its_own_publisher(network, buses):
     a, _b, c = buses
     subs = [bus.subscribe("swarm/x/robot/*/symbols") for bus in buses]
     other = c.subscribe("swarm/x/robot/*/heartbeat")
     a.publish("swarm/x/robot/0/symbols", b"hello")
+    network.settle()
     for sub in subs:
         assert [(m.key, m.payload) for m in sub.drain()] == [("swarm/x/robot/0/symbols", b"hello")]
     assert other.drain() == []
 
 
-def test_order_is_kept_and_drain_empties(buses):
+def test_order_is_kept_and_drain_empties(network, buses):
     a, b, _ = buses
     sub = b.subscribe("k/**")
     for i in range(50):
         a.publish(f"k/{i % 3}", bytes([i]))
-    assert [m.payload[0] for m in sub.drain()] == list(range(50))
+    network.settle()
+    assert [p[0] for p in payloads(sub)] == list(range(50))
     assert sub.drain() == []
 
 
-def test_closed_subscription_and_bus(buses):
+def test_one_drain_is_grouped_by_publisher_in_connection_order(network, buses):
+    a, b, c = buses
+    sub = a.subscribe("k/*")
+    for i in range(3):
+        for bus in (c, a, b):
+            bus.publish(f"k/{bus.id}", bytes([bus.id, i]))
+    network.settle()
+    assert payloads(sub) == [bytes([bus.id, i]) for bus in (a, b, c) for i in range(3)]
+
+
+def test_a_subscription_hears_what_is_published_right_after_it_is_made(network, buses):
+    a, b, c = buses
+    for i in range(10):
+        sub = b.subscribe(f"fresh/{i}")
+        a.publish(f"fresh/{i}", b"a")
+        c.publish(f"fresh/{i}", b"c")
+        network.settle()
+        assert payloads(sub) == [b"a", b"c"]
+
+
+def test_settle_delivers_everything_published_before_it(network, buses):
+    subs = [bus.subscribe("swarm/**") for bus in buses]
+    for i in range(300):
+        bus = buses[i % 3]
+        bus.publish(f"swarm/{bus.id}/n", i.to_bytes(2, "little"))
+    network.settle()
+    expected = [i.to_bytes(2, "little") for j in range(3) for i in range(j, 300, 3)]
+    for sub in subs:
+        assert payloads(sub) == expected
+
+
+def test_closed_subscription_and_bus(network, buses):
     a, b, _ = buses
     sub = b.subscribe("k")
     sub.close()
+    sub.close()
     a.publish("k", b"x")
+    network.settle()
     assert sub.drain() == []
     a.close()
-    with pytest.raises(BusClosedError):
-        a.publish("k", b"x")
+    a.close()
+    for use in (
+        lambda: a.publish("k", b"x"),
+        lambda: a.subscribe("k"),
+        lambda: a.announce("k"),
+        lambda: a.watch("k"),
+    ):
+        with pytest.raises(BusClosedError):
+            use()
+    network.settle()
+
+
+def test_closing_a_bus_delivers_what_it_sent_first(network, buses):
+    a, b, _ = buses
+    sub = b.subscribe("k")
+    a.publish("k", b"last words")
+    a.close()
+    network.settle()
+    assert payloads(sub) == [b"last words"]
+
+
+def test_presence_starts_with_what_is_alive_and_follows_changes(network, buses):
+    a, b, c = buses
+    token = a.announce("swarm/x/presence/0")
+    b.announce("swarm/x/presence/1")
+    c.announce("swarm/y/presence/2")
+    network.settle()
+    watch = c.watch("swarm/x/presence/*")
+    assert watch.drain() == [("swarm/x/presence/0", True), ("swarm/x/presence/1", True)]
+    assert watch.drain() == []
+    own = c.announce("swarm/x/presence/2")
+    token.close()
+    token.close()
+    network.settle()
+    assert watch.drain() == [("swarm/x/presence/0", False), ("swarm/x/presence/2", True)]
+    own.close()
+    b.close()
+    network.settle()
+    assert watch.drain() == [("swarm/x/presence/1", False), ("swarm/x/presence/2", False)]
+
+
+def test_a_key_is_present_while_any_token_announces_it(network, buses):
+    a, b, c = buses
+    watch = c.watch("p/*")
+    first, second = a.announce("p/k"), b.announce("p/k")
+    network.settle()
+    assert watch.drain() == [("p/k", True)]
+    first.close()
+    network.settle()
+    assert watch.drain() == []
+    second.close()
+    network.settle()
+    assert watch.drain() == [("p/k", False)]
+
+
+def test_a_closed_watch_reports_nothing(network, buses):
+    a, b, _ = buses
+    watch = b.watch("p/**")
+    watch.close()
+    a.announce("p/x")
+    network.settle()
+    assert watch.drain() == []
+
+
+@pytest.mark.parametrize("bad", ["", "/a", "a/", "a//b", "a/$x", "@swarm/settle/x"])
+def test_every_operation_refuses_bad_keys(network, buses, bad):
+    bus = buses[0]
+    for use in (lambda key: bus.publish(key, b"x"), bus.subscribe, bus.announce, bus.watch):
+        with pytest.raises(ValueError, match="invalid key"):
+            use(bad)
+    with pytest.raises(ValueError, match="invalid key"):
+        bus.publish("a/*", b"x")
+    with pytest.raises(ValueError, match="timeout"):
+        network.settle(timeout=0)
+
+
+def test_settle_with_nothing_sent_and_closing_twice(network, buses):
+    network.settle()
+    network.close()
+    network.close()
 
 
 @pytest.mark.parametrize(
@@ -60,7 +192,21 @@ def test_key_expressions(pattern, key, expected):
     assert key_matches(pattern, key) is expected
 
 
-@pytest.mark.parametrize("bad", ["", "/a", "a/", "a//b", "a/*", "a/$x"])
+@pytest.mark.parametrize("bad", ["", "/a", "a/", "a//b", "a/*", "a/$x", "a/@b", "a/x#", "a/x?"])
 def test_bad_keys_are_refused(bad):
     with pytest.raises(ValueError, match="invalid key"):
         check_key(bad)
+
+
+def test_the_project_keys():
+    assert keys.symbols("s", 3) == "swarm/s/robot/3/symbols"
+    assert keys.heartbeat("s", "*") == "swarm/s/robot/*/heartbeat"
+    assert keys.command("s", 1) == "swarm/s/robot/1/command"
+    assert keys.election("s", "term", 7, "vote") == "swarm/s/election/term/7/vote"
+    assert keys.presence("s", 0) == "swarm/s/presence/0"
+    assert key_matches(keys.presence("s", "*"), keys.presence("s", 12))
+    for bad in (lambda: keys.symbols("a/b", 1), lambda: keys.symbols("s", -1), lambda: keys.election("s")):
+        with pytest.raises(ValueError):
+            bad()
+    with pytest.raises(ValueError):
+        keys.heartbeat("s", True)
