@@ -1,0 +1,80 @@
+"""Rotating leadership in whole runs: the four shipped scenarios, their event logs and transients."""
+
+import json
+
+import pytest
+
+from swarm import scenario
+from swarm.runner import Run, execute
+
+
+def run(name, tmp_path, duration, *overrides):
+    sc = scenario.load(name, ["output.log=false", "imu.preset=noiseless", *overrides])
+    r = Run(sc, tmp_path / name, duration=duration)
+    metrics = execute(r, progress=False)
+    events = [json.loads(line) for line in (tmp_path / name / "events.jsonl").read_text().splitlines()]
+    return r, metrics, events
+
+
+def leaders_per_term(events):
+    seen = {}
+    for e in events:
+        if e["kind"] == "leader":
+            seen.setdefault(e["term"], set()).add(e["robot"])
+    return seen
+
+
+def check_log(events):
+    for e in events:
+        assert {"t", "kind", "term", "robot"} <= set(e)
+    assert all(len(robots) == 1 for robots in leaders_per_term(events).values())  # one leader a term
+
+
+def test_scheduled_rotation_hands_over_every_period_and_recovers(tmp_path):
+    _, metrics, events = run("handover_schedule", tmp_path, 35.0)
+    check_log(events)
+    handovers = [e for e in events if e["kind"] == "handover"]
+    assert [h["reason"] for h in handovers] == ["schedule", "schedule"]
+    assert handovers[0]["t"] == pytest.approx(15.6, abs=0.2) and handovers[1]["t"] == pytest.approx(
+        30.6, abs=0.2
+    )
+    assert handovers[1]["from"] == handovers[0]["robot"]  # the old leader stays in the swarm
+    first = metrics["leadership"]["handovers"][0]
+    assert (
+        first["peak_formation_error_m"] > 0 and first["recovery_s"] is not None and first["recovery_s"] < 10
+    )
+    assert (tmp_path / "handover_schedule" / "trajectory.png").exists()
+
+
+def test_low_battery_hands_over_to_the_fullest(tmp_path):
+    r, _, events = run("handover_battery", tmp_path, 25.0)
+    check_log(events)
+    handover = next(e for e in events if e["kind"] == "handover")
+    assert handover["reason"] == "battery" and handover["robot"] == 1  # robot 1 starts fullest
+    assert r.leadership.battery[0] < 0.3
+
+
+def test_a_crashed_leader_is_replaced_quickly_and_steps_down_on_return(tmp_path):
+    r, metrics, events = run("leader_crash", tmp_path, 40.0)
+    check_log(events)
+    crash = next(e for e in events if e["kind"] == "crash")
+    after = next(e for e in events if e["kind"] == "leader" and e["t"] > crash["t"])
+    assert after["robot"] != crash["robot"]
+    assert after["t"] - crash["t"] < 2.0  # liveliness loss, then one election timeout
+    assert any(e["kind"] == "restart" and e["robot"] == crash["robot"] for e in events)
+    assert not any(
+        e["kind"] == "leader" and e["robot"] == crash["robot"] and e["t"] > crash["t"] for e in events
+    )
+    assert r.agents[crash["robot"]].following == after["robot"]  # back, and following the new leader
+    assert metrics["leadership"]["handovers"][0]["reason"] == "crash"
+
+
+def test_a_partitioned_minority_elects_nobody_and_rejoins_after_the_heal(tmp_path):
+    r, _, events = run("partition_heal", tmp_path, 40.0)
+    check_log(events)
+    minority = {0, 1}
+    during = [e for e in events if e["kind"] == "leader" and 15.0 <= e["t"] < 30.0]
+    assert during and all(e["robot"] not in minority for e in during)  # the majority (2, 3, 4) elects
+    new = during[0]["robot"]
+    assert all(r.agents[i].following == new for i in minority)  # healed: the minority follows it
+    assert not any(e["kind"] == "term" and e["robot"] in minority and 15.0 <= e["t"] < 30.0 for e in events)
