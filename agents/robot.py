@@ -60,20 +60,26 @@ class AgentConfig:
 class RobotAgent:
     """A robot's brain: IMU samples and odometry in, wheel commands and messages out.
 
+    ``t0`` is when it boots: it calibrates its IMU standing still from then.
+    A robot that ``rejoin``s after a reboot neither leads nor follows until
+    told whom to follow (:meth:`follow`) or to lead (:meth:`lead`).
+
     Every robot runs its estimator from the start (it calibrates standing still
     with the others), so whichever robot is elected later can lead at once,
     with the velocity it has integrated itself.
     """
 
-    def __init__(self, config: AgentConfig, bus: Bus) -> None:
+    def __init__(self, config: AgentConfig, bus: Bus, t0: float = 0.0, rejoin: bool = False) -> None:
         self.config = config
         self.robot = config.robot
         self.bus = bus
-        self.estimator = LeaderEstimator(config.estimator)
+        self.estimator = LeaderEstimator(config.estimator, t0)  # calibrates at rest from t0
         self.leader: LeaderBrain | None = None
         self.follower: FollowerBrain | None = None
         self.term = 0
         self.following: int | None = None
+        if rejoin:
+            return  # a reboot: it waits to hear who leads before it leads or follows
         if config.robot == config.leader:
             self.lead(0)
         else:
@@ -147,9 +153,13 @@ class RobotAgent:
 
     def command(self, pose: ArrayLike) -> tuple[float, float] | None:
         """Read the bus and return the wheel command; ``None`` for a leader, which is driven from outside."""
-        if self.follower is None:
+        if self.leader is not None:
             return None
+        if self.follower is None:
+            return 0.0, 0.0  # rebooted, not yet told whom to follow
         self.follower.receive()
+        if self.estimator.calibrating:
+            return 0.0, 0.0  # stand still while the IMU calibrates (at start, after a reboot)
         return self.follower.command(np.asarray(pose, dtype=np.float64))
 
     def publish(self) -> SymbolMessage | None:

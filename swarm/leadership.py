@@ -213,7 +213,7 @@ class Leadership:
     def _restart(self, t: float, robot: int) -> list[dict]:
         run = self.run
         saved_term, saved_vote = self.electors[robot].saved
-        agent = RobotAgent(run.configs[robot], run._bus(robot))
+        agent = RobotAgent(run.configs[robot], run._bus(robot), t0=t, rejoin=True)
         run.agents[robot] = agent
         self.electors[robot] = Elector(
             robot,
