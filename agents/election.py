@@ -29,26 +29,37 @@ the transfer timeout the transfer fails and the old leader steps down anyway,
 so a normal election follows (the successor ignores a transfer older than the
 timeout, so a slow one that wakes up late does not disrupt it).
 
-**Membership** comes from the caller (presence/liveliness) each tick. With
-``quorum`` on a candidate needs a majority of it, itself included. Heartbeats
-from a robot outside it hold no lease, and when the followed leader leaves it
-the election timer is shortened (``fast_failover``): presence already says
-what silence would take a timeout to prove. A robot that leaves still counts
-in the quorum's denominator for ``membership_grace`` seconds, so the quorum
-does not shrink under elections that were running when it crashed. That
-narrows, but cannot close, the one gap a changing membership opens in Raft's
-argument: majorities of two memberships that differ by more than one robot
-need not intersect (Raft changes membership one robot at a time, through its
-log, for this reason). With ``quorum`` off a candidate needs a majority only of
-the robots it can reach (that answered its round, or were heard lately): a
-robot that hears nobody leads alone, at the price of safety (two sides of a
+**Membership.** The quorum is a majority of the *roster*: every robot known
+to belong to the swarm, itself included. The roster grows from the
+membership the caller passes each tick (presence/liveliness), from the sender
+of every authentic frame, and from the roster every frame carries; it never
+shrinks. A robot that crashes leaves the presence membership, not the roster:
+majorities of two memberships that differ by more than one robot need not
+intersect, and a quorum that shrank as robots left let a partitioned minority
+elect a second leader in a term whose voters had since crashed (the stress
+test found it). So, as in Raft, a majority of the swarm must be alive and
+connected for an election to succeed, and robots should join one at a time:
+rosters differ only while news of a newcomer spreads, and majorities of two
+rosters one robot apart still intersect. (Without a key, a forged frame can
+add made-up robots to a roster: that costs availability, never safety.)
+A voter refuses a candidate whose roster
+lacks robots the voter knows (its count would be too easy); the answer
+carries the voter's roster, so the candidate knows better on its next try.
+Presence still matters: heartbeats from a robot outside it hold no lease, and
+when the followed leader leaves it the election timer is shortened
+(``fast_failover``), since presence already says what silence would take a
+timeout to prove. With ``quorum`` off a candidate needs a majority only of the
+robots it can reach (that answered its round, or were heard lately): a robot
+that hears nobody leads alone, at the price of safety (two sides of a
 partition each elect a leader, possibly in the same term).
 
 **Restarts.** Raft keeps ``term`` and ``voted_for`` on stable storage; pass
-them back (``term=``, ``voted_for=``) to a restarted robot. A robot that lost
-them must not vote again in a term it may already have voted in: give it
-``quiet=`` seconds (two maximum election timeouts is plenty) during which it
-follows leaders and adopts terms but neither votes nor campaigns.
+them back (``term=``, ``voted_for=``, from :attr:`Elector.saved`), with the
+roster (``roster=``), to a restarted robot. A
+robot that lost them must not vote again in a term it may already have voted
+in: give it ``quiet=`` seconds (two maximum election timeouts is plenty)
+during which it follows leaders, adopts terms and learns the roster but
+neither votes nor campaigns.
 
 One subscription, ``swarm/<swarm>/robot/*/election/**``, carries everything;
 every key names its sender, so ``comms.faults.robot_from_key`` finds it for
@@ -62,7 +73,8 @@ Every message is a ``comms.wire`` frame whose header term is: the leader's
 term (``HEARTBEAT``, ``TRANSFER``), the term the candidate asks for
 (``PREVOTE_REQUEST``: its term + 1, which no one adopts; ``VOTE_REQUEST``), the
 term asked for (``PREVOTE``) or the voter's term (``VOTE``). Payloads,
-big-endian::
+big-endian, each followed by the sender's roster (``u16 n``, then ``n`` ×
+``u16`` robot ids, ascending)::
 
     HEARTBEAT        f32 leader's score
     PREVOTE_REQUEST  f32 candidate's score, u8 flags (bit 0: forced by a transfer)
@@ -95,6 +107,7 @@ HEARTBEAT = struct.Struct(">f")
 REQUEST = struct.Struct(">fB")
 ANSWER = struct.Struct(">HIB")
 TRANSFER = struct.Struct(">H")
+COUNT = struct.Struct(">H")
 FORCED = 0x01
 
 EVENT_KINDS = frozenset(
@@ -104,7 +117,7 @@ EVENT_KINDS = frozenset(
         "prevote_rejected",  # it refused a pre-vote (details: candidate, why)
         "vote",  # it granted its vote (details: candidate)
         "vote_rejected",  # it refused a vote (details: candidate, why)
-        "leader",  # it took office (details: votes, electorate)
+        "leader",  # it took office (details: votes, roster size)
         "step_down",  # it stopped leading (details: reason)
         "transfer",  # it, the leader, handed over (details: successor, reason)
         "transfer_failed",  # no new leader within the transfer timeout (details: successor)
@@ -159,8 +172,8 @@ class ElectionConfig:
             minimum must exceed the heartbeat period, or followers would time
             out between heartbeats.
         prevote: run a pre-election before raising the term (Raft §9.6).
-        quorum: a candidate needs a majority of the membership; off, only of
-            the robots it heard lately (available, not safe).
+        quorum: a candidate needs a majority of the roster; off, only of the
+            robots it can reach (available, not safe).
         transfer_timeout: how long a leader waits for its successor to take
             office before it gives up and steps down, seconds.
         score_margin: a voter refuses a candidate whose score is below its own
@@ -169,10 +182,8 @@ class ElectionConfig:
             score does not shorten the timeout; 1: the timeout is set by the
             score alone, no randomness). With ``w`` the timeout is
             ``min + (max - min)·((1 - w)·u + w·(1 - score))``, ``u`` uniform.
-        membership_grace: seconds a robot that left the membership still
-            counts towards the quorum's denominator.
         fast_failover: when the leader a follower follows leaves the
-            membership, restart its timer without the minimum timeout (the
+            presence membership, restart its timer without the minimum timeout (the
             randomised, score-weighted part only), since presence already
             says what silence would take a timeout to prove.
     """
@@ -184,7 +195,6 @@ class ElectionConfig:
     transfer_timeout: float = 0.5
     score_margin: float = 0.1
     score_weight: float = 0.7
-    membership_grace: float = 2.0
     fast_failover: bool = True
 
     def __post_init__(self) -> None:
@@ -206,8 +216,6 @@ class ElectionConfig:
             raise ValueError(f"ElectionConfig.score_margin must be >= 0, got {self.score_margin!r}")
         if not 0.0 <= self.score_weight <= 1.0:
             raise ValueError(f"ElectionConfig.score_weight must be in [0, 1], got {self.score_weight!r}")
-        if not 0.0 <= self.membership_grace < math.inf:
-            raise ValueError(f"ElectionConfig.membership_grace must be >= 0, got {self.membership_grace!r}")
         for name in ("prevote", "quorum", "fast_failover"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"ElectionConfig.{name} must be a bool, got {getattr(self, name)!r}")
@@ -244,6 +252,10 @@ class ElectionEvent:
         return {"t": self.t, "kind": self.kind, "term": self.term, "robot": self.robot, **self.details}
 
 
+def _is_id(value: object) -> bool:
+    return not isinstance(value, bool) and isinstance(value, int) and 0 <= value < 2**16
+
+
 class Elector:
     """One robot's side of the election; call :meth:`tick` once per simulation tick.
 
@@ -257,6 +269,8 @@ class Elector:
             forged ones are dropped.
         term: the term it saved before a restart (0 on first boot).
         voted_for: whom it voted for in ``term``, saved likewise.
+        roster: the roster it saved likewise (it learns it again otherwise,
+            from the membership and from what it hears).
         quiet: seconds after its first tick during which it neither votes nor
             campaigns; for a robot that restarted without its saved state.
     """
@@ -272,9 +286,10 @@ class Elector:
         *,
         term: int = 0,
         voted_for: int | None = None,
+        roster: Collection[int] = (),
         quiet: float = 0.0,
     ) -> None:
-        if isinstance(robot, bool) or not isinstance(robot, int) or not 0 <= robot < 2**16:
+        if not _is_id(robot):
             raise ValueError(f"robot must be an id in 0..65535, got {robot!r}")
         if not isinstance(config, ElectionConfig):
             raise ValueError(f"config must be an ElectionConfig, got {config!r}")
@@ -282,8 +297,11 @@ class Elector:
             raise ValueError("rng must be a numpy.random.Generator")
         if isinstance(term, bool) or not isinstance(term, int) or not 0 <= term < 2**32:
             raise ValueError(f"term must be an int in 0..2**32-1, got {term!r}")
-        if voted_for is not None and (isinstance(voted_for, bool) or not isinstance(voted_for, int)):
+        if voted_for is not None and not _is_id(voted_for):
             raise ValueError(f"voted_for must be a robot id or None, got {voted_for!r}")
+        roster = frozenset(roster) | {robot}
+        if not all(_is_id(r) for r in roster):
+            raise ValueError(f"roster must hold robot ids in 0..65535, got {sorted(roster)!r}")
         if not 0.0 <= quiet < math.inf:
             raise ValueError(f"quiet must be >= 0 seconds, got {quiet!r}")
         self.robot = robot
@@ -316,9 +334,10 @@ class Elector:
         self._quiet = quiet
         self._quiet_until = math.inf
         self._members_seen: object = None
-        self._members: frozenset[int] = frozenset()
-        self._departed: dict[int, float] = {}  # robot -> when it stops counting
-        self._electorate: frozenset[int] = frozenset({robot})
+        self._present: frozenset[int] = frozenset()  # the caller's membership: who is alive now
+        self._roster: frozenset[int] = frozenset()  # who belongs: the quorum's denominator
+        self._roster_tail = b""
+        self._grow_roster(roster)
         self._heard: dict[int, float] = {}
         self._seq = 0
         self._t = 0.0
@@ -361,8 +380,13 @@ class Elector:
         return self._prevoting
 
     @property
+    def roster(self) -> frozenset[int]:
+        """Every robot known to belong to the swarm (it never shrinks)."""
+        return self._roster
+
+    @property
     def saved(self) -> tuple[int, int | None]:
-        """``(term, voted_for)``: what stable storage would keep across a restart."""
+        """``(term, voted_for)``: what Raft keeps on stable storage across a restart (and :attr:`roster`)."""
         return self._term, self._voted_for
 
     # -- what the caller calls -------------------------------------------------------------------
@@ -372,9 +396,10 @@ class Elector:
 
         Args:
             t: the current time, seconds (non-decreasing).
-            members: the robots known to be alive (this robot need not be
-                listed); pass the same ``frozenset`` while it does not change
-                and the elector does not even compare it.
+            members: the robots known to be alive now (this robot need not
+                be listed); they also join the roster. Pass the same
+                ``frozenset`` while it does not change and the elector does
+                not even compare it.
             score: this robot's leadership score now, in [0, 1].
         """
         if not 0.0 <= score <= 1.0:
@@ -385,10 +410,7 @@ class Elector:
             self._quiet_until = t + self._quiet
             self._reset_timer()
         if members is not self._members_seen or not isinstance(members, frozenset):
-            self._update_members(members, t)
-        if self._departed and t >= min(self._departed.values()):
-            self._departed = {r: until for r, until in self._departed.items() if until > t}
-            self._rebuild_electorate()
+            self._update_members(members)
         own, mine, accept = self._own_key, self._mine, self.inbox.accept
         for message in self._sub.drain():
             key = message.key
@@ -402,6 +424,8 @@ class Elector:
                 self.inbox.dropped["wrong_kind"] += 1  # authentic, but not election traffic
                 continue
             self._heard[frame.sender] = t
+            if frame.sender not in self._roster:
+                self._grow_roster({frame.sender})
             handler(frame)
         if self._role == LEADER:
             if t + _EPS >= self._next_heartbeat:
@@ -487,17 +511,16 @@ class Elector:
         self._deadline = self._t + self._hi + (self._hi - self._lo) * self._rng.random()
         self._emit("step_down", reason=reason)
 
-    def _update_members(self, members: Collection[int], t: float) -> None:
+    def _update_members(self, members: Collection[int]) -> None:
         self._members_seen = members
         current = members if isinstance(members, frozenset) else frozenset(members)
-        if current == self._members:
+        if current == self._present:
             return
-        grace = self.config.membership_grace
-        for r in self._members - current:
-            self._departed[r] = t + grace
-        for r in current:
-            self._departed.pop(r, None)
-        self._members = current
+        if not current <= self._roster:
+            if not all(_is_id(r) for r in current):
+                raise ValueError(f"members must be robot ids in 0..65535, got {sorted(current)!r}")
+            self._grow_roster(current)
+        self._present = current
         if self._leader is not None and self._leader != self.robot and self._leader not in current:
             self._leader = None  # its lease is void; the term still had a leader, so no vote in it
             self._leader_seen = -math.inf
@@ -506,20 +529,20 @@ class Elector:
                 before = self._deadline
                 self._reset_timer()
                 self._deadline = min(before, self._deadline - self._lo)
-        self._rebuild_electorate()
 
-    def _rebuild_electorate(self) -> None:
-        self._electorate = self._members | self._departed.keys() | {self.robot}
+    def _grow_roster(self, robots: Collection[int]) -> None:
+        self._roster = roster = self._roster | frozenset(robots)
+        self._roster_tail = COUNT.pack(len(roster)) + struct.pack(f">{len(roster)}H", *sorted(roster))
 
     def _won(self, settled: bool = False) -> bool:
         """Whether this round's grants make a majority.
 
-        A majority of the electorate always does. Without ``quorum``, once the
+        A majority of the roster always does. Without ``quorum``, once the
         round has had a retry period for its answers (``settled``), so does a
         majority of the robots that can be reached: itself, those that
         answered this round and those heard from within the maximum timeout.
         """
-        if len(self._grants & self._electorate) > len(self._electorate) // 2:
+        if len(self._grants & self._roster) > len(self._roster) // 2:
             return True
         if self.config.quorum or not settled:
             return False
@@ -577,7 +600,7 @@ class Elector:
         self._leader_known = True
         self._prevoting = False
         self._deadline = math.inf
-        self._emit("leader", votes=sorted(self._grants), electorate=len(self._electorate))
+        self._emit("leader", votes=sorted(self._grants), roster=len(self._roster))
         self._send(Kind.HEARTBEAT, self._term, HEARTBEAT.pack(self._score))
         self._next_heartbeat = self._t + self.config.heartbeat
 
@@ -595,7 +618,8 @@ class Elector:
 
     def _send(self, kind: Kind, term: int, payload: bytes, to: int | None = None) -> None:
         self._seq = max(self._seq + 1, int(self._t * 1000.0))
-        data = encode(Frame(kind, term, self.robot, self._seq, self._t, payload), self._key)
+        frame = Frame(kind, term, self.robot, self._seq, self._t, payload + self._roster_tail)
+        data = encode(frame, self._key)
         if to is None:
             key = self._own_key
         else:
@@ -605,15 +629,23 @@ class Elector:
         self._bus.publish(key, data)
 
     def _unpack(self, layout: struct.Struct, frame: Frame, scored: bool = False) -> tuple | None:
-        """The payload's fields, or ``None`` (counted as ``bad_payload``) if it does not fit its kind."""
-        try:
-            values = layout.unpack(frame.payload)
-        except struct.error:
-            values = None
+        """The payload's fields then the size of the sender's roster, which joins this one's.
+
+        ``None`` (counted as ``bad_payload``) if the payload does not fit its kind.
+        """
+        payload, size = frame.payload, layout.size
+        values = None
+        if len(payload) >= size + COUNT.size:
+            (count,) = COUNT.unpack_from(payload, size)
+            if len(payload) == size + COUNT.size + 2 * count:
+                values = layout.unpack_from(payload)
         if values is None or (scored and not math.isfinite(values[0])):
             self.inbox.dropped["bad_payload"] += 1
             return None
-        return values
+        ids = struct.unpack_from(f">{count}H", payload, size + COUNT.size)
+        if not self._roster.issuperset(ids):
+            self._grow_roster(ids)
+        return (*values, count)
 
     def _reject(self, kind: str, candidate: int, term: int, why: str) -> None:
         if self._rejected != (kind, candidate, term):  # a retried request is refused, and reported, once
@@ -632,7 +664,7 @@ class Elector:
         if self._role == LEADER:
             return  # two leaders in one term cannot happen; never yield to one
         self._leader_known = True
-        if frame.sender not in self._members:
+        if frame.sender not in self._present:
             return  # late news from a robot presence says is gone: it holds no lease
         self._role = FOLLOWER
         self._prevoting = False
@@ -651,6 +683,8 @@ class Elector:
             why = "stale term"
         elif self._lease_held():
             why = "leader alive"
+        elif request[2] < len(self._roster):
+            why = "roster"  # it would count a majority of too few robots
         elif request[0] < self._score - self.config.score_margin:
             why = "score"
         self._send(
@@ -663,7 +697,7 @@ class Elector:
         answer = self._unpack(ANSWER, frame)
         if answer is None or answer[0] != self.robot:
             return
-        _, voter_term, granted = answer
+        _, voter_term, granted, _ = answer
         if self._prevoting and frame.term == self._term + 1:
             self._answered.add(frame.sender)
             if granted:
@@ -690,6 +724,8 @@ class Elector:
             why = "quiet"
         elif self._voted_for != candidate and (self._voted_for is not None or self._leader_known):
             why = "voted" if self._voted_for is not None else "leader known"
+        elif request[2] < len(self._roster):
+            why = "roster"
         elif not forced and request[0] < self._score - self.config.score_margin:
             why = "score"
         if why is None:

@@ -30,8 +30,11 @@ The contract (tested against every transport by the same suite):
    nothing (publishing raises :class:`BusClosedError`);
 5. ``network.settle()`` returns once everything the network's buses published,
    announced or withdrew before the call has reached every matching
-   subscription and watch: the next drain returns it. With the in-process
-   network delivery is immediate and settling costs nothing;
+   subscription and watch: the next drain returns it. On a network opened in
+   *lockstep* (``lockstep=True``), a message a bus of the network publishes
+   *after* the last settle is also held back by every drain until the next
+   settle, even if it has already arrived (on the in-process network it always
+   has; over Zenoh it may have, by chance);
 6. a key is *present* while at least one open token announces it
    (``token.close()`` or closing its bus withdraws a token);
    :meth:`PresenceWatch.drain` returns ``(key, present)`` for each key whose
@@ -40,9 +43,10 @@ The contract (tested against every transport by the same suite):
    between two drains is not reported: the changes of different buses
    interleave differently on a network, their outcome does not.
 
-Items 3 and 5 make a simulation deterministic on every transport: if each
-tick publishes, then calls ``network.settle()``, then drains, every drain
-returns exactly the same messages in the same order on every transport.
+Items 3 and 5 make a simulation deterministic on every transport: on networks
+in lockstep, if each tick ends with ``network.settle()``, every drain of the
+next tick returns exactly the same messages in the same order on every
+transport, however the robots' publishes and drains interleave within a tick.
 """
 
 from __future__ import annotations
@@ -201,33 +205,51 @@ def presence_changes(reported: set[str], present: set[str]) -> list[tuple[str, b
 class LocalNetwork:
     """An in-process medium: the buses connected to it hear each other, instantly.
 
+    Args:
+        lockstep: hold what is published after a settle until the next one
+            (item 5 of the contract), as a simulation's ticks need.
+
     Deterministic by construction (delivery happens inside ``publish``, in
     publication order), which is what makes it the fast path for simulations
     and tests; it keeps the same contract as the Zenoh transport.
     """
 
-    def __init__(self) -> None:
+    def __init__(self, lockstep: bool = False) -> None:
+        self.lockstep = lockstep
         self._subscriptions: list[_LocalSubscription] = []
         self._present: dict[str, int] = {}
         self._buses: list[LocalBus] = []
         self._next_id = 0
+        self._closed = False
+        self.watermarks: dict[int, int] = {}
+        """Per bus id, how many of its messages the last settle made drainable."""
+        self.closed_marks: dict[int, int] = {}
 
     def connect(self) -> LocalBus:
         """A new bus on this network (one per robot, like a Zenoh session)."""
+        if self._closed:
+            raise BusClosedError("connect on a closed network")
         bus = LocalBus(self, self._next_id)
         self._next_id += 1
         self._buses.append(bus)
         return bus
 
     def settle(self, timeout: float = 5.0) -> None:
-        """Nothing to wait for: every delivery already happened inside ``publish``."""
+        """Make everything published so far drainable (delivery itself already happened in ``publish``).
+
+        What a bus publishes after a settle is held until the next one, on
+        every transport: so a simulation tick's messages are read in the next
+        tick, whatever order the robots run in.
+        """
         if timeout <= 0:
             raise ValueError(f"timeout must be positive, got {timeout}")
+        self.watermarks = {**self.closed_marks, **{bus.id: bus._seq for bus in self._buses}}
 
     def close(self) -> None:
-        """Close every bus."""
+        """Close every bus; idempotent."""
         for bus in list(self._buses):
             bus.close()
+        self._closed = True
 
     def __enter__(self) -> LocalNetwork:
         return self
@@ -256,9 +278,18 @@ class _LocalSubscription:
         network._subscriptions.append(self)
 
     def drain(self) -> list[Message]:
-        out = sorted(self.queue, key=lambda item: item[:2])
-        self.queue.clear()
-        return [message for _, _, message in out]
+        if not self._network.lockstep:
+            out = sorted(self.queue, key=lambda item: item[:2])
+            self.queue.clear()
+            return [message for _, _, message in out]
+        marks = self._network.watermarks
+        ready = [item for item in self.queue if item[1] < marks.get(item[0], 0)]
+        if len(ready) < len(self.queue):  # published since the last settle: held for the next tick
+            held = [item for item in self.queue if item[1] >= marks.get(item[0], 0)]
+            self.queue = deque(held)
+        else:
+            self.queue.clear()
+        return [message for _, _, message in sorted(ready, key=lambda item: item[:2])]
 
     def close(self) -> None:
         if self in self._network._subscriptions:
@@ -352,3 +383,4 @@ class LocalBus:
         self._closed = True
         if self in self._network._buses:
             self._network._buses.remove(self)
+            self._network.closed_marks[self.id] = self._seq  # released by the next settle

@@ -186,6 +186,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_run)
 
+    p = sub.add_parser(
+        "stress", help="randomised election runs under faults: safety violations, re-election times"
+    )
+    from swarm.stress import add_arguments, cmd_stress
+
+    add_arguments(p)
+    p.set_defaults(func=cmd_stress)
+
     p = sub.add_parser("replay", help="redraw a run's plots from its MCAP log alone")
     p.add_argument("log", type=Path, help="run.mcap written by `swarm run`")
     p.add_argument("--out", type=Path, help="output folder (default: beside the log)")

@@ -32,11 +32,12 @@ from agents.pursuit import PursuitConfig
 from agents.robot import AgentConfig, RobotAgent
 from comms.bus import Bus, LocalNetwork
 from comms.faults import FaultSpec, FaultyBus, robot_from_key
+from comms.zenoh_bus import ZenohNetwork
 from swarm.imu import ImuArray, ImuConfig
 from swarm.leadership import Leadership
 from swarm.motion import make_motion
 from swarm.runmetrics import leadership_metrics, run_metrics
-from swarm.scenario import Scenario, robot_limits
+from swarm.scenario import Scenario, robot_limits, zenoh_config
 from swarm.schema import ScenarioError
 from swarm.world import CircleObstacle, PolygonObstacle, RobotBody, World
 
@@ -140,7 +141,11 @@ class Run:
         imu = replace(imu, rate_hz=sc.imu.rate_hz, gyro_enabled=sc.imu.gyro)
         self.imu = ImuArray(imu, self.n, self.rng)
         self.codec = StarCodec(directions=sc.codec.directions, bits=sc.codec.bits, feedback=sc.codec.feedback)
-        self.network = LocalNetwork()
+        # Lockstep: what a robot publishes in a tick is read in the next, on either transport.
+        if sc.comms.transport == "zenoh":
+            self.network = ZenohNetwork(zenoh_config(sc), lockstep=True)
+        else:
+            self.network = LocalNetwork(lockstep=True)
         follow = sc.follower
         self.configs = [
             AgentConfig(
@@ -250,6 +255,10 @@ class Run:
             self.scenario, status, self.lead, self.offsets, t, poses, estimate, self.followers, self.world
         )
 
+    def close(self) -> None:
+        """Close every robot's bus and the network (Zenoh sessions are real sockets and threads)."""
+        self.network.close()
+
     def write_metrics(self, status: str) -> dict:
         """Write ``metrics.json`` and return it."""
         data = self.metrics(status)
@@ -357,6 +366,7 @@ def execute(run: Run, progress: bool = True, gif: bool | None = None) -> dict:
     finally:
         events_file.close()
         metrics = run.write_metrics(status)
+        run.close()
         references = {
             a.robot: np.array(a.follower.reference).reshape(-1, 2) for a in run.agents if a.follower
         }

@@ -20,6 +20,7 @@ from pathlib import Path
 from agents.election import ElectionConfig
 from agents.kinematics import AckermannLimits, DiffDriveLimits
 from comms.faults import FaultSpec
+from comms.zenoh_config import ZenohConfig
 from swarm.schema import ScenarioError, build
 
 KINDS = ("diff", "ackermann")
@@ -367,11 +368,17 @@ def load(name_or_path: str | Path, overrides: list[str] | tuple[str, ...] = ()) 
     scenario = build(Scenario, data, path)
     for i, spec in enumerate(scenario.robots):
         build(_LIMITS[spec.kind], spec.limits, path, f"robots[{i}].limits")
+    build(ZenohConfig, scenario.comms.zenoh, path, "comms.zenoh")
     object.__setattr__(scenario, "source", str(path))
     return scenario
 
 
 _LIMITS = {"diff": DiffDriveLimits, "ackermann": AckermannLimits}
+
+
+def zenoh_config(scenario: Scenario) -> ZenohConfig:
+    """The Zenoh settings of a scenario (checked when the file was loaded)."""
+    return ZenohConfig(**scenario.comms.zenoh)
 
 
 def robot_limits(spec: RobotSpec) -> DiffDriveLimits | AckermannLimits:

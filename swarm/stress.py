@@ -17,11 +17,12 @@ generator, ``numpy.random.default_rng([seed, run])``:
   up to two of random robots, and up to one leadership transfer to a random
   robot, alive or not. A crashed robot stops ticking and leaves the
   membership at once (as a liveliness token would). With probability 0.7 it
-  restarts 0.5–4 s later, half the time with its saved term and vote (a
+  restarts 0.5–4 s later, half the time with its saved term, vote and roster (a
   reboot that kept its state), half the time reset to term 0 (one that lost
   it), which then stays quiet, neither voting nor campaigning, for two maximum
-  election timeouts. At most ``robots - 2`` robots are down at once; a
-  crash that would exceed it, or a leader crash while no one leads, is skipped.
+  election timeouts. At most a minority of the robots (``max_down``) is down
+  at once; a crash that would exceed it, or a leader crash while no one leads,
+  is skipped.
 
 Over every event of every run it checks Raft's election safety, **at most one
 leader per term**, and it measures the re-election time after each leader
@@ -105,20 +106,9 @@ class Cluster:
     def _clock(self) -> float:
         return self.t
 
-    def _elector(
-        self, robot: int, term: int = 0, voted_for: int | None = None, quiet: float = 0.0
-    ) -> Elector:
-        return Elector(
-            robot,
-            self.buses[robot],
-            "stress",
-            self.config,
-            self._rngs[robot],
-            self.key,
-            term=term,
-            voted_for=voted_for,
-            quiet=quiet,
-        )
+    def _elector(self, robot: int, **restored: object) -> Elector:
+        bus, rng = self.buses[robot], self._rngs[robot]
+        return Elector(robot, bus, "stress", self.config, rng, self.key, **restored)
 
     @property
     def next_t(self) -> float:
@@ -126,7 +116,7 @@ class Cluster:
         return self._step / self.rate
 
     def step(self) -> list[ElectionEvent]:
-        """Tick every live, unstalled robot once, in id order; return (and keep) their events."""
+        """Tick every live, unstalled robot once, then settle the network; return (and keep) the events."""
         self.t = t = self._step / self.rate
         self._step += 1
         new: list[ElectionEvent] = []
@@ -134,6 +124,7 @@ class Cluster:
         for r in self._order:
             if not stalled or r not in stalled:
                 new += electors[r].tick(t, alive, scores[r])
+        self.network.settle()  # what this tick sent is read in the next one, on every transport
         if new:
             self.events += new
         return new
@@ -153,10 +144,11 @@ class Cluster:
         self._order = tuple(sorted(self.alive))
 
     def restart(self, robot: int, keep: bool) -> None:
-        """Bring ``robot`` back, with its saved term and vote (``keep``) or reset and quiet for a while."""
+        """Bring ``robot`` back with its saved state (``keep``), or reset and quiet for a while."""
         if keep:
-            term, voted_for = self.electors[robot].saved
-            self.electors[robot] = self._elector(robot, term, voted_for)
+            old = self.electors[robot]
+            term, voted_for = old.saved
+            self.electors[robot] = self._elector(robot, term=term, voted_for=voted_for, roster=old.roster)
         else:
             self.electors[robot] = self._elector(robot, quiet=2 * self.config.election_timeout[1])
         self.alive = self.alive | {robot}
@@ -236,9 +228,14 @@ class RunResult:
 
 
 def run_once(
-    seed: int, run: int, robots: int = 5, duration: float = 20.0, config: ElectionConfig | None = None
+    seed: int,
+    run: int,
+    robots: int = 5,
+    duration: float = 20.0,
+    config: ElectionConfig | None = None,
+    max_down: int | None = None,
 ) -> RunResult:
-    """One randomised run (deterministic in ``seed`` and ``run``)."""
+    """One randomised run (deterministic in ``seed`` and ``run``); see :func:`stress`."""
     config = config or ElectionConfig()
     rng = np.random.default_rng([seed, run])
     spec = random_faults(rng, robots, duration)
@@ -262,7 +259,7 @@ def run_once(
     pending: list[float] = []
     reelections: list[float] = []
     crashes = 0
-    max_down = robots - 2
+    max_down = (robots - 1) // 2 if max_down is None else max_down
     while cluster.next_t < duration - 1e-9:
         now = cluster.next_t
         while actions and actions[0][0] <= now:
@@ -363,14 +360,30 @@ class StressReport:
 
 
 def stress(
-    runs: int, seed: int, robots: int = 5, duration: float = 20.0, config: ElectionConfig | None = None
+    runs: int,
+    seed: int,
+    robots: int = 5,
+    duration: float = 20.0,
+    config: ElectionConfig | None = None,
+    max_down: int | None = None,
 ) -> StressReport:
-    """``runs`` randomised runs (see the module's docstring); deterministic in ``seed``."""
+    """``runs`` randomised runs (see the module's docstring); deterministic in ``seed``.
+
+    Args:
+        runs: how many.
+        seed: the batch's seed; run ``i`` draws from ``default_rng([seed, i])``.
+        robots: robots per run.
+        duration: seconds per run.
+        config: the election's configuration (default: the defaults).
+        max_down: most robots down at once (default: a minority, so a
+            majority is always alive; more only delays elections until
+            robots come back).
+    """
     if runs < 1 or robots < 3 or duration < 6.0:
         raise ValueError("stress needs runs >= 1, robots >= 3 and duration >= 6 s")
     config = config or ElectionConfig()
     start = time.perf_counter()
-    results = [run_once(seed, run, robots, duration, config) for run in range(runs)]
+    results = [run_once(seed, run, robots, duration, config, max_down) for run in range(runs)]
     details = tuple(
         f"run {run} term {term}: robots {', '.join(map(str, rs))}"
         for run, result in enumerate(results)

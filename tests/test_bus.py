@@ -13,7 +13,7 @@ from comms.zenoh_bus import ZenohConfig, ZenohNetwork
 TRANSPORTS = {
     "local": LocalNetwork,
     "zenoh": ZenohNetwork,
-    "zenoh-peer": lambda: ZenohNetwork(ZenohConfig(mode="peer")),
+    "zenoh-peer": lambda lockstep=False: ZenohNetwork(ZenohConfig(mode="peer"), lockstep=lockstep),
 }
 
 
@@ -174,6 +174,10 @@ def test_settle_with_nothing_sent_and_closing_twice(network, buses):
     network.settle()
     network.close()
     network.close()
+    with pytest.raises(BusClosedError):
+        network.connect()
+    with pytest.raises(BusClosedError):
+        buses[0].publish("k", b"x")
 
 
 @pytest.mark.parametrize(
@@ -210,3 +214,16 @@ def test_the_project_keys():
             bad()
     with pytest.raises(ValueError):
         keys.heartbeat("s", True)
+
+
+@pytest.mark.parametrize("transport", sorted(TRANSPORTS))
+def test_in_lockstep_a_tick_reads_only_what_was_settled(transport):
+    with TRANSPORTS[transport](lockstep=True) as network:
+        a, b = network.connect(), network.connect()
+        sub = b.subscribe("k")
+        network.settle()
+        for tick in range(20):
+            a.publish("k", bytes([tick]))
+            assert sub.drain() == []  # published in this tick: not before the barrier
+            network.settle()
+            assert payloads(sub) == [bytes([tick])]
