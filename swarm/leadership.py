@@ -224,6 +224,7 @@ class Leadership:
             self.key,
             term=saved_term,
             voted_for=saved_vote,
+            roster=self.electors[robot].roster,
         )
         self.alive[robot] = True
         return [{"t": t, "kind": "restart", "term": saved_term, "robot": robot}]

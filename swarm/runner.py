@@ -92,6 +92,45 @@ def start_poses(scenario: Scenario) -> tuple[NDArray[np.float64], NDArray[np.flo
     return poses, offsets
 
 
+def imu_config(scenario: Scenario) -> ImuConfig:
+    """Every robot's IMU, as the scenario's ``[imu]`` table says."""
+    imu = ImuConfig.datasheet() if scenario.imu.preset == "datasheet" else ImuConfig.noiseless()
+    return replace(imu, rate_hz=scenario.imu.rate_hz, gyro_enabled=scenario.imu.gyro)
+
+
+def agent_configs(
+    scenario: Scenario, fleet: Fleet, poses0: NDArray[np.float64], offsets: NDArray[np.float64]
+) -> list[AgentConfig]:
+    """What every robot's brain is told at boot: the same in-process and in a ``swarm agent`` process."""
+    sc = scenario
+    follow = sc.follower
+    codec = StarCodec(directions=sc.codec.directions, bits=sc.codec.bits, feedback=sc.codec.feedback)
+    return [
+        AgentConfig(
+            robot=i,
+            leader=sc.leader.robot,
+            swarm=sc.swarm,
+            codec=codec,
+            estimator=EstimatorConfig(sc.estimator.mode, sc.estimator.calibrate_s),
+            pursuit=PursuitConfig(
+                lookahead_s=follow.lookahead_s,
+                min_lookahead=follow.min_lookahead,
+                gain=follow.gain,
+                heading_gain=follow.heading_gain,
+                max_speed=float(fleet.max_speed[i]),
+                min_turning_radius=float(fleet.min_turning_radius[i]),
+            ),
+            period=imu_config(sc).period,
+            start_pose=tuple(poses0[i]),
+            offset=tuple(offsets[i]),
+            turn_with_leader=sc.formation.frame == "leader",
+            key=sc.comms.key.encode() or None,
+            keyframe_every=sc.comms.keyframe_every,
+        )
+        for i in range(len(poses0))
+    ]
+
+
 class Run:
     """A scenario built and ready to step; :meth:`execute` runs it to the end."""
 
@@ -137,40 +176,13 @@ class Run:
             self.motion = make_motion(sc.leader.motion.get("kind", ""), params, self.rng, sc.world.arena)
         except (ValueError, TypeError) as exc:
             raise ScenarioError(f"{where}: 'leader.motion': {exc}") from None
-        imu = ImuConfig.datasheet() if sc.imu.preset == "datasheet" else ImuConfig.noiseless()
-        imu = replace(imu, rate_hz=sc.imu.rate_hz, gyro_enabled=sc.imu.gyro)
-        self.imu = ImuArray(imu, self.n, self.rng)
-        self.codec = StarCodec(directions=sc.codec.directions, bits=sc.codec.bits, feedback=sc.codec.feedback)
+        self.imu = ImuArray(imu_config(sc), self.n, self.rng)
         # Lockstep: what a robot publishes in a tick is read in the next, on either transport.
         if sc.comms.transport == "zenoh":
             self.network = ZenohNetwork(zenoh_config(sc), lockstep=True)
         else:
             self.network = LocalNetwork(lockstep=True)
-        follow = sc.follower
-        self.configs = [
-            AgentConfig(
-                robot=i,
-                leader=self.lead,
-                swarm=sc.swarm,
-                codec=self.codec,
-                estimator=EstimatorConfig(sc.estimator.mode, sc.estimator.calibrate_s),
-                pursuit=PursuitConfig(
-                    lookahead_s=follow.lookahead_s,
-                    min_lookahead=follow.min_lookahead,
-                    gain=follow.gain,
-                    heading_gain=follow.heading_gain,
-                    max_speed=float(fleet.max_speed[i]),
-                    min_turning_radius=float(fleet.min_turning_radius[i]),
-                ),
-                period=imu.period,
-                start_pose=tuple(self.poses0[i]),
-                offset=tuple(self.offsets[i]),
-                turn_with_leader=sc.formation.frame == "leader",
-                key=sc.comms.key.encode() or None,
-                keyframe_every=sc.comms.keyframe_every,
-            )
-            for i in range(self.n)
-        ]
+        self.configs = agent_configs(sc, fleet, self.poses0, self.offsets)
         self.agents = [RobotAgent(config, self._bus(config.robot)) for config in self.configs]
         self.followers = [agent.follower for agent in self.agents if agent.follower is not None]
         self.trace = Trace()
