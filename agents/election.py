@@ -96,7 +96,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from comms.bus import Bus, check_key
+from comms import keys
+from comms.bus import Bus
 from comms.wire import Frame, Inbox, Kind, encode
 
 FOLLOWER = "follower"
@@ -127,32 +128,18 @@ _EPS = 1e-9
 
 
 def election_key(swarm: str, robot: int) -> str:
-    """Where ``robot`` broadcasts heartbeats and requests.
-
-    >>> election_key("demo", 3)
-    'swarm/demo/robot/3/election'
-    """
-    return check_key(f"swarm/{swarm}/robot/{robot}/election")
+    """Where ``robot`` broadcasts heartbeats and requests (``comms.keys.election``)."""
+    return keys.election(swarm, robot)
 
 
 def direct_key(swarm: str, sender: int, target: int) -> str:
-    """Where ``sender`` sends an answer or a transfer meant for ``target`` alone.
-
-    >>> direct_key("demo", 3, 1)
-    'swarm/demo/robot/3/election/1'
-    """
-    return check_key(f"swarm/{swarm}/robot/{sender}/election/{target}")
+    """Where ``sender`` sends an answer or a transfer meant for ``target`` alone."""
+    return keys.election(swarm, sender, target)
 
 
 def election_pattern(swarm: str) -> str:
-    """The one pattern every elector subscribes to: all of the swarm's election traffic.
-
-    It drops answers meant for other robots by their key, before decoding them.
-
-    >>> election_pattern("demo")
-    'swarm/demo/robot/*/election/**'
-    """
-    return check_key(f"swarm/{swarm}/robot/*/election/**", pattern=True)
+    """The one pattern every elector subscribes to; answers for others are dropped by key."""
+    return keys.election_pattern(swarm)
 
 
 def _positive(name: str, value: float) -> None:

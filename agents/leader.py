@@ -18,16 +18,17 @@ from agents.eightstar import StarCodec, StarEncoder, Symbols
 from agents.estimator import EstimatorConfig, LeaderEstimator
 from agents.messages import Keyframe, SymbolMessage, encode_keyframe, encode_symbols
 from agents.reconstruct import VerletStream
+from comms import keys
 from comms.bus import Bus
 
 
 def symbols_key(swarm: str, leader: int) -> str:
-    """The key a leader publishes its symbols on.
+    """The key a leader publishes its symbols and keyframes on (``comms.keys.symbols``).
 
     >>> symbols_key("demo", 3)
     'swarm/demo/robot/3/symbols'
     """
-    return f"swarm/{swarm}/robot/{leader}/symbols"
+    return keys.symbols(swarm, leader)
 
 
 class LeaderBrain:

@@ -1,12 +1,16 @@
 """The key expressions the project uses, built in one place so every robot agrees.
 
-======================================  ==========================================
-``swarm/<swarm>/robot/<id>/symbols``    a leader's eight-star symbols, one per tick
-``swarm/<swarm>/robot/<id>/heartbeat``  a robot's heartbeat
-``swarm/<swarm>/robot/<id>/command``    commands addressed to robot ``<id>``
-``swarm/<swarm>/election/...``          election traffic (chunks the election picks)
-``swarm/<swarm>/presence/<id>``         robot ``<id>``'s presence token
-======================================  ==========================================
+===============================================  =================================================
+``swarm/<swarm>/robot/<id>/symbols``             a leader's eight-star symbols and keyframes
+``swarm/<swarm>/robot/<id>/election``            robot ``<id>``'s heartbeats (as leader), pre-vote
+                                                 and vote requests (as candidate)
+``swarm/<swarm>/robot/<id>/election/<target>``   its answers and transfers meant for ``<target>``
+``swarm/<swarm>/robot/<id>/command``             commands addressed to robot ``<id>``
+``swarm/<swarm>/presence/<id>``                  robot ``<id>``'s presence (liveliness) token
+===============================================  =================================================
+
+Every key names its sender's robot, so a receiver (and the fault layer's
+partitions) knows who sent a message before decoding it.
 
 Pass ``"*"`` for the robot to get the pattern over every robot of the swarm.
 """
@@ -41,15 +45,6 @@ def symbols(swarm: str, robot: Robot) -> str:
     return _key(swarm, "robot", _robot(robot), "symbols")
 
 
-def heartbeat(swarm: str, robot: Robot) -> str:
-    """Where a robot publishes its heartbeat.
-
-    >>> heartbeat("demo", 0)
-    'swarm/demo/robot/0/heartbeat'
-    """
-    return _key(swarm, "robot", _robot(robot), "heartbeat")
-
-
 def command(swarm: str, robot: Robot) -> str:
     """Where commands for one robot go.
 
@@ -59,17 +54,25 @@ def command(swarm: str, robot: Robot) -> str:
     return _key(swarm, "robot", _robot(robot), "command")
 
 
-def election(swarm: str, *chunks: str | int) -> str:
-    """An election key; the election code picks the chunks (``"**"`` for all of them).
+def election(swarm: str, robot: Robot, target: int | None = None) -> str:
+    """Where ``robot`` broadcasts its election traffic, or sends what is meant for ``target`` alone.
 
-    >>> election("demo", "vote", 4)
-    'swarm/demo/election/vote/4'
-    >>> election("demo", "**")
-    'swarm/demo/election/**'
+    >>> election("demo", 3)
+    'swarm/demo/robot/3/election'
+    >>> election("demo", 3, 1)
+    'swarm/demo/robot/3/election/1'
     """
-    if not chunks:
-        raise ValueError("an election key needs at least one chunk after 'election'")
-    return _key(swarm, "election", *(str(chunk) for chunk in chunks))
+    chunks = ("robot", _robot(robot), "election") + (() if target is None else (_robot(target),))
+    return _key(swarm, *chunks)
+
+
+def election_pattern(swarm: str) -> str:
+    """Everything of the swarm's election: the one pattern every elector subscribes to.
+
+    >>> election_pattern("demo")
+    'swarm/demo/robot/*/election/**'
+    """
+    return _key(swarm, "robot", "*", "election", "**")
 
 
 def presence(swarm: str, robot: Robot) -> str:

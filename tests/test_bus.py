@@ -204,16 +204,22 @@ def test_bad_keys_are_refused(bad):
 
 def test_the_project_keys():
     assert keys.symbols("s", 3) == "swarm/s/robot/3/symbols"
-    assert keys.heartbeat("s", "*") == "swarm/s/robot/*/heartbeat"
     assert keys.command("s", 1) == "swarm/s/robot/1/command"
-    assert keys.election("s", "term", 7, "vote") == "swarm/s/election/term/7/vote"
+    assert keys.election("s", 7) == "swarm/s/robot/7/election"
+    assert keys.election("s", 7, 2) == "swarm/s/robot/7/election/2"
+    assert key_matches(keys.election_pattern("s"), keys.election("s", 7, 2))
+    assert key_matches(keys.election_pattern("s"), keys.election("s", 7))
     assert keys.presence("s", 0) == "swarm/s/presence/0"
     assert key_matches(keys.presence("s", "*"), keys.presence("s", 12))
-    for bad in (lambda: keys.symbols("a/b", 1), lambda: keys.symbols("s", -1), lambda: keys.election("s")):
+    for bad in (
+        lambda: keys.symbols("a/b", 1),
+        lambda: keys.symbols("s", -1),
+        lambda: keys.election("s", "x"),
+    ):
         with pytest.raises(ValueError):
             bad()
     with pytest.raises(ValueError):
-        keys.heartbeat("s", True)
+        keys.command("s", True)
 
 
 @pytest.mark.parametrize("transport", sorted(TRANSPORTS))

@@ -102,9 +102,9 @@ def _script(network, seed, ticks=30):
         keys.symbols(SWARM, "*"),
         f"swarm/{SWARM}/**",
         f"swarm/{SWARM}/robot/1/*",
-        keys.election(SWARM, "**"),
+        keys.election_pattern(SWARM),
     ]
-    topics = [keys.symbols, keys.heartbeat, keys.command]
+    topics = [keys.symbols, keys.election, keys.command]
     subs = [bus.subscribe(rng.choice(patterns)) for bus in buses]
     watches = [buses[0].watch(keys.presence(SWARM, "*"))]
     tokens, log = [], []
@@ -115,7 +115,7 @@ def _script(network, seed, ticks=30):
                 key = (
                     rng.choice(topics)(SWARM, rng.randrange(5))
                     if rng.random() < 0.8
-                    else keys.election(SWARM, "vote", rng.randrange(3))
+                    else keys.election(SWARM, rng.randrange(5), rng.randrange(3))
                 )
                 bus.publish(key, rng.randbytes(rng.randrange(12)))
             elif roll < 0.8:
