@@ -98,16 +98,20 @@ def cmd_run(args: argparse.Namespace) -> int:
     except KeyboardInterrupt:
         print(f"interrupted: partial metrics, plot and log in {out}", file=sys.stderr)
         return 130
-    parts = ", ".join(
-        f"{part} {metrics.get('summary', {}).get(f'{part}_rms_m', float('nan')):.3f}"
-        for part in ("codec", "estimation", "tracking")
-    )
-    e2e = metrics.get("summary", {}).get("end_to_end_rms_m", float("nan"))
-    print(
-        f"{sc.name}: {len(run.followers)} followers, end-to-end RMS {e2e:.3f} m ({parts}); "
-        f"collisions {metrics['collisions']}"
-    )
-    print(f"wrote {out}/metrics.json, trajectory.png" + (", run.mcap" if sc.output.log else ""))
+    if "leadership" in metrics:
+        lead = metrics["leadership"]
+        moves = ", ".join(f"{h['t']:.1f} s {h['reason']} → robot {h['robot']}" for h in lead["handovers"])
+        print(f"{sc.name}: formation error RMS {lead['formation']['rms_m']:.2f} m around the current leader; "
+              f"handovers: {moves or 'none'}; collisions {metrics['collisions']}")
+    else:
+        parts = ", ".join(
+            f"{part} {metrics.get('summary', {}).get(f'{part}_rms_m', float('nan')):.3f}"
+            for part in ("codec", "estimation", "tracking")
+        )
+        e2e = metrics.get("summary", {}).get("end_to_end_rms_m", float("nan"))
+        print(f"{sc.name}: {len(run.followers)} followers, end-to-end RMS {e2e:.3f} m ({parts}); "
+              f"collisions {metrics['collisions']}")
+    print(f"wrote {out}/metrics.json, events.jsonl, trajectory.png" + (", run.mcap" if sc.output.log else ""))
     return 0
 
 

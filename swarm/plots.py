@@ -154,7 +154,15 @@ def plot_run(
     ax.set_title(title, fontsize=10)
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
-    ax.set_aspect("equal", adjustable="datalim")
+    # Frame the robots, not the whole arena: a swarm may use a corner of a big one.
+    pad = 2.0
+    lo_x, hi_x = float(np.nanmin(xs)) - pad, float(np.nanmax(xs)) + pad
+    lo_y, hi_y = float(np.nanmin(ys)) - pad, float(np.nanmax(ys)) + pad
+    side = max(hi_x - lo_x, hi_y - lo_y)
+    cx, cy = (lo_x + hi_x) / 2, (lo_y + hi_y) / 2
+    ax.set_xlim(cx - side / 2, cx + side / 2)
+    ax.set_ylim(cy - side / 2, cy + side / 2)
+    ax.set_aspect("equal", adjustable="box")
     ax.grid(True, lw=0.3)
     ax.legend(fontsize=7, loc="upper left")
     fig.savefig(out, dpi=110)
