@@ -28,7 +28,7 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from agents.election import LEADER, Elector
-from agents.formation import formation_offsets
+from agents.formation import formation_offsets, slot_positions
 from agents.robot import RobotAgent
 
 if TYPE_CHECKING:
@@ -287,8 +287,7 @@ class Leadership:
 
     def _slot_positions(self, leader: int) -> np.ndarray:
         x, y, th = self.run.world.pose[leader]
-        c, s = math.cos(th), math.sin(th)
-        return np.array([[x + c * ox - s * oy, y + s * ox + c * oy] for ox, oy in self.slots]).reshape(-1, 2)
+        return np.array([slot_positions((x, y), th, offset) for offset in self.slots]).reshape(-1, 2)
 
     def _follow(self, robot: int, leader: int, term: int) -> None:
         """Point ``robot`` at its slot around ``leader``, anchored on the stream where the slot is now."""

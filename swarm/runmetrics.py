@@ -23,6 +23,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from agents.follower import FollowerBrain
+from agents.formation import slot_positions
 from swarm.scenario import Scenario
 from swarm.world import World
 
@@ -83,10 +84,7 @@ def run_metrics(
         reference = np.array(brain.reference).reshape(-1, 2)[keep]
         me = poses[k, brain.robot, :2]
         heading = truth[k, 2] if scenario.formation.frame == "leader" else np.full(len(k), truth[0, 2])
-        ox, oy = offsets[brain.robot]
-        slot = truth[k, :2] + np.stack(
-            [np.cos(heading) * ox - np.sin(heading) * oy, np.sin(heading) * ox + np.cos(heading) * oy], axis=1
-        )
+        slot = slot_positions(truth[k, :2], heading, offsets[brain.robot])
         report["followers"][f"robot_{brain.robot}"] = {
             "samples": len(k),
             "dropped_messages": brain.dropped,
