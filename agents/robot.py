@@ -10,6 +10,7 @@ a person walking) is not the brain's business: it comes from outside.
 from __future__ import annotations
 
 import math
+import struct
 from dataclasses import dataclass
 
 import numpy as np
@@ -21,7 +22,9 @@ from agents.follower import FollowerBrain
 from agents.leader import LeaderBrain, symbols_key
 from agents.messages import SymbolMessage
 from agents.pursuit import PursuitConfig
+from comms import keys
 from comms.bus import Bus
+from comms.wire import Frame, Inbox, Kind, encode
 
 
 @dataclass(frozen=True)
@@ -57,6 +60,18 @@ class AgentConfig:
     keyframe_every: int = 10
 
 
+ORDER = struct.Struct(">H")
+"""A hand-over order's payload: the successor's id."""
+
+OPERATOR = 0xFFFF
+"""The sender id of an operator's frames (no robot has it)."""
+
+
+def order_frame(successor: int, seq: int, t: float, key: bytes | None = None) -> bytes:
+    """An operator's order to the leader: hand the lead to ``successor``."""
+    return encode(Frame(Kind.COMMAND, 0, OPERATOR, seq, t, ORDER.pack(successor)), key)
+
+
 class RobotAgent:
     """A robot's brain: IMU samples and odometry in, wheel commands and messages out.
 
@@ -78,6 +93,8 @@ class RobotAgent:
         self.follower: FollowerBrain | None = None
         self.term = 0
         self.following: int | None = None
+        self._orders = bus.subscribe(keys.command(config.swarm, config.robot))
+        self._order_inbox = Inbox(config.key)
         if rejoin:
             return  # a reboot: it waits to hear who leads before it leads or follows
         if config.robot == config.leader:
@@ -143,6 +160,21 @@ class RobotAgent:
         if self.follower is not None:
             self.follower.close()
             self.follower = None
+
+    def orders(self) -> list[int]:
+        """Hand-over orders addressed to this robot since the last call: the successors named.
+
+        An operator (or any robot) sends a ``COMMAND`` frame whose payload is the
+        successor's id (``u16``) on ``comms.keys.command(swarm, robot)``; it only
+        means something to the robot that leads. Malformed or forged orders are
+        dropped and counted by the inbox.
+        """
+        named = []
+        for message in self._orders.drain():
+            frame = self._order_inbox.accept(message.payload)
+            if frame is not None and frame.kind == Kind.COMMAND and len(frame.payload) == ORDER.size:
+                named.append(ORDER.unpack(frame.payload)[0])
+        return named
 
     def on_imu(self, t: float, accel_body: ArrayLike, gyro_z: float = math.nan) -> None:
         """Take one of this robot's IMU samples."""

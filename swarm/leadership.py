@@ -29,7 +29,8 @@ from scipy.optimize import linear_sum_assignment
 
 from agents.election import LEADER, Elector
 from agents.formation import formation_offsets, slot_positions
-from agents.robot import RobotAgent
+from agents.robot import RobotAgent, order_frame
+from comms import keys
 
 if TYPE_CHECKING:
     from swarm.runner import Run
@@ -62,6 +63,8 @@ class Leadership:
         self._pending_until = -math.inf
         self._crashes = sorted(spec.crashes, key=lambda c: c.t)
         self._commands = sorted(spec.commands, key=lambda c: c.t)
+        self._operator = run.network.connect()  # an operator's console on the same network
+        self._order_seq = 0
         self._restarts: list[tuple[float, int]] = []
         self._last_xy = run.world.pose[:, :2].copy()
         self._last_transfer_reason: dict[int, str] = {}
@@ -109,6 +112,13 @@ class Leadership:
             events += self._crash(t, self._crashes.pop(0))
         while self._restarts and self._restarts[0][0] <= t:
             events += self._restart(t, self._restarts.pop(0)[1])
+        while self._commands and self._commands[0].t <= t and self.leader is not None:
+            command = self._commands.pop(0)  # the operator tells whoever leads now
+            self._operator.publish(
+                keys.command(self.run.scenario.swarm, self.leader),
+                order_frame(command.robot, self._order_seq, t, self.key),
+            )
+            self._order_seq += 1
         members = [int(i) for i in np.flatnonzero(self.alive)]
         scores = self.scores()
         for i in members:
@@ -165,10 +175,9 @@ class Leadership:
         if not others:
             return []
         successor, reason = None, ""
-        if self._commands and self._commands[0].t <= t:
-            command = self._commands.pop(0)
-            if command.robot in others:
-                successor, reason = command.robot, "command"
+        ordered = [r for r in self.run.agents[lead].orders() if r in others]
+        if ordered:
+            successor, reason = ordered[0], "command"
         elif self.battery[lead] < self.spec.battery.low:
             successor, reason = max(others, key=lambda i: (self.battery[i], -i)), "battery"
         elif self.spec.goal is not None and self._nearer_goal(lead, others) is not None:

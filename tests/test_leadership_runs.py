@@ -78,3 +78,17 @@ def test_a_partitioned_minority_elects_nobody_and_rejoins_after_the_heal(tmp_pat
     new = during[0]["robot"]
     assert all(r.agents[i].following == new for i in minority)  # healed: the minority follows it
     assert not any(e["kind"] == "term" and e["robot"] in minority and 15.0 <= e["t"] < 30.0 for e in events)
+
+
+def test_an_operators_order_hands_the_lead_to_the_named_robot(tmp_path):
+    _, metrics, events = run(
+        "handover_schedule",
+        tmp_path,
+        12.0,
+        "leadership.rotate_every=0",
+        "leadership.commands=[{t = 6.0, robot = 3}]",
+    )
+    check_log(events)
+    handover = next(e for e in events if e["kind"] == "handover")
+    assert (handover["robot"], handover["reason"]) == (3, "command")
+    assert 6.0 < handover["t"] < 7.0
