@@ -81,7 +81,7 @@ def test_a_partitioned_minority_elects_nobody_and_rejoins_after_the_heal(tmp_pat
 
 
 def test_an_operators_order_hands_the_lead_to_the_named_robot(tmp_path):
-    _, metrics, events = run(
+    _, _, events = run(
         "handover_schedule",
         tmp_path,
         12.0,
