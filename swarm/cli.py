@@ -198,6 +198,10 @@ def build_parser() -> argparse.ArgumentParser:
     add_arguments(p)
     p.set_defaults(func=cmd_stress)
 
+    from swarm.bench import add_bench_commands
+
+    add_bench_commands(sub)
+
     p = sub.add_parser("replay", help="redraw a run's plots from its MCAP log alone")
     p.add_argument("log", type=Path, help="run.mcap written by `swarm run`")
     p.add_argument("--out", type=Path, help="output folder (default: beside the log)")

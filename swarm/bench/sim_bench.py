@@ -1,0 +1,365 @@
+"""``swarm bench sim``: whole scenario steps at N robots, beside bare physics stepping the same bodies.
+
+The scenario is a shipped one (``wedge`` by default) grown to N robots: its
+leader, and its followers' kinds repeated in turn to fill a square grid
+behind the leader at the formation's spacing (a ``custom`` formation), in an
+arena enlarged to hold it; obstacles the grid would cover are dropped. All
+the rest is the file's: IMU noise and gyro, codec, estimator, reconstruction,
+pursuit, the leader's motion. Only what a benchmark must not pay for is
+switched off: the transport is the in-process bus (``comms.transport =
+local``), leadership is off, no log, no plot.
+
+Two runs of it are built. The first runs :meth:`swarm.runner.Run.step`
+(brains, IMUs, bus, physics); the second only its world, stepped with the
+very commands the first issued in that tick, so it holds the same bodies in
+the same state (pymunk is deterministic; the result says whether they stayed
+equal): the *floor*, :meth:`swarm.world.World.step` with its drive model,
+bulk velocity write, substeps and bulk pose read. They alternate tick by
+tick, so the machine's noise falls on both alike. Timing starts after a
+warm-up that covers the leader's calibration at rest, so the followers are
+tracking. With ``--profile`` a further stretch of ticks runs under cProfile.
+"""
+
+from __future__ import annotations
+
+import argparse
+import cProfile
+import itertools
+import math
+import pstats
+import time
+from dataclasses import replace
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from swarm.bench.report import table, write_json
+
+if TYPE_CHECKING:
+    from swarm.runner import Run
+    from swarm.scenario import ObstacleSpec, Scenario
+
+DEFAULT_SIZES = (10, 100)
+EXTRA_S = 0.5
+"""Seconds of simulated motion after the leader's warm-up that the warm-up also covers."""
+
+
+def _box_clear(obstacle: ObstacleSpec, box: tuple[float, float, float, float]) -> bool:
+    """Whether an obstacle lies clear of the axis-aligned box ``(x0, y0, x1, y1)``."""
+    x0, y0, x1, y1 = box
+    if obstacle.kind == "circle":
+        dx = max(x0 - obstacle.x, 0.0, obstacle.x - x1)
+        dy = max(y0 - obstacle.y, 0.0, obstacle.y - y1)
+        return math.hypot(dx, dy) > obstacle.radius
+    xs, ys = zip(*obstacle.vertices, strict=True)
+    return max(xs) < x0 or min(xs) > x1 or max(ys) < y0 or min(ys) > y1
+
+
+def scaled_scenario(base: Scenario, n: int) -> Scenario:
+    """``base`` with ``n`` robots: its leader ahead of a square grid of its followers' kinds.
+
+    Raises:
+        ValueError: ``n`` below 1.
+    """
+    if n < 1:
+        raise ValueError(f"a swarm size is at least 1 robot, got {n}")
+    robots = base.expanded_robots()
+    lead = base.leader.robot
+    kinds = [spec for i, spec in enumerate(robots) if i != lead] or [replace(robots[lead], name="")]
+    followers = [replace(kinds[k % len(kinds)], start=None, count=1) for k in range(n - 1)]
+    groups = tuple(
+        replace(spec, count=len(list(run))) for spec, run in itertools.groupby(followers)
+    )  # consecutive robots of one kind as one [[robots]] table with a count
+    spacing = base.formation.spacing
+    cols = math.ceil(math.sqrt(n - 1)) if n > 1 else 1
+    rows = math.ceil((n - 1) / cols)
+    offsets = tuple((-(k // cols + 1) * spacing, ((cols - 1) / 2 - k % cols) * spacing) for k in range(n - 1))
+    radius = max(spec.radius for spec in robots)
+    margin = spacing + radius
+    depth, width = rows * spacing, (cols - 1) * spacing
+    start = robots[lead].start or (0.0, 0.0, 0.0)
+    x = max(start[0], margin + depth)
+    y = max(start[1], margin + width / 2)
+    arena = (max(base.world.arena[0], x + 30.0), max(base.world.arena[1], y + width / 2 + margin))
+    box = (x - depth - 2 * radius, y - width / 2 - 2 * radius, x + 2 * radius, y + width / 2 + 2 * radius)
+    obstacles = tuple(o for o in base.world.obstacles if _box_clear(o, box))
+    return replace(
+        base,
+        name=f"{base.name}x{n}",
+        description=f"{base.name} grown to {n} robots in a {rows}×{cols} grid (swarm bench sim)",
+        robots=(replace(robots[lead], start=(x, y, 0.0), count=1), *groups),
+        leader=replace(base.leader, robot=0),
+        formation=replace(base.formation, shape="custom", offsets=offsets),
+        world=replace(base.world, arena=arena, obstacles=obstacles),
+        comms=replace(base.comms, transport="local"),
+        leadership=replace(base.leadership, enabled=False),
+        output=replace(base.output, log=False, plot=False, gif=False),
+    )
+
+
+def bench_size(
+    scenario: Scenario, steps: int, warmup: int | None, profile: int = 0, sort: str = "cumulative"
+) -> dict:
+    """Time ``steps`` ticks of the full scenario and of its bare world; optionally profile ``profile`` more.
+
+    Args:
+        scenario: the scenario, already scaled (see :func:`scaled_scenario`).
+        steps: ticks timed.
+        warmup: ticks run first, untimed; ``None``: the leader's warm-up plus ``EXTRA_S``.
+        profile: ticks of :meth:`Run.step` run under cProfile after the timing (0: none).
+        sort: the profile's order, ``cumulative`` or ``tottime``.
+    """
+    from swarm.runner import Run  # the runner pulls in scipy and matplotlib: only when benchmarking
+
+    dt = scenario.world.dt
+    if warmup is None:
+        warmup = math.ceil((scenario.leader.warmup + EXTRA_S) / dt)
+    total = (warmup + steps + profile) * dt
+    scenario = replace(scenario, duration=max(scenario.duration, total))
+    began = time.perf_counter()
+    run = Run(scenario, Path("out") / "bench")
+    bare = Run(scenario, Path("out") / "bench")
+    bare.close()  # only its world is used
+    floor = bare.world
+    built = time.perf_counter() - began
+
+    def tick() -> tuple[int, int]:
+        a = time.perf_counter_ns()
+        run.step()
+        b = time.perf_counter_ns()
+        floor.step(*run.commands)
+        c = time.perf_counter_ns()
+        run.world.drain_collisions()  # as execute() would; the floor's are only forgotten
+        floor.drain_collisions()
+        return b - a, c - b
+
+    try:
+        for _ in range(warmup):
+            tick()
+        full_ns = floor_ns = 0
+        for _ in range(steps):
+            a, b = tick()
+            full_ns += a
+            floor_ns += b
+        lockstep = bool(np.array_equal(run.world.pose, floor.pose))
+        top = _profile(run, profile, sort) if profile else None
+        followers = len(run.followers)
+        collisions = dict(run.world.collision_counts)
+    finally:
+        run.close()
+    n = run.n
+    full_s, floor_s = full_ns * 1e-9, floor_ns * 1e-9
+    result = {
+        "n": n,
+        "followers": followers,
+        "steps": steps,
+        "warmup": warmup,
+        "build_s": built,
+        "full": {"steps_per_s": steps / full_s, "us_per_robot_step": full_s / (steps * n) * 1e6},
+        "floor": {"steps_per_s": steps / floor_s, "us_per_robot_step": floor_s / (steps * n) * 1e6},
+        "gap": full_s / floor_s,
+        "brains_us_per_robot_step": (full_s - floor_s) / (steps * n) * 1e6,
+        "realtime_factor": steps * dt / full_s,
+        "floor_in_lockstep": lockstep,
+        "collisions": collisions,
+        "obstacles": len(scenario.world.obstacles),
+        "arena": list(scenario.world.arena),
+    }
+    if top is not None:
+        result["profile"] = top
+    return result
+
+
+def _profile(run: Run, steps: int, sort: str) -> dict:
+    """Run ``steps`` ticks under cProfile; the top ten functions, per tick."""
+    profiler = cProfile.Profile()
+    profiler.enable()
+    for _ in range(steps):
+        run.step()
+        run.world.drain_collisions()
+    profiler.disable()
+    stats = pstats.Stats(
+        profiler
+    ).stats  # {(file, line, name): (primitive calls, calls, tottime, cumtime, callers)}
+    column = 3 if sort == "cumulative" else 2
+    total = max(entry[3] for entry in stats.values())  # the outermost frame: the whole stretch
+    rows = []
+    for (file, line, name), entry in sorted(stats.items(), key=lambda item: -item[1][column])[:10]:
+        rows.append(
+            {
+                "function": _where(file, line, name),
+                "calls_per_step": entry[1] / steps,
+                "tottime_ms_per_step": entry[2] / steps * 1e3,
+                "cumtime_ms_per_step": entry[3] / steps * 1e3,
+                "cumtime_share": entry[3] / total,
+            }
+        )
+    return {"steps": steps, "sort": sort, "top": rows}
+
+
+def _where(file: str, line: int, name: str) -> str:
+    """A function as ``package/module.py:line(name)``, or ``{built-in}`` for C functions."""
+    if file == "~":
+        return name
+    parts = Path(file).parts
+    for root in ("agents", "comms", "swarm", "pymunk", "numpy"):
+        if root in parts:
+            file = "/".join(parts[len(parts) - parts[::-1].index(root) - 1 :])
+            break
+    else:
+        file = Path(file).name
+    return f"{file}:{line}({name})"
+
+
+def bench_sim(
+    sizes: tuple[int, ...] = DEFAULT_SIZES,
+    base: str = "wedge",
+    overrides: tuple[str, ...] = (),
+    steps: int = 300,
+    warmup: int | None = None,
+    profile: int = 0,
+    sort: str = "cumulative",
+) -> dict:
+    """Every size of ``sizes`` timed, the largest last (see :func:`bench_size`)."""
+    from swarm import scenario
+
+    if steps < 1:
+        raise ValueError(f"steps must be at least 1, got {steps}")
+    if warmup is not None and warmup < 0:
+        raise ValueError(f"warmup must be >= 0, got {warmup}")
+    loaded = scenario.load(base, list(overrides))
+    results = [bench_size(scaled_scenario(loaded, n), steps, warmup, profile, sort) for n in sizes]
+    world = loaded.world
+    return {
+        "base": loaded.name,
+        "overrides": list(overrides),
+        "dt": world.dt,
+        "substeps": world.substeps,
+        "spacing": loaded.formation.spacing,
+        "sizes": results,
+    }
+
+
+def format_sim(result: dict) -> str:
+    """The table (and, if profiled, the profiles) ``swarm bench sim`` prints."""
+    first = result["sizes"][0]
+    rows = []
+    for r in result["sizes"]:
+        full, floor = r["full"], r["floor"]
+        rows.append(
+            [
+                f"{r['n']:,}",
+                f"{full['steps_per_s']:,.0f}",
+                f"{full['us_per_robot_step']:,.1f}",
+                f"{floor['steps_per_s']:,.0f}",
+                f"{floor['us_per_robot_step']:,.2f}",
+                f"{r['gap']:,.1f}×",
+                f"{r['brains_us_per_robot_step']:,.1f}",
+                f"{r['realtime_factor']:,.1f}×",
+            ]
+        )
+    lines = [
+        f"swarm bench sim: {result['base']} grown to N robots (grid at {result['spacing']:g} m), "
+        "IMU + codec + reconstruction + tracking over the in-process bus, leadership off",
+        f"{first['steps']} ticks timed after {first['warmup']} warm-up ticks (dt {result['dt']:g} s, "
+        f"{result['substeps']} substeps); floor: World.step alone on the same bodies with the same commands",
+        "",
+        table(
+            [
+                "N",
+                "steps/s",
+                "µs/robot-step",
+                "floor steps/s",
+                "floor µs/robot-step",
+                "gap",
+                "brains µs/robot-step",
+                "real time",
+            ],
+            rows,
+        ),
+    ]
+    if not all(r["floor_in_lockstep"] for r in result["sizes"]):
+        lines.append("note: a floor world drifted from the full run's (same commands, different state)")
+    for r in result["sizes"]:
+        if "profile" not in r:
+            continue
+        prof = r["profile"]
+        lines += [
+            "",
+            f"profile at N={r['n']:,}: {prof['steps']} ticks under cProfile, top 10 by {prof['sort']}, "
+            "per tick (cProfile inflates Python calls against C code)",
+            table(
+                ["function", "calls", "own ms", "cum ms", "cum %"],
+                [
+                    [
+                        row["function"],
+                        f"{row['calls_per_step']:,.1f}",
+                        f"{row['tottime_ms_per_step']:,.3f}",
+                        f"{row['cumtime_ms_per_step']:,.3f}",
+                        f"{100 * row['cumtime_share']:.0f}",
+                    ]
+                    for row in prof["top"]
+                ],
+            ),
+        ]
+    return "\n".join(lines)
+
+
+def _sizes(text: str) -> tuple[int, ...]:
+    try:
+        sizes = tuple(int(part) for part in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected sizes like 10,100,1000, got {text!r}") from None
+    if not sizes or min(sizes) < 1:
+        raise argparse.ArgumentTypeError(f"every size must be at least 1 robot, got {text!r}")
+    return sizes
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options of ``swarm bench sim``."""
+    parser.add_argument(
+        "--sizes", type=_sizes, default=DEFAULT_SIZES, metavar="N,N,...", help="swarm sizes (default 10,100)"
+    )
+    parser.add_argument(
+        "--scenario", default="wedge", help="the shipped scenario (or TOML) grown (default wedge)"
+    )
+    parser.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a key of the scenario before it is grown (robots, formation, arena, obstacles, "
+        "transport, leadership and output are the bench's)",
+    )
+    parser.add_argument("--steps", type=int, default=300, help="ticks timed per size (default 300)")
+    parser.add_argument(
+        "--warmup", type=int, help="ticks run first, untimed (default: the leader's warm-up + 0.5 s)"
+    )
+    parser.add_argument(
+        "--profile", action="store_true", help="profile each size with cProfile, print the top 10"
+    )
+    parser.add_argument(
+        "--profile-steps", type=int, default=100, help="ticks profiled per size (default 100)"
+    )
+    parser.add_argument(
+        "--sort", choices=("cumulative", "tottime"), default="cumulative", help="the profile's order"
+    )
+    parser.add_argument("--json", type=Path, help="also write the results to this JSON file")
+
+
+def cmd_sim(args: argparse.Namespace) -> int:
+    """Run ``swarm bench sim`` as ``args`` say, print the table, write the JSON if asked."""
+    result = bench_sim(
+        args.sizes,
+        args.scenario,
+        tuple(args.set),
+        args.steps,
+        args.warmup,
+        args.profile_steps if args.profile else 0,
+        args.sort,
+    )
+    print(format_sim(result))
+    if args.json is not None:
+        print(f"wrote {write_json(args.json, result)}")
+    return 0

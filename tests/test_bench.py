@@ -1,0 +1,91 @@
+"""``swarm bench`` at tiny sizes: the numbers are printed and positive. Speed is never asserted."""
+
+import argparse
+import json
+import time
+
+import pytest
+
+from swarm import scenario
+from swarm.bench import add_bench_commands
+from swarm.bench.comms_bench import bench_comms
+from swarm.bench.link import CommsPlan
+from swarm.bench.sim_bench import scaled_scenario
+from swarm.runner import Run
+
+
+def bench(argv):
+    """Parse ``argv`` as the ``swarm`` command would once cli.py registers the bench commands."""
+    parser = argparse.ArgumentParser(prog="swarm")
+    add_bench_commands(parser.add_subparsers(dest="command", required=True))
+    args = parser.parse_args(argv)
+    return args.func(args)
+
+
+def test_comms_bench_prints_latency_and_throughput_of_both_streams(tmp_path, capsys):
+    out = tmp_path / "comms.json"
+    counts = ["--latency", "40", "--warmup", "5", "--messages", "200", "--raw-messages", "500"]
+    assert bench(["bench", "comms", *counts, "--interval", "200", "--json", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "raw zenoh put → receive" in printed and "eight-star symbols" in printed
+    result = json.loads(out.read_text())
+    assert result["size_bytes"] == 44  # one 11-bit symbol: 24-byte header + 18 + 2
+    for stream in ("raw", "symbols"):
+        latency = result[stream]["latency"]
+        assert latency["count"] == 40
+        assert 0 < latency["median_us"] <= latency["p99_us"] <= latency["max_us"]
+        assert result[stream]["throughput_msgs_per_s"] > 0
+        assert result[stream]["leader_send_msgs_per_s"] > 0
+    assert result["codec_alone"]["encode_us"] > 0 and result["codec_alone"]["decode_us"] > 0
+
+
+def test_comms_bench_with_a_key_tags_every_frame(capsys):
+    plan = CommsPlan(latency=5, warmup=0, messages=20, raw_messages=20, interval_us=100, key="k")
+    result = bench_comms(plan)
+    assert result["size_bytes"] == 44 + 16  # the HMAC tag
+    assert result["symbols"]["latency"]["median_us"] > 0
+
+
+def test_comms_bench_fails_instead_of_hanging_when_the_run_cannot_finish():
+    began = time.monotonic()
+    with pytest.raises(RuntimeError, match="leader process failed or the run timed out"):
+        bench_comms(CommsPlan(latency=1, warmup=0, messages=2, raw_messages=2, timeout=0.01))
+    assert time.monotonic() - began < 10
+
+
+def test_sim_bench_prints_full_and_floor_rates_and_a_profile(tmp_path, capsys):
+    out = tmp_path / "sim.json"
+    argv = ["bench", "sim", "--sizes", "2,5", "--steps", "5", "--profile", "--profile-steps", "3"]
+    assert bench([*argv, "--json", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "floor steps/s" in printed and "profile at N=5" in printed and "runner.py" in printed
+    result = json.loads(out.read_text())
+    assert [r["n"] for r in result["sizes"]] == [2, 5]
+    for r in result["sizes"]:
+        assert r["warmup"] == 250  # the leader's 2 s at rest, and half a second of tracking
+        for part in ("full", "floor"):
+            assert r[part]["steps_per_s"] > 0 and r[part]["us_per_robot_step"] > 0
+        assert r["gap"] > 0
+        assert r["floor_in_lockstep"]  # the floor stepped the very bodies the full run did
+        assert len(r["profile"]["top"]) == 10
+
+
+def test_grown_scenarios_hold_n_robots_that_fit_and_keep_what_is_measured():
+    base = scenario.load("wedge")
+    for n in (1, 10, 100, 400):
+        sc = scaled_scenario(base, n)
+        assert sc.robot_count == n
+        assert sc.comms.transport == "local" and not sc.leadership.enabled
+        assert not (sc.output.log or sc.output.plot or sc.output.gif)
+        assert sc.imu == base.imu and sc.estimator == base.estimator and sc.codec == base.codec
+        run = Run(sc, "unused")  # the world refuses robots that overlap or stick out
+        assert {r.kind for r in sc.expanded_robots()[1:]} <= {"diff", "ackermann"}
+        run.close()
+    assert len(scaled_scenario(base, 10).world.obstacles) == 2
+    assert len(scaled_scenario(base, 400).world.obstacles) < 2  # the grid covers where they stood
+
+
+def test_sim_bench_refuses_a_size_of_zero(capsys):
+    with pytest.raises(SystemExit):
+        bench(["bench", "sim", "--sizes", "0,10"])
+    assert "at least 1 robot" in capsys.readouterr().err
