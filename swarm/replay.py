@@ -28,8 +28,15 @@ def replay(log: str | Path, out: str | Path | None = None) -> list[Path]:
     t, poses = record.poses()
     if scene is None or scene["arena"] is None or len(t) == 0:
         raise ValueError(f"{log}: no scene or no poses in this log; was it written by `swarm run`?")
-    leaders = [e["robot"] for e in record.events() if e.get("kind") == "leader"]
+    events = record.events()
+    leaders = [e["robot"] for e in events if e.get("kind") == "leader"]
     leader = int(leaders[0]) if leaders else 0
+    handovers = sorted((e["t"], int(e["robot"])) for e in events if e.get("kind") == "handover")
+    timeline = None
+    if handovers:  # who led at each logged pose: the last handover before it
+        changes = np.array([t for t, _ in handovers])
+        who = np.array([leader] + [robot for _, robot in handovers])
+        timeline = who[np.searchsorted(changes, np.asarray(t), side="right")]
     references = {}
     for robot in scene["robots"]:
         points = record.reference(robot["id"])
@@ -50,5 +57,6 @@ def replay(log: str | Path, out: str | Path | None = None) -> list[Path]:
         np.asarray(poses),
         leader,
         references,
+        leaders=timeline,
     )
     return [target]
