@@ -7,6 +7,9 @@
 ``swarm/<swarm>/robot/<id>/election/<target>``   its answers and transfers meant for ``<target>``
 ``swarm/<swarm>/robot/<id>/command``             commands addressed to robot ``<id>``
 ``swarm/<swarm>/presence/<id>``                  robot ``<id>``'s presence (liveliness) token
+``swarm/<swarm>/robot/<id>/sensor``              multi-process runs: the world's sensor frames for ``<id>``
+``swarm/<swarm>/robot/<id>/drive``               multi-process runs: ``<id>``'s agent's drive commands
+``swarm/<swarm>/world``                          multi-process runs: the world's presence token
 ===============================================  =================================================
 
 Every key names its sender's robot, so a receiver (and the fault layer's
@@ -82,3 +85,30 @@ def presence(swarm: str, robot: Robot) -> str:
     'swarm/demo/presence/5'
     """
     return _key(swarm, "presence", _robot(robot))
+
+
+def sensor(swarm: str, robot: Robot) -> str:
+    """Where the world publishes robot ``robot``'s sensor frames (multi-process runs).
+
+    >>> sensor("demo", 2)
+    'swarm/demo/robot/2/sensor'
+    """
+    return _key(swarm, "robot", _robot(robot), "sensor")
+
+
+def drive(swarm: str, robot: Robot) -> str:
+    """Where robot ``robot``'s agent publishes its drive commands (``"*"``: every robot's).
+
+    >>> drive("demo", "*")
+    'swarm/demo/robot/*/drive'
+    """
+    return _key(swarm, "robot", _robot(robot), "drive")
+
+
+def world(swarm: str) -> str:
+    """The world's presence token in a multi-process run: agents exit when it goes.
+
+    >>> world("demo")
+    'swarm/demo/world'
+    """
+    return _key(swarm, "world")

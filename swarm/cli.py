@@ -101,16 +101,20 @@ def cmd_run(args: argparse.Namespace) -> int:
     if "leadership" in metrics:
         lead = metrics["leadership"]
         moves = ", ".join(f"{h['t']:.1f} s {h['reason']} → robot {h['robot']}" for h in lead["handovers"])
-        print(f"{sc.name}: formation error RMS {lead['formation']['rms_m']:.2f} m around the current leader; "
-              f"handovers: {moves or 'none'}; collisions {metrics['collisions']}")
+        print(
+            f"{sc.name}: formation error RMS {lead['formation']['rms_m']:.2f} m around the current leader; "
+            f"handovers: {moves or 'none'}; collisions {metrics['collisions']}"
+        )
     else:
         parts = ", ".join(
             f"{part} {metrics.get('summary', {}).get(f'{part}_rms_m', float('nan')):.3f}"
             for part in ("codec", "estimation", "tracking")
         )
         e2e = metrics.get("summary", {}).get("end_to_end_rms_m", float("nan"))
-        print(f"{sc.name}: {len(run.followers)} followers, end-to-end RMS {e2e:.3f} m ({parts}); "
-              f"collisions {metrics['collisions']}")
+        print(
+            f"{sc.name}: {len(run.followers)} followers, end-to-end RMS {e2e:.3f} m ({parts}); "
+            f"collisions {metrics['collisions']}"
+        )
     print(f"wrote {out}/metrics.json, events.jsonl, trajectory.png" + (", run.mcap" if sc.output.log else ""))
     return 0
 
@@ -201,6 +205,10 @@ def build_parser() -> argparse.ArgumentParser:
     from swarm.bench import add_bench_commands
 
     add_bench_commands(sub)
+
+    from swarm.processes import add_process_commands
+
+    add_process_commands(sub)
 
     p = sub.add_parser("replay", help="redraw a run's plots from its MCAP log alone")
     p.add_argument("log", type=Path, help="run.mcap written by `swarm run`")

@@ -1,0 +1,178 @@
+"""Robots in their own processes: a real-time world and one agent process per robot, over Zenoh.
+
+Every process is real (``python -m swarm.processes``, the very commands
+``swarm world`` and ``swarm agent`` run), on loopback with an explicit free
+port. Nothing sleeps and hopes: the tests poll the world's status lines and
+the processes' exits with deadlines. The world runs in real time, so each
+run takes its simulated duration plus start-up.
+"""
+
+import json
+import re
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from comms.zenoh_config import free_port
+from swarm import scenario
+from swarm.processes import Drive, Sensor, drive_frame, read_drive, read_sensor, sensor_frame
+from swarm.runlog import read_log
+from swarm.runner import Run, execute
+
+THREE = [  # experiment1 with two followers in a wedge behind the leader
+    'robots=[{kind="diff", name="leader", start=[4.0, 6.0, 0.0]}, {kind="diff", count=2}]',
+    'formation.shape="wedge"',
+]
+STARTUP_S = 30.0  # two cores, four Python processes importing numpy, scipy, pymunk and zenoh at once
+
+
+class Swarm:
+    """A world and one agent per robot, each in its own process, their output in files."""
+
+    def __init__(self, tmp_path, scenario, robots, duration, sets=()):
+        endpoint = f"tcp/127.0.0.1:{free_port()}"
+        self.tmp, self.out, self.duration = tmp_path, tmp_path / "out", duration
+        common = [arg for s in sets for arg in ("--set", s)]
+        world = ["world", scenario, "--listen", endpoint, "--out", str(self.out), "--duration", str(duration)]
+        self.world = self._start("world", [*world, "--status-every", "0.5", *common])
+        self.agents = [
+            self._start(f"agent{i}", ["agent", scenario, "--robot", str(i), "--connect", endpoint, *common])
+            for i in range(robots)
+        ]
+
+    def _start(self, name, args):
+        log = open(self.tmp / f"{name}.log", "w")  # noqa: SIM115 (the child holds it)
+        return subprocess.Popen([sys.executable, "-m", "swarm.processes", *args], stdout=log, stderr=log)
+
+    def output(self, name):
+        return (self.tmp / f"{name}.log").read_text()
+
+    def world_time(self):
+        """The simulated time of the world's latest status line (-1 before the clock starts)."""
+        times = re.findall(r"^t=(\d+\.\d+) s", self.output("world"), re.M)
+        return float(times[-1]) if times else -1.0
+
+    def wait_for_time(self, t):
+        deadline = time.monotonic() + STARTUP_S + t
+        while self.world_time() < t:
+            assert self.world.poll() is None, self.output("world")
+            assert time.monotonic() < deadline, f"the world did not reach t={t} s:\n{self.output('world')}"
+            time.sleep(0.02)
+
+    def finish(self):
+        """Wait for every process; return the world's metrics."""
+        try:
+            code = self.world.wait(timeout=STARTUP_S + self.duration)
+        except subprocess.TimeoutExpired:
+            pytest.fail(f"the world did not end:\n{self.output('world')}")
+        assert code == 0, self.output("world")
+        for i, agent in enumerate(self.agents):
+            agent.wait(timeout=10)  # the end-of-run marker ends them at once
+            assert agent.returncode in (0, -9), self.output(f"agent{i}")
+        return json.loads((self.out / "metrics.json").read_text())
+
+    def close(self):
+        for p in [self.world, *self.agents]:
+            if p.poll() is None:
+                p.kill()
+                p.wait()
+
+
+@pytest.fixture
+def swarms():
+    made = []
+    yield lambda *args, **kw: made.append(Swarm(*args, **kw)) or made[-1]
+    for s in made:
+        s.close()
+
+
+def test_frames_round_trip():
+    sensor = Sensor(1.5, (1.0, 2.0, 3.0), (0.4, 0.0, -0.1), (1.5, 0.01, 0.02, 0.03))
+    assert read_sensor(sensor_frame(150, sensor)) == sensor
+    assert read_sensor(sensor_frame(7, Sensor(0.07, end=True))).end
+    drive = Drive(1.5, 0.3, 0.2, leading=True, calibrating=True, term=4)
+    assert read_drive(drive_frame(2, 1500, drive)) == drive
+    with pytest.raises(ValueError, match="not a drive frame"):
+        read_drive(sensor_frame(1, sensor))
+
+
+def test_the_follower_follows_a_leader_in_another_process(swarms, tmp_path):
+    s = swarms(tmp_path, "experiment1", 2, 12)
+    metrics = s.finish()
+    assert [a.returncode for a in s.agents] == [0, 0]
+    assert metrics["status"] == "complete" and metrics["simulated_s"] == pytest.approx(12.0)
+    for robot in ("robot_0", "robot_1"):
+        agent = metrics["agents"][robot]
+        assert len(agent["seen"]) == 1 and agent["lost"] == [] and agent["present_at_end"]
+        assert agent["answers"] > 1000  # it answered (nearly) every one of the 1200 ticks
+    rt = metrics["realtime"]
+    assert rt["ticks"] == 1200 and rt["wall_s"] >= 12.0 - 1e-3  # paced: never faster than real time
+    assert 0.0 <= rt["behind_final_s"] < 2.0  # a loose bound: these machines are shared and noisy
+    assert metrics["leaders"][0]["robot"] == 0
+    lead, follower = (metrics["agents"][r]["distance_m"] for r in ("robot_0", "robot_1"))
+    assert lead > 3.0 and follower > 0.8 * lead
+    # The same brains as in process, with the same IMU noise (same seed): the same error, give or
+    # take what a tick of latency and real time change.
+    sc = scenario.load("experiment1", ["output.log=false", "output.plot=false", "comms.transport=local"])
+    inproc = execute(Run(sc, tmp_path / "inproc", duration=12), progress=False)
+    e2e = inproc["followers"]["robot_1"]["end_to_end"]["rms_m"]
+    assert metrics["formation"]["robot_1"]["rms_m"] == pytest.approx(e2e, abs=0.05)
+    # Its path moved with the leader's: from the log, the two displacements agree.
+    t, poses = read_log(s.out / "run.mcap").poses()
+    assert t[-1] == pytest.approx(12.0)
+    moved = poses[-1, :, :2] - poses[0, :, :2]
+    assert np.hypot(*(moved[1] - moved[0])) < 0.5
+    assert (s.out / "trajectory.png").stat().st_size > 0
+
+
+def test_a_killed_agent_stops_its_robot_and_the_run_goes_on(swarms, tmp_path):
+    s = swarms(tmp_path, "experiment1", 3, 10, [*THREE, "output.log=false"])
+    s.wait_for_time(4.0)
+    s.agents[2].kill()  # SIGKILL: no goodbye, the socket just closes
+    metrics = s.finish()
+    assert [a.returncode for a in s.agents] == [0, 0, -9]
+    assert metrics["status"] == "complete" and metrics["simulated_s"] == pytest.approx(10.0)
+    killed = metrics["agents"]["robot_2"]
+    assert len(killed["lost"]) == 1 and 4.0 <= killed["lost"][0]["t"] <= 6.0
+    assert not killed["present_at_end"]
+    assert killed["distance_since_lost_m"] < 0.15  # it braked to a stop (0.4 m/s at 1.5 m/s²: 5 cm)
+    assert killed["lost"][0]["distance_m"] > 0.3  # it had been following
+    lead, follower = (metrics["agents"][r]["distance_m"] for r in ("robot_0", "robot_1"))
+    assert lead > 2.5 and follower > 0.8 * lead  # the others went on to the end
+    assert metrics["agents"]["robot_1"]["lost"] == []
+    assert not (s.out / "run.mcap").exists()
+
+
+def test_killing_the_leaders_agent_elects_a_new_leader_that_leads(swarms, tmp_path):
+    s = swarms(tmp_path, "experiment1", 3, 10, [*THREE, "leadership.enabled=true"])
+    s.wait_for_time(4.0)
+    s.agents[0].kill()
+    metrics = s.finish()
+    lost = metrics["agents"]["robot_0"]["lost"][0]["t"]
+    new = [x for x in metrics["leaders"] if x["t"] > lost and x["robot"] is not None]
+    assert new, metrics["leaders"]
+    assert new[0]["robot"] in (1, 2) and new[0]["term"] > 0 and new[0]["t"] - lost < 3.0
+    # The survivors move on: both travel after the handover, the new leader driven by the route.
+    t, poses = read_log(s.out / "run.mcap").poses()
+    after = t >= new[0]["t"]
+    step = np.hypot(*np.diff(poses[after][:, :, :2], axis=0).transpose(2, 0, 1))
+    travelled = step.sum(axis=0)
+    assert travelled[0] < 0.15  # the old leader stopped where its brain died
+    assert travelled[1] > 1.0 and travelled[2] > 1.0
+    assert re.search(r"leads in term \d+", s.output(f"agent{new[0]['robot']}"))
+
+
+def test_ctrl_c_ends_the_world_cleanly_and_the_agents_with_it(swarms, tmp_path):
+    s = swarms(tmp_path, "experiment1", 2, 60, ["output.plot=false"])
+    s.wait_for_time(1.0)
+    s.world.send_signal(signal.SIGINT)
+    assert s.world.wait(timeout=15) == 130, s.output("world")
+    assert [a.wait(timeout=10) for a in s.agents] == [0, 0]  # the end-of-run marker
+    metrics = json.loads((s.out / "metrics.json").read_text())
+    assert metrics["status"] == "interrupted" and 1.0 <= metrics["simulated_s"] < 10.0
+    assert read_log(s.out / "run.mcap").metrics()["status"] == "interrupted"  # a whole log, footer and all
+    assert all("end of run" in s.output(f"agent{i}") for i in range(2))
