@@ -90,7 +90,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     from swarm import scenario
     from swarm.runner import Run, execute
 
-    sc = scenario.load(args.scenario, args.set)
+    overrides = [*args.set, *([f"comms.transport={args.transport}"] if args.transport else [])]
+    sc = scenario.load(args.scenario, overrides)
     out = args.out or Path("out") / sc.name
     run = Run(sc, out, seed=args.seed, duration=args.duration)
     try:
@@ -189,6 +190,11 @@ def build_parser() -> argparse.ArgumentParser:
         default=[],
         metavar="KEY=VALUE",
         help="override a scenario key, e.g. --set imu.preset=noiseless (repeatable)",
+    )
+    p.add_argument(
+        "--transport",
+        choices=["zenoh", "local"],
+        help="zenoh (one session per robot; the default of every scenario) or local (in-process)",
     )
     p.add_argument("--gif", action="store_true", help="also write an animated GIF")
     p.add_argument("--quiet", action="store_true", help="no progress bar")

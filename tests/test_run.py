@@ -142,5 +142,13 @@ def test_ctrl_c_leaves_a_readable_log_and_partial_metrics(tmp_path):
 def test_run_command_end_to_end(tmp_path, capsys):
     assert main(["run", "experiment2", "--duration", "5", "--quiet", "--out", str(tmp_path / "e2")]) == 0
     assert "end-to-end RMS" in capsys.readouterr().out
+    out = tmp_path / "local"
+    assert (
+        main(["run", "experiment2", "--duration", "5", "--quiet", "--transport", "local", "--out", str(out)])
+        == 0
+    )
+    assert json.loads((out / "metrics.json").read_text()) == json.loads(
+        (tmp_path / "e2" / "metrics.json").read_text()
+    )
     assert main(["run", "nosuch"]) == 2
     assert "no such scenario" in capsys.readouterr().err
