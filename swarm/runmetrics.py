@@ -45,6 +45,19 @@ def leader_frame(poses: NDArray[np.float64], origin: NDArray[np.float64]) -> NDA
     return np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]], axis=1)
 
 
+def base_report(scenario: Scenario, status: str, world: World) -> dict:
+    """What every ``metrics.json`` starts with: the run itself and its collisions."""
+    return {
+        "scenario": scenario.name,
+        "seed": scenario.seed,
+        "duration_s": scenario.duration,
+        "simulated_s": world.t,
+        "status": status,
+        "collisions": {kind: int(count) for kind, count in world.collision_counts.items()},
+        "collisions_per_robot": {kind: c.tolist() for kind, c in world.robot_collision_counts.items()},
+    }
+
+
 def run_metrics(
     scenario: Scenario,
     status: str,
@@ -56,24 +69,14 @@ def run_metrics(
     followers: Sequence[FollowerBrain],
     world: World,
 ) -> dict:
-    """The ``metrics.json`` document of a run (see the module docstring)."""
-    report: dict = {
-        "scenario": scenario.name,
-        "seed": scenario.seed,
-        "duration_s": scenario.duration,
-        "simulated_s": world.t,
-        "status": status,
-        "leader": {"robot": lead},
-        "followers": {},
-        "collisions": {kind: int(count) for kind, count in world.collision_counts.items()},
-        "collisions_per_robot": {
-            kind: counts.tolist() for kind, counts in world.robot_collision_counts.items()
-        },
-    }
+    """The ``metrics.json`` document of a run with one leader throughout (see the module docstring)."""
+    report = base_report(scenario, status, world)
+    report["leader"] = {"robot": lead}
+    report["followers"] = {}
     if len(t) == 0:
         return report
     truth = poses[:, lead]
-    truth_l0 = leader_frame(truth, poses[0, lead]) if len(t) else np.zeros((0, 2))
+    truth_l0 = leader_frame(truth, poses[0, lead])
     report["leader"]["estimation"] = _stats(_norm(estimate - truth_l0))
     index = {round(tk, 9): k for k, tk in enumerate(t)}
     for brain in followers:

@@ -36,7 +36,7 @@ from comms.zenoh_bus import ZenohNetwork
 from swarm.imu import ImuArray, ImuConfig
 from swarm.leadership import Leadership
 from swarm.motion import make_motion
-from swarm.runmetrics import leadership_metrics, run_metrics
+from swarm.runmetrics import base_report, leadership_metrics, run_metrics
 from swarm.scenario import Scenario, robot_limits, zenoh_config
 from swarm.schema import ScenarioError
 from swarm.world import CircleObstacle, PolygonObstacle, RobotBody, World
@@ -248,9 +248,7 @@ class Run:
         """Every error of the run so far, as written to ``metrics.json``."""
         t, poses, estimate = self.trace.arrays()
         if self.leadership is not None:
-            report = run_metrics(
-                self.scenario, status, self.lead, self.offsets, t[:0], poses[:0], estimate[:0], [], self.world
-            )
+            report = base_report(self.scenario, status, self.world)
             if len(t):
                 report["leadership"] = leadership_metrics(
                     t,
