@@ -73,6 +73,7 @@ import time
 from collections.abc import Callable, Iterator
 
 import zenoh
+import zenoh.ext as ext
 
 from comms.bus import (
     BusClosedError,
@@ -89,6 +90,8 @@ __all__ = ["ZenohBus", "ZenohConfig", "ZenohNetwork"]
 
 _STAMP = struct.Struct("<IQ")  # (bus id, sequence) on data, (sender, round) on markers
 _BLOCK = zenoh.CongestionControl.BLOCK
+_MISS_HEARTBEAT = 0.5
+"""Seconds between an advanced publisher's heartbeats, by which subscribers detect a lost last sample."""
 _HUB = 0xFFFFFFFF  # the hub's sender id on markers
 _PUBLISHERS = 256  # declared publishers a bus keeps
 
@@ -295,11 +298,26 @@ class _Markers:
 
 class _ZenohSubscription:
     def __init__(self, bus: ZenohBus, pattern: str) -> None:
-        channel = zenoh.handlers.RingChannel(bus._network.config.capacity)
-        self._sub = bus._session.declare_subscriber(zenoh.KeyExpr.autocanonize(pattern), channel)
+        config = bus._network.config
+        channel = zenoh.handlers.RingChannel(config.capacity)
+        key = zenoh.KeyExpr.autocanonize(pattern)
+        self._misses = None
+        if config.recovery:
+            self._sub = ext.declare_advanced_subscriber(
+                bus._session,
+                key,
+                channel,
+                recovery=ext.RecoveryConfig(heartbeat=True),
+                subscriber_detection=True,
+            )
+            self._misses = self._sub.sample_miss_listener(zenoh.handlers.FifoChannel(1024))
+        else:
+            self._sub = bus._session.declare_subscriber(key, channel)
         self._closed = False
         self._network = bus._network
         self._held: list[tuple[tuple[float, int], Message]] = []
+        self.missed = 0
+        """Samples the advanced subscriber saw were missed and could not recover (``recovery`` only)."""
 
     def drain(self) -> list[Message]:
         if self._closed:
@@ -316,6 +334,8 @@ class _ZenohSubscription:
             own = self._network.lockstep and order[0] in self._network.ids
             (out if not own or order[1] < marks.get(order[0], 0) else held).append(item)
         self._held = held  # arrived early, published after the last settle: for the next tick
+        while self._misses is not None and (miss := self._misses.try_recv()) is not None:
+            self.missed += int(miss.nb)
         out.sort(key=lambda item: item[0])
         return [message for _, message in out]
 
@@ -419,7 +439,19 @@ class ZenohBus:
             # keep the most recent few hundred keys' worth.
             if len(self._publishers) >= _PUBLISHERS:
                 self._publishers.pop(next(iter(self._publishers))).undeclare()
-            publisher = self._session.declare_publisher(check_key(key), congestion_control=_BLOCK)
+            recovery = self._network.config.recovery
+            publisher = (
+                ext.declare_advanced_publisher(
+                    self._session,
+                    check_key(key),
+                    congestion_control=_BLOCK,
+                    cache=ext.CacheConfig(max_samples=recovery),
+                    sample_miss_detection=ext.MissDetectionConfig(heartbeat=_MISS_HEARTBEAT),
+                    publisher_detection=True,
+                )
+                if recovery
+                else self._session.declare_publisher(check_key(key), congestion_control=_BLOCK)
+            )
             self._publishers[key] = publisher
         publisher.put(bytes(payload), attachment=_STAMP.pack(self.id, self._seq))
         self._seq += 1

@@ -45,6 +45,12 @@ class ZenohConfig:
             may wait for the others.
         capacity: undrained messages a subscription keeps before dropping its
             oldest (a full channel never blocks the session).
+        recovery: with ``N > 0``, publish and subscribe through ``zenoh.ext``'s
+            advanced publisher (a cache of the last ``N`` samples per key,
+            sample-miss detection by heartbeat) and advanced subscriber (recovery
+            of missed samples from that cache; misses it cannot recover are
+            counted in the subscription's ``missed``). 0 keeps plain
+            publishers and subscribers.
 
     >>> ZenohConfig(mode="peer").mode
     'peer'
@@ -60,8 +66,11 @@ class ZenohConfig:
     config_file: str | Path | None = None
     timeout: float = 5.0
     capacity: int = 1 << 16
+    recovery: int = 64
 
     def __post_init__(self) -> None:
+        if isinstance(self.recovery, bool) or not isinstance(self.recovery, int) or self.recovery < 0:
+            raise ValueError(f"recovery is a number of samples to cache (0: off), got {self.recovery!r}")
         if self.mode not in ("client", "peer"):
             raise ValueError(f"mode must be 'client' or 'peer', got {self.mode!r}")
         if isinstance(self.endpoints, str):

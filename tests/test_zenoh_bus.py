@@ -252,3 +252,20 @@ def test_a_config_file_excludes_the_other_topology_options(tmp_path):
     path.write_text("{}")
     with pytest.raises(ValueError, match="config_file"):
         ZenohConfig(config_file=path, mode="peer")
+
+
+def test_with_recovery_zenoh_ext_carries_the_stream_and_counts_no_misses_on_a_sound_link():
+    with ZenohNetwork(ZenohConfig(recovery=32), lockstep=True) as network:
+        a, b = network.connect(), network.connect()
+        sub = b.subscribe("swarm/t/robot/*/symbols")
+        network.settle()
+        for tick in range(50):
+            a.publish("swarm/t/robot/0/symbols", bytes([tick]))
+            network.settle()
+            assert [m.payload for m in sub.drain()] == [bytes([tick])]
+        assert sub.missed == 0
+
+
+def test_recovery_is_validated():
+    with pytest.raises(ValueError, match="recovery"):
+        ZenohConfig(recovery=-1)
