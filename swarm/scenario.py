@@ -377,8 +377,16 @@ _LIMITS = {"diff": DiffDriveLimits, "ackermann": AckermannLimits}
 
 
 def zenoh_config(scenario: Scenario) -> ZenohConfig:
-    """The Zenoh settings of a scenario (checked when the file was loaded)."""
-    return ZenohConfig(**scenario.comms.zenoh)
+    """The Zenoh settings of a scenario (checked when the file was loaded).
+
+    A scenario's robots are Zenoh *peers* by default (each listens on its own
+    loopback port and connects to the others, multicast scouting off), unless
+    the scenario names a router or a config file, whose sessions are clients.
+    """
+    settings = dict(scenario.comms.zenoh)
+    if "router" not in settings and "config_file" not in settings:
+        settings.setdefault("mode", "peer")
+    return ZenohConfig(**settings)
 
 
 def robot_limits(spec: RobotSpec) -> DiffDriveLimits | AckermannLimits:
