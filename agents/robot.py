@@ -93,6 +93,8 @@ class RobotAgent:
         self.follower: FollowerBrain | None = None
         self.term = 0
         self.following: int | None = None
+        # Presence (a Zenoh liveliness token over Zenoh): it goes when the bus does.
+        self._presence = bus.announce(keys.presence(config.swarm, config.robot))
         self._orders = bus.subscribe(keys.command(config.swarm, config.robot))
         self._order_inbox = Inbox(config.key)
         if rejoin:

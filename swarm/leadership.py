@@ -31,6 +31,7 @@ from agents.election import LEADER, Elector
 from agents.formation import formation_offsets, slot_positions
 from agents.robot import RobotAgent, order_frame
 from comms import keys
+from swarm.processes import presence_robot
 
 if TYPE_CHECKING:
     from swarm.runner import Run
@@ -65,6 +66,11 @@ class Leadership:
         self._commands = sorted(spec.commands, key=lambda c: c.t)
         self._operator = run.network.connect()  # an operator's console on the same network
         self._order_seq = 0
+        # Membership is what presence says (Zenoh liveliness tokens over Zenoh): a robot that
+        # crashes drops out when its token goes, as a real one would.
+        self._presence = self._operator.watch(keys.presence(sc.swarm, "*"))
+        self.members: set[int] = set()
+        run.network.settle()  # the robots' tokens, announced as they booted, are known at t = 0
         self._restarts: list[tuple[float, int]] = []
         self._last_xy = run.world.pose[:, :2].copy()
         self._last_transfer_reason: dict[int, str] = {}
@@ -119,7 +125,11 @@ class Leadership:
                 order_frame(command.robot, self._order_seq, t, self.key),
             )
             self._order_seq += 1
-        members = [int(i) for i in np.flatnonzero(self.alive)]
+        for key, present in self._presence.drain():
+            robot = presence_robot(key)
+            if robot is not None:
+                (self.members.add if present else self.members.discard)(robot)
+        members = sorted(i for i in self.members if self.alive[i])
         scores = self.scores()
         for i in members:
             for event in self.electors[i].tick(t, members, float(scores[i])):

@@ -26,7 +26,7 @@ def outcome(name, transport, tmp_path, duration, *overrides):
         ("experiment1", 8.0, ()),
         ("relay", 34.0, ()),  # elections, a scheduled handover at 20 s and the leader's crash at 30 s
         ("partition_heal", 20.0, ("comms.faults.loss=0.05",)),  # faults are drawn identically too
-    ("experiment1", 8.0, ("comms.zenoh.recovery=64",)),  # through zenoh.ext's advanced pub/sub
+        ("experiment1", 8.0, ("comms.zenoh.recovery=64",)),  # through zenoh.ext's advanced pub/sub
     ],
 )
 def test_zenoh_and_local_runs_are_identical(name, duration, overrides, tmp_path):
