@@ -46,6 +46,7 @@ import heapq
 import itertools
 import math
 import random
+from collections import Counter
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field, fields
 from typing import Any
@@ -293,16 +294,6 @@ def _stream(seed: int, robot: int, pattern: str, occurrence: int, fault: str) ->
     return random.Random(int.from_bytes(hashlib.blake2b(text, digest_size=8).digest(), "big"))
 
 
-@dataclass
-class _Counts:
-    delivered: int = 0
-    dropped_loss: int = 0
-    dropped_partition: int = 0
-    duplicated: int = 0
-    reordered: int = 0
-    delayed: int = 0
-
-
 @dataclass(order=True)
 class _Held:
     release: float
@@ -330,13 +321,13 @@ class FaultySubscription:
         self._held: list[_Held] = []
         self._held_back: Message | None = None
         self._arrivals = 0
-        self._counts = _Counts()
+        self._counts: Counter[str] = Counter()  # keyed by FaultStats' field names
         self._closed = False
 
     @property
     def stats(self) -> FaultStats:
         """A snapshot of this subscription's counters."""
-        return FaultStats(**vars(self._counts))
+        return FaultStats(**{f.name: self._counts[f.name] for f in fields(FaultStats)})
 
     @property
     def pending(self) -> int:
@@ -353,7 +344,7 @@ class FaultySubscription:
         out: list[Message] = []
         while self._held and self._held[0].release <= now:
             self._release(heapq.heappop(self._held).message, out)
-        self._counts.delivered += len(out)
+        self._counts["delivered"] += len(out)
         return out
 
     def close(self) -> None:
@@ -373,12 +364,12 @@ class FaultySubscription:
         spread = 2 * self._jitter.random() - 1 if self._jitter is not None else 0.0
         hold = spec.delay + spec.jitter * spread
         if spec.blocks(self._bus.robot, self._bus.sender_of(message), now):
-            counts.dropped_partition += 1
+            counts["dropped_partition"] += 1
         elif lost:
-            counts.dropped_loss += 1
+            counts["dropped_loss"] += 1
         else:
-            counts.delayed += int(hold > 0)
-            counts.duplicated += int(twice)
+            counts["delayed"] += int(hold > 0)
+            counts["duplicated"] += int(twice)
             for _ in range(1 + twice):
                 heapq.heappush(self._held, _Held(now + hold, self._arrivals, message))
                 self._arrivals += 1
@@ -396,7 +387,7 @@ class FaultySubscription:
             self._held_back = None
         elif self._reorder is not None and self._reorder.random() < self._bus.spec.reorder:
             self._held_back = message
-            self._counts.reordered += 1
+            self._counts["reordered"] += 1
         else:
             out.append(message)
 
