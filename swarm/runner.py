@@ -205,8 +205,19 @@ class Run:
         lead = self.leadership.leader
         return lead if lead is not None and self.leadership.alive[lead] else None
 
-    def step(self) -> None:
-        """One tick: leadership, receive, command, physics, sense, publish."""
+    def step(
+        self, drive: tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]] | None = None
+    ) -> None:
+        """One tick: leadership, receive, command, physics, sense, publish.
+
+        Args:
+            drive: ``(v, omega, mask)``, each ``(n,)``: the robots where ``mask`` is
+                true are driven at ``(v, omega)`` instead of by their brain or the
+                leader's motion source (a policy's actions, for the environment).
+                Their brains still receive, reconstruct and sense; only their
+                wheel commands are replaced (a crashed robot stays still). The
+                fleet's limits still apply.
+        """
         world = self.world
         self.events = self.leadership.tick(world.t) if self.leadership else []
         alive = self.leadership.alive if self.leadership else np.ones(self.n, dtype=bool)
@@ -220,6 +231,11 @@ class Run:
                 command = agent.command(world.pose[agent.robot])
                 if command is not None and t_move >= 0:  # everyone calibrates at rest during the warm-up
                     cmd_v[agent.robot], cmd_w[agent.robot] = command
+        if drive is not None:
+            v, w, mask = drive
+            mask = np.asarray(mask, dtype=bool) & alive  # a crashed robot stays where it fell
+            cmd_v = np.where(mask, v, cmd_v)
+            cmd_w = np.where(mask, w, cmd_w)
         self.commands = (cmd_v, cmd_w)
         world.step(cmd_v, cmd_w)
         samples = self.imu.update(world.t, world.velocity[:, :2], world.pose[:, 2], world.velocity[:, 2])
