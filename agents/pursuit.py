@@ -22,7 +22,8 @@ A follower's reference is its formation slot, a point that moves with the
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from collections.abc import Sequence
+from dataclasses import dataclass, fields
 
 import numpy as np
 from numpy.typing import NDArray
@@ -62,13 +63,74 @@ class PursuitConfig:
             raise ValueError(f"min_turning_radius must be >= 0, got {self.min_turning_radius}")
 
 
+@dataclass(frozen=True)
+class PursuitGains:
+    """Many robots' :class:`PursuitConfig` as one array per field, for :func:`pursuit_commands`."""
+
+    lookahead_s: NDArray[np.float64]
+    min_lookahead: NDArray[np.float64]
+    gain: NDArray[np.float64]
+    max_speed: NDArray[np.float64]
+    min_turning_radius: NDArray[np.float64]
+    turn_in_place: NDArray[np.float64]
+    heading_gain: NDArray[np.float64]
+    stop_radius: NDArray[np.float64]
+
+    @classmethod
+    def stack(cls, configs: Sequence[PursuitConfig]) -> PursuitGains:
+        """One row per config, in order."""
+        return cls(
+            **{f.name: np.array([getattr(c, f.name) for c in configs], dtype=np.float64) for f in fields(cls)}
+        )
+
+
+def pursuit_commands(
+    pose: NDArray[np.float64],
+    slot: NDArray[np.float64],
+    slot_velocity: NDArray[np.float64],
+    gains: PursuitGains,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The body twists ``(v, ω)``, each ``(k,)``, that bring ``k`` robots onto their moving slots.
+
+    The controller of the module docstring, row by row: ``pose`` is ``(k, 3)``,
+    ``slot`` and ``slot_velocity`` ``(k, 2)``, ``gains`` has ``k`` rows.
+    """
+    x, y, theta = pose[:, 0], pose[:, 1], pose[:, 2]
+    cos, sin = np.cos(theta), np.sin(theta)
+    ex, ey = slot[:, 0] - x, slot[:, 1] - y
+    vx, vy = slot_velocity[:, 0], slot_velocity[:, 1]
+    parked = (np.hypot(vx, vy) < 1e-3) & (np.hypot(ex, ey) < gains.stop_radius)
+    gx, gy = ex + vx * gains.lookahead_s, ey + vy * gains.lookahead_s
+    distance = np.maximum(np.hypot(gx, gy), gains.min_lookahead)
+    alpha = np.arctan2(gy, gx) - theta
+    alpha = np.arctan2(np.sin(alpha), np.cos(alpha))
+    speed = (vx * cos + vy * sin) + gains.gain * (ex * cos + ey * sin)
+    diff = gains.min_turning_radius == 0.0
+    spin = diff & (np.abs(alpha) > gains.turn_in_place)
+    speed = np.clip(speed, 0.0, gains.max_speed)
+    behind = np.abs(alpha) > np.pi / 2
+    # Beyond ±90° pure pursuit's 2 sin α / L falls back towards zero; keep turning hard instead.
+    curvature = 2.0 * np.where(behind, np.sign(alpha), np.sin(alpha)) / distance
+    with np.errstate(divide="ignore"):
+        limit = np.where(diff, np.inf, 1.0 / gains.min_turning_radius)
+    curvature = np.clip(curvature, -limit, limit)
+    car_behind = ~diff & behind  # behind a car: loop round to it at full lock
+    curvature = np.where(car_behind, np.copysign(limit, alpha), curvature)
+    speed = np.where(car_behind, np.maximum(speed, 0.3 * gains.max_speed), speed)
+    v = np.where(parked | spin, 0.0, speed)
+    omega = np.where(parked, 0.0, np.where(spin, gains.heading_gain * alpha, speed * curvature))
+    return v, omega
+
+
 def pursuit_command(
     pose: NDArray[np.float64],
     slot: NDArray[np.float64],
     slot_velocity: NDArray[np.float64],
     config: PursuitConfig,
 ) -> tuple[float, float]:
-    """The body twist ``(v, ω)`` that brings a robot at ``pose`` onto a moving ``slot``.
+    """The body twist ``(v, ω)`` that brings one robot at ``pose`` onto a moving ``slot``.
+
+    :func:`pursuit_commands` for a single robot.
 
     Args:
         pose: ``(x, y, θ)`` of the robot.
@@ -76,27 +138,10 @@ def pursuit_command(
         slot_velocity: ``(vx, vy)`` of the slot.
         config: gains and limits.
     """
-    x, y, theta = pose
-    heading = np.array([math.cos(theta), math.sin(theta)])
-    error = slot - np.array([x, y])
-    slot_speed = float(np.hypot(*slot_velocity))
-    if slot_speed < 1e-3 and float(np.hypot(*error)) < config.stop_radius:
-        return 0.0, 0.0
-    goal = slot + slot_velocity * config.lookahead_s
-    to_goal = goal - np.array([x, y])
-    distance = max(float(np.hypot(*to_goal)), config.min_lookahead)
-    alpha = math.atan2(to_goal[1], to_goal[0]) - theta
-    alpha = math.atan2(math.sin(alpha), math.cos(alpha))
-    speed = float(slot_velocity @ heading) + config.gain * float(error @ heading)
-    if config.min_turning_radius == 0.0 and abs(alpha) > config.turn_in_place:
-        return 0.0, config.heading_gain * alpha
-    speed = min(max(speed, 0.0), config.max_speed)
-    # Beyond ±90° pure pursuit's 2 sin α / L falls back towards zero; keep turning hard instead.
-    curvature = 2.0 * (math.sin(alpha) if abs(alpha) <= math.pi / 2 else math.copysign(1.0, alpha)) / distance
-    if config.min_turning_radius > 0.0:
-        limit = 1.0 / config.min_turning_radius
-        curvature = min(max(curvature, -limit), limit)
-        if abs(alpha) > math.pi / 2:  # behind: loop round to it at full lock
-            curvature = math.copysign(limit, alpha)
-            speed = max(speed, 0.3 * config.max_speed)
-    return speed, speed * curvature
+    v, omega = pursuit_commands(
+        np.asarray(pose, dtype=np.float64)[None],
+        np.asarray(slot, dtype=np.float64)[None],
+        np.asarray(slot_velocity, dtype=np.float64)[None],
+        PursuitGains.stack([config]),
+    )
+    return float(v[0]), float(omega[0])

@@ -26,8 +26,11 @@ from numpy.typing import NDArray
 
 from agents.eightstar import StarCodec
 from agents.estimator import EstimatorConfig
+from agents.flock import FlockMember, FollowerFlock
+from agents.follower import FollowerBrain
 from agents.formation import formation_offsets
 from agents.kinematics import Fleet
+from agents.leader import symbols_key
 from agents.pursuit import PursuitConfig
 from agents.robot import AgentConfig, RobotAgent
 from comms.bus import Bus, LocalNetwork
@@ -95,7 +98,19 @@ def start_poses(scenario: Scenario) -> tuple[NDArray[np.float64], NDArray[np.flo
 def imu_config(scenario: Scenario) -> ImuConfig:
     """Every robot's IMU, as the scenario's ``[imu]`` table says."""
     imu = ImuConfig.datasheet() if scenario.imu.preset == "datasheet" else ImuConfig.noiseless()
-    return replace(imu, rate_hz=scenario.imu.rate_hz, gyro_enabled=scenario.imu.gyro)
+    noise = {name: getattr(imu, name) * scenario.imu.noise_scale for name in _NOISE_TERMS}
+    return replace(imu, rate_hz=scenario.imu.rate_hz, gyro_enabled=scenario.imu.gyro, **noise)
+
+
+_NOISE_TERMS = (
+    "accel_noise_density",
+    "accel_bias_tolerance",
+    "accel_bias_walk",
+    "gyro_noise_density",
+    "gyro_bias_tolerance",
+    "gyro_bias_walk",
+)
+"""The :class:`ImuConfig` fields that ``imu.noise_scale`` multiplies."""
 
 
 def agent_configs(
@@ -132,9 +147,26 @@ def agent_configs(
 
 
 class Run:
-    """A scenario built and ready to step; :meth:`execute` runs it to the end."""
+    """A scenario built and ready to step; :meth:`execute` runs it to the end.
 
-    def __init__(self, scenario: Scenario, out: Path, seed: int | None = None, duration: float | None = None):
+    Args:
+        scenario: what to run.
+        out: where :func:`execute` writes.
+        seed: instead of the scenario's.
+        duration: instead of the scenario's, seconds.
+        host_followers: let followers that cannot lead and see the same frames
+            share one host (:class:`agents.flock.FollowerFlock`); ``False`` gives
+            every robot its own brain and connection, with the same result.
+    """
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        out: Path,
+        seed: int | None = None,
+        duration: float | None = None,
+        host_followers: bool = True,
+    ):
         self.scenario = replace(
             scenario,
             seed=scenario.seed if seed is None else seed,
@@ -183,11 +215,44 @@ class Run:
         else:
             self.network = LocalNetwork(lockstep=True)
         self.configs = agent_configs(sc, fleet, self.poses0, self.offsets)
-        self.agents = [RobotAgent(config, self._bus(config.robot)) for config in self.configs]
-        self.followers = [agent.follower for agent in self.agents if agent.follower is not None]
+        # Robots that cannot lead and see the same frames share one host, one connection and one
+        # decoded stream (agents.flock): that holds when leadership is off and no link is faulty.
+        shareable = host_followers and not sc.leadership.enabled and sc.comms.faults == FaultSpec.none()
+        hosted = self._others() if shareable else []
+        self.agents: dict[int, RobotAgent] = {
+            c.robot: RobotAgent(c, self._bus(c.robot)) for c in self.configs if c.robot not in hosted
+        }
+        self.flock = self._flock(hosted) if hosted else None
+        self._hosted = np.array(hosted, dtype=np.intp)
+        self._has_brain = np.isin(np.arange(self.n), hosted, invert=True)
+        self.followers: list[FollowerBrain | FlockMember] = [
+            agent.follower for agent in self.agents.values() if agent.follower is not None
+        ]
+        if self.flock is not None:
+            self.followers += [FlockMember(self.flock, row) for row in range(len(hosted))]
         self.trace = Trace()
         self.events: list[dict] = []
         self.leadership = Leadership(self) if sc.leadership.enabled else None
+
+    def _others(self) -> list[int]:
+        """Every robot but the scenario's leader."""
+        return [i for i in range(self.n) if i != self.lead]
+
+    def _flock(self, robots: list[int]) -> FollowerFlock:
+        """The hosted followers' brains, on one connection, as :meth:`RobotAgent.follow` would set each up."""
+        c = self.configs
+        first = c[robots[0]]
+        return FollowerFlock(
+            robots,
+            first.codec,
+            self.network.connect(),
+            symbols_key(first.swarm, self.lead),
+            [c[i].start_pose for i in robots],
+            [c[i].offset for i in robots],
+            [c[i].pursuit for i in robots],
+            turn_with_leader=first.turn_with_leader,
+            key=first.key,
+        )
 
     def _bus(self, robot: int) -> Bus:
         """Robot ``robot``'s connection, behind the scenario's faults if it has any."""
@@ -226,11 +291,15 @@ class Run:
         t_move = world.t - self.scenario.leader.warmup
         if lead is not None and t_move >= 0 and not self.motion.done:
             cmd_v[lead], cmd_w[lead] = self.motion.command(t_move, world.pose[lead])
-        for agent in self.agents:
+        for agent in self.agents.values():
             if alive[agent.robot] and agent.robot != lead:
                 command = agent.command(world.pose[agent.robot])
                 if command is not None and t_move >= 0:  # everyone calibrates at rest during the warm-up
                     cmd_v[agent.robot], cmd_w[agent.robot] = command
+        if self.flock is not None:
+            self.flock.receive()
+            if t_move >= 0:
+                cmd_v[self._hosted], cmd_w[self._hosted] = self.flock.commands(world.pose[self._hosted])
         if drive is not None:
             v, w, mask = drive
             mask = np.asarray(mask, dtype=bool) & alive  # a crashed robot stays where it fell
@@ -241,9 +310,9 @@ class Run:
         samples = self.imu.update(world.t, world.velocity[:, :2], world.pose[:, 2], world.velocity[:, 2])
         self.samples = samples
         if samples is not None:
-            for k, robot in enumerate(samples.robot):
-                if not alive[robot]:
-                    continue
+            # Hosted followers never lead: their samples go nowhere (the log still has them).
+            for k in np.flatnonzero(self._has_brain[samples.robot] & alive[samples.robot]):
+                robot = int(samples.robot[k])
                 self.agents[robot].on_imu(float(samples.t[k]), samples.accel[k], float(samples.gyro[k]))
                 if robot == lead:
                     self.trace.t.append(float(samples.t[k]))
@@ -253,7 +322,7 @@ class Run:
                     self.trace.offsets.append(self.offsets.copy())
                     self.trace.alive.append(alive.copy())
         self.message = None
-        for agent in self.agents:
+        for agent in self.agents.values():
             if alive[agent.robot]:
                 message = agent.publish()
                 if agent.robot == lead:
@@ -384,18 +453,15 @@ def execute(run: Run, progress: bool = True, gif: bool | None = None) -> dict:
                     }
                 )
             if (i + 1) % reference_every == 0:
-                for agent in run.agents:
-                    if agent.follower is not None:
-                        log.reference(t, agent.robot, np.array(agent.follower.reference).reshape(-1, 2))
+                for follower in run.followers:
+                    log.reference(t, follower.robot, np.array(follower.reference).reshape(-1, 2))
     except KeyboardInterrupt:
         status = "interrupted"
     finally:
         events_file.close()
         metrics = run.write_metrics(status)
         run.close()
-        references = {
-            a.robot: np.array(a.follower.reference).reshape(-1, 2) for a in run.agents if a.follower
-        }
+        references = {f.robot: np.array(f.reference).reshape(-1, 2) for f in run.followers}
         if log:
             for robot, points in references.items():
                 log.reference(world.t, robot, points)

@@ -6,6 +6,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -152,3 +153,21 @@ def test_run_command_end_to_end(tmp_path, capsys):
     )
     assert main(["run", "nosuch"]) == 2
     assert "no such scenario" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("name", ["wedge", "experiment2"])
+def test_hosted_followers_equal_a_brain_each(name: str) -> None:
+    """Followers sharing one host and one decoded stream do exactly what a brain each does."""
+    sc = scenario.load(name, ["comms.transport=local"])
+    runs = [Run(sc, Path("unused"), duration=8.0, host_followers=hosted) for hosted in (True, False)]
+    try:
+        assert runs[0].flock is not None and runs[1].flock is None
+        for _ in range(800):
+            for run in runs:
+                run.step()
+        assert np.array_equal(runs[0].world.pose, runs[1].world.pose)
+        shared, own = (r.metrics("complete")["followers"] for r in runs)
+        assert shared == own
+    finally:
+        for run in runs:
+            run.close()

@@ -1,0 +1,228 @@
+"""The follower brains of many robots hosted together: one connection, one decoded stream, array maths.
+
+A follower rebuilds the leader's path from the symbols and tracks its slot on it
+(:mod:`agents.follower` says how). Robots whose brains run on one computer (the
+simulator, or a base station driving several robots) receive the very same
+frames on the same session, so the reconstruction of the leader's path is the
+same for all of them: it is decoded and integrated once. What makes each
+robot's slot its own is affine in that path (its start pose and its offset),
+so every robot's slot, and its pursuit command, is one row of numpy arrays:
+
+    slot_i(t) = start_i + R(θ_i − ψ₀) · (p_L(t) − p₀ + R(ψ_L(t))·offset_i − R(ψ₀)·offset_i)
+
+A single robot's brain is a flock of one (:class:`agents.follower.FollowerBrain`).
+Robots that may receive different frames (each behind its own lossy link) need a
+flock each.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from agents.eightstar import StarCodec
+from agents.messages import Keyframe, decode_keyframe, decode_symbols
+from agents.pursuit import PursuitConfig, PursuitGains, pursuit_commands
+from agents.reconstruct import VerletStream
+from comms.bus import Bus
+from comms.wire import Inbox, Kind
+
+MOVING = 0.05
+"""m/s: below this the reconstructed leader is taken as standing, its heading kept."""
+
+
+class FollowerFlock:
+    """Followers of one leader, hosted together: each tracks its own slot on the one shared stream.
+
+    Args:
+        robots: the followers' ids, one row each from here on.
+        codec: the swarm's codec.
+        bus: the connection they share.
+        leader_key: the key (or pattern) the leader's symbols come on.
+        start_poses: ``(k, 3)`` where each starts, ``(x, y, θ)`` in its own odometry frame.
+        offsets: ``(k, 2)`` each one's slot in the leader's frame.
+        pursuit: each one's controller gains and limits.
+        turn_with_leader: whether the offsets turn with the leader's heading (a
+            formation) or stay as they were at the start (replaying the path).
+        key: the swarm's key; frames without a valid tag are dropped.
+        await_keyframe: ignore symbols until a keyframe anchors the stream (a new
+            leader that took over mid-motion opens its stream with one).
+        term: the term of the leader followed; frames of older terms are dropped.
+
+    Attributes:
+        times: the sample times received so far.
+        leader_path: the leader's reconstructed displacement at each, ``(2,)`` each.
+        slots: ``(T, k, 2)`` as a list: every robot's slot at each sample.
+        slot: ``(k, 2)`` the latest slots; ``slot_velocity`` their velocity.
+    """
+
+    def __init__(
+        self,
+        robots: Sequence[int],
+        codec: StarCodec,
+        bus: Bus,
+        leader_key: str,
+        start_poses: ArrayLike,
+        offsets: ArrayLike,
+        pursuit: Sequence[PursuitConfig],
+        turn_with_leader: bool = True,
+        key: bytes | None = None,
+        await_keyframe: bool = False,
+        term: int = 0,
+    ) -> None:
+        self.robots = tuple(int(r) for r in robots)
+        k = len(self.robots)
+        self.start = np.asarray(start_poses, dtype=np.float64).reshape(k, 3).copy()
+        self.offset = np.asarray(offsets, dtype=np.float64).reshape(k, 2).copy()
+        if len(pursuit) != k:
+            raise ValueError(f"{len(pursuit)} pursuit configs for {k} robots")
+        self.gains = PursuitGains.stack(pursuit)
+        self.term = term
+        self.turn_with_leader = turn_with_leader
+        self.inbox = Inbox(key)
+        self.codec = codec
+        self._sub = bus.subscribe(leader_key)
+        self._stream = VerletStream()
+        self._heading = 0.0
+        self._heading0 = 0.0  # the leader's heading in its stream's frame when we anchored
+        self._base = np.zeros(2)  # the stream's position when we anchored
+        self._next_seq: int | None = None
+        self.bad_payloads = 0
+        self.stale = 0
+        self.missed = 0
+        self.reanchors = 0
+        self._lost = await_keyframe
+        self._awaiting = await_keyframe
+        self.times: list[float] = []
+        self.leader_path: list[NDArray[np.float64]] = []
+        self.slots: list[NDArray[np.float64]] = []
+        self.slot = np.zeros((k, 2))
+        self.slot_velocity = np.zeros((k, 2))
+
+    @property
+    def dropped(self) -> int:
+        """Messages dropped: malformed, forged, replayed, of an old term, or with a bad payload."""
+        return sum(self.inbox.dropped.values()) + self.bad_payloads + self.stale
+
+    def receive(self) -> int:
+        """Drain the bus and extend every slot's path; return how many samples arrived."""
+        arrived = 0
+        for message in self._sub.drain():
+            frame = self.inbox.accept(message.payload)
+            if frame is None:
+                continue  # malformed, forged or replayed: counted by the inbox
+            if frame.term < self.term:
+                self.stale += 1  # a deposed leader's stream
+                continue
+            try:
+                if frame.kind == Kind.KEYFRAME:
+                    self._keyframe(decode_keyframe(frame))
+                    continue
+                decoded = decode_symbols(frame, self.codec)
+            except ValueError:
+                self.bad_payloads += 1
+                continue
+            if self._next_seq is None and decoded.seq > 0:
+                self._lost = True  # joined late: wait for a keyframe to anchor
+            if self._next_seq is not None and decoded.seq > self._next_seq:
+                self.missed += decoded.seq - self._next_seq
+                self._lost = True
+            self._next_seq = decoded.seq + 1
+            if self._awaiting:
+                continue
+            last = self._stream.state()[0]
+            for t, accel in zip(decoded.times, self.codec.decode(decoded.symbols), strict=True):
+                if last is not None and t <= last:
+                    continue  # already covered by a keyframe taken over
+                self._add_sample(float(t), accel)
+                arrived += 1
+        return arrived
+
+    def _keyframe(self, keyframe: Keyframe) -> None:
+        """Take over the leader's lossless integrator state if ours went wrong."""
+        if not self._lost:
+            return
+        last = self._stream.state()[0]
+        if last is not None and keyframe.t < last:
+            return  # older than what we have; the next one will do
+        self._stream.restore(keyframe.t, keyframe.position, keyframe.velocity, keyframe.accel)
+        if self._awaiting:  # joining: the slot is where we were told it is now, wherever the stream is
+            self._base = np.asarray(keyframe.position, dtype=np.float64)
+            if self.turn_with_leader and math.hypot(*keyframe.velocity) > MOVING:
+                self._heading = self._heading0 = math.atan2(keyframe.velocity[1], keyframe.velocity[0])
+        self._lost = self._awaiting = False
+        self.reanchors += 1
+
+    def _add_sample(self, t: float, accel: NDArray[np.float64]) -> None:
+        position = self._stream.push(t, accel)
+        velocity = self._stream.velocity
+        if self.turn_with_leader and math.hypot(*velocity) > MOVING:
+            self._heading = math.atan2(velocity[1], velocity[0])
+        turned = _turn(self.offset, self._heading) - _turn(self.offset, self._heading0)
+        slot = self.start[:, :2] + _turn(position - self._base + turned, self.start[:, 2] - self._heading0)
+        if self.slots:
+            self.slot_velocity = (slot - self.slot) / (t - self.times[-1])
+        self.slot = slot
+        self.times.append(t)
+        self.leader_path.append(position)
+        self.slots.append(slot)
+
+    def commands(self, poses: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Every robot's body twist towards its latest slot, ``(v, ω)`` each ``(k,)``.
+
+        ``poses`` is ``(k, 3)``, the robots' own odometry. Before the first symbol
+        they all stand still.
+        """
+        k = len(self.robots)
+        if not self.slots:
+            return np.zeros(k), np.zeros(k)
+        return pursuit_commands(
+            np.asarray(poses, dtype=np.float64).reshape(k, 3), self.slot, self.slot_velocity, self.gains
+        )
+
+    def close(self) -> None:
+        """Stop listening."""
+        self._sub.close()
+
+
+def _turn(v: NDArray[np.float64], angle: float | NDArray[np.float64]) -> NDArray[np.float64]:
+    """Rows of ``v`` (``(..., 2)``) turned by ``angle`` (a scalar or one per row)."""
+    c, s = np.cos(angle), np.sin(angle)
+    return np.stack([c * v[..., 0] - s * v[..., 1], s * v[..., 0] + c * v[..., 1]], axis=-1)
+
+
+class FlockMember:
+    """One robot of a flock seen on its own, with a single follower's attributes (for metrics and logs)."""
+
+    def __init__(self, flock: FollowerFlock, row: int) -> None:
+        self.flock = flock
+        self.row = row
+        self.robot = flock.robots[row]
+
+    @property
+    def times(self) -> list[float]:
+        """The sample times received (shared by the flock)."""
+        return self.flock.times
+
+    @property
+    def leader_path(self) -> list[NDArray[np.float64]]:
+        """The leader's reconstructed displacement at each sample (shared by the flock)."""
+        return self.flock.leader_path
+
+    @property
+    def reference(self) -> list[NDArray[np.float64]]:
+        """This robot's slot at every sample received, ``(2,)`` each."""
+        return [slot[self.row] for slot in self.flock.slots]
+
+    @property
+    def dropped(self) -> int:
+        """Messages its shared connection dropped."""
+        return self.flock.dropped
+
+    @property
+    def missed(self) -> int:
+        """Messages its shared connection missed."""
+        return self.flock.missed
