@@ -216,7 +216,12 @@ def rate_limit(current: ArrayLike, target: ArrayLike, max_delta: ArrayLike) -> F
     max_delta = np.asarray(max_delta, dtype=np.float64)
     step = target - current
     # Land on the target exactly when it is in reach: current + (target − current) can round past it.
-    return np.where(np.abs(step) <= max_delta, target, current + np.clip(step, -max_delta, max_delta))
+    return np.where(np.abs(step) <= max_delta, target, current + _clip(step, -max_delta, max_delta))
+
+
+def _clip(x: FloatArray, low: ArrayLike, high: ArrayLike) -> FloatArray:
+    """``np.clip`` without its overhead (half its time on arrays of a few hundred)."""
+    return np.minimum(np.maximum(x, low), high)
 
 
 def diff_drive_limit(
@@ -237,13 +242,27 @@ def diff_drive_limit(
     """
     wheels = np.asarray(wheels, dtype=np.float64)
     target = np.asarray(target, dtype=np.float64)
-    peak = np.max(np.abs(target), axis=-1)
+    left, right = _limit_wheels(
+        wheels[..., 0], wheels[..., 1], target[..., 0], target[..., 1], max_wheel_speed, max_delta
+    )
+    return np.stack([left, right], axis=-1)
+
+
+def _limit_wheels(
+    left: FloatArray,
+    right: FloatArray,
+    target_left: FloatArray,
+    target_right: FloatArray,
+    max_wheel_speed: ArrayLike,
+    max_delta: ArrayLike,
+) -> tuple[FloatArray, FloatArray]:
+    """:func:`diff_drive_limit` on the wheels as two columns (what the fleet keeps)."""
     limit = np.asarray(max_wheel_speed, dtype=np.float64)
-    target = target * (limit / np.maximum(peak, limit))[..., None]
-    delta = target - wheels
-    biggest = np.max(np.abs(delta), axis=-1)
+    scale = limit / np.maximum(np.maximum(np.abs(target_left), np.abs(target_right)), limit)
+    delta_left, delta_right = target_left * scale - left, target_right * scale - right
     max_delta = np.asarray(max_delta, dtype=np.float64)
-    return wheels + delta * (max_delta / np.maximum(biggest, max_delta))[..., None]
+    shrink = max_delta / np.maximum(np.maximum(np.abs(delta_left), np.abs(delta_right)), max_delta)
+    return left + delta_left * shrink, right + delta_right * shrink
 
 
 class Fleet:
@@ -333,13 +352,16 @@ class Fleet:
 
         d = self._diff
         if d.size:
-            target = np.stack(diff_drive_wheels(v[d], omega[d], self.track_width[d]), axis=-1)
-            self.wheels[d] = diff_drive_limit(
-                self.wheels[d], target, self.max_wheel_speed[d], self.max_wheel_accel[d] * dt
+            track = self.track_width[d]
+            left, right = _limit_wheels(
+                self.wheels[d, 0],
+                self.wheels[d, 1],
+                *diff_drive_wheels(v[d], omega[d], track),
+                self.max_wheel_speed[d],
+                self.max_wheel_accel[d] * dt,
             )
-            out_v[d], out_omega[d] = diff_drive_twist(
-                self.wheels[d, 0], self.wheels[d, 1], self.track_width[d]
-            )
+            self.wheels[d, 0], self.wheels[d, 1] = left, right
+            out_v[d], out_omega[d] = diff_drive_twist(left, right, track)
 
         c = self._car
         if c.size:
@@ -348,9 +370,9 @@ class Fleet:
             wanted = np.where(
                 moving, ackermann_steer(safe_v, omega[c], self.wheelbase[c]), self.steer_target[c]
             )
-            self.steer_target[c] = np.clip(wanted, -self.max_steer[c], self.max_steer[c])
+            self.steer_target[c] = _clip(wanted, -self.max_steer[c], self.max_steer[c])
             self.steer[c] = rate_limit(self.steer[c], self.steer_target[c], self.max_steer_rate[c] * dt)
-            goal = np.clip(v[c], self.min_speed[c], self.max_speed[c])
+            goal = _clip(v[c], self.min_speed[c], self.max_speed[c])
             self.speed[c] = rate_limit(self.speed[c], goal, self.max_accel[c] * dt)
             out_v[c] = self.speed[c]
             out_omega[c] = ackermann_yaw_rate(self.speed[c], self.steer[c], self.wheelbase[c])
@@ -358,8 +380,10 @@ class Fleet:
 
     def _command(self, name: str, value: ArrayLike) -> FloatArray:
         arr = np.asarray(value, dtype=np.float64)
-        if arr.shape not in {(), (self.n,)}:
+        if arr.shape == ():
+            arr = np.full(self.n, arr)
+        elif arr.shape != (self.n,):
             raise ValueError(f"{name} must have shape ({self.n},) or be a scalar, got {arr.shape}")
-        if not np.all(np.isfinite(arr)):
+        if not np.isfinite(arr).all():
             raise ValueError(f"{name} must be finite")
-        return np.broadcast_to(arr, (self.n,))
+        return arr

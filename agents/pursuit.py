@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 from numpy.typing import NDArray
@@ -75,12 +75,23 @@ class PursuitGains:
     turn_in_place: NDArray[np.float64]
     heading_gain: NDArray[np.float64]
     stop_radius: NDArray[np.float64]
+    turns_in_place: NDArray[np.bool_] = field(init=False)
+    max_curvature: NDArray[np.float64] = field(init=False)
+
+    def __post_init__(self) -> None:
+        # Derived once: which rows turn in place, and the curvature each may reach.
+        object.__setattr__(self, "turns_in_place", self.min_turning_radius == 0.0)
+        with np.errstate(divide="ignore"):
+            object.__setattr__(self, "max_curvature", 1.0 / self.min_turning_radius)
 
     @classmethod
     def stack(cls, configs: Sequence[PursuitConfig]) -> PursuitGains:
         """One row per config, in order."""
         return cls(
-            **{f.name: np.array([getattr(c, f.name) for c in configs], dtype=np.float64) for f in fields(cls)}
+            **{
+                f.name: np.array([getattr(c, f.name) for c in configs], dtype=np.float64)
+                for f in fields(PursuitConfig)
+            }
         )
 
 
@@ -104,19 +115,19 @@ def pursuit_commands(
     distance = np.maximum(np.hypot(gx, gy), gains.min_lookahead)
     alpha = np.arctan2(gy, gx) - theta
     alpha = np.arctan2(np.sin(alpha), np.cos(alpha))
-    speed = (vx * cos + vy * sin) + gains.gain * (ex * cos + ey * sin)
-    diff = gains.min_turning_radius == 0.0
-    spin = diff & (np.abs(alpha) > gains.turn_in_place)
-    speed = np.clip(speed, 0.0, gains.max_speed)
+    speed = np.minimum(
+        np.maximum((vx * cos + vy * sin) + gains.gain * (ex * cos + ey * sin), 0.0), gains.max_speed
+    )
     behind = np.abs(alpha) > np.pi / 2
+    spin = gains.turns_in_place & (np.abs(alpha) > gains.turn_in_place)
     # Beyond ±90° pure pursuit's 2 sin α / L falls back towards zero; keep turning hard instead.
     curvature = 2.0 * np.where(behind, np.sign(alpha), np.sin(alpha)) / distance
-    with np.errstate(divide="ignore"):
-        limit = np.where(diff, np.inf, 1.0 / gains.min_turning_radius)
-    curvature = np.clip(curvature, -limit, limit)
-    car_behind = ~diff & behind  # behind a car: loop round to it at full lock
-    curvature = np.where(car_behind, np.copysign(limit, alpha), curvature)
-    speed = np.where(car_behind, np.maximum(speed, 0.3 * gains.max_speed), speed)
+    limit = gains.max_curvature
+    curvature = np.minimum(np.maximum(curvature, -limit), limit)
+    car_behind = behind & ~gains.turns_in_place  # behind a car: loop round to it at full lock
+    if car_behind.any():
+        curvature = np.where(car_behind, np.copysign(limit, alpha), curvature)
+        speed = np.where(car_behind, np.maximum(speed, 0.3 * gains.max_speed), speed)
     v = np.where(parked | spin, 0.0, speed)
     omega = np.where(parked, 0.0, np.where(spin, gains.heading_gain * alpha, speed * curvature))
     return v, omega

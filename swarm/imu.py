@@ -315,6 +315,9 @@ class ImuArray:
             omega: ``(n,)`` angular rates, rad/s.
         """
         t = float(t)
+        if self._t_ref is not None and self._soonest - _EPS > t >= self._t_last:
+            self._t_last = t
+            return None  # nobody is due: most ticks, at 100 Hz physics and 10 Hz sampling
         v = _array(velocity_world, (self.n, 2), "velocity_world")
         h = _array(heading, (self.n,), "heading")
         w = _array(omega, (self.n,), "omega")
@@ -326,6 +329,7 @@ class ImuArray:
             self._v_ref, self._h_ref, self._w_ref = v.copy(), h.copy(), w.copy()
             after = np.floor((t - self.t0 + _EPS) / self._period).astype(np.int64) + 1
             self._next = np.maximum(after, 1)
+            self._soonest = float(self.next_sample_time.min())
             return None
         due = np.flatnonzero(t >= self.next_sample_time - _EPS)
         if due.size == 0:
@@ -352,6 +356,7 @@ class ImuArray:
         self._t_ref[due] = t
         self._v_ref[due], self._h_ref[due], self._w_ref[due] = v[due], h[due], w[due]
         self._next[due] = np.floor((t - self.t0 + _EPS) / self._period[due]).astype(np.int64) + 1
+        self._soonest = float(self.next_sample_time.min())
         return ImuSamples(due.astype(np.int64), np.full(due.size, t), accel, gyro, true_accel, true_gyro)
 
     def _read(self, x: NDArray, full: NDArray, bits: NDArray, due: NDArray) -> NDArray[np.float64]:

@@ -169,7 +169,8 @@ class World:
         space: the pymunk space, to draw or query. Add or remove no bodies: the
             bulk read and write rely on its body order (the step checks the count).
         robot_bodies: robot ``i``'s dynamic pymunk body at index ``i``, to draw or
-            inspect; moving one by hand bypasses the floor.
+            inspect; moving one by hand bypasses the floor (and the next step
+            still starts from the state the last one read).
 
     The state arrays are updated in place each step; copy them to keep a history.
     """
@@ -275,11 +276,25 @@ class World:
             cmd_v: desired forward speed per robot, m/s, ``(n,)`` or a scalar.
             cmd_omega: desired yaw rate per robot, rad/s, ``(n,)`` or a scalar.
         """
+        v, omega = self.fleet.step(cmd_v, cmd_omega, self.dt)
+        self.drive_twist[:, 0] = v
+        self.drive_twist[:, 1] = omega
+        self.advance(v, omega)
+
+    def advance(self, v: NDArray[np.float64], omega: NDArray[np.float64]) -> None:
+        """The physics of :meth:`step` alone: the control bodies at twists ``(v, omega)`` for ``dt``.
+
+        One bulk write of velocities, the substeps, one bulk read of the state:
+        what any pymunk world of these bodies must pay, whatever drives them (the
+        floor ``swarm bench sim`` measures).
+        """
         n, dt = self.n, self.dt
-        v, omega = self.fleet.step(cmd_v, cmd_omega, dt)
-        rows = self._read()
+        rows = self._rows  # the state the last step read: nothing moved the bodies since
         heading = rows[:n, 0] + rows[:n, 5] * (dt / self.substeps) + 0.5 * omega * dt
-        speed = v * np.sinc(omega * dt / (2.0 * np.pi))
+        half = 0.5 * omega * dt
+        with np.errstate(invalid="ignore", divide="ignore"):
+            chord = np.where(half == 0.0, 1.0, np.sin(half) / half)  # sinc, without np.sinc's cost
+        speed = v * chord
         out = self._write_rows
         out[:] = rows[:, 3:6]  # every other body keeps its velocity exactly
         out[n : 2 * n, 0] = speed * np.cos(heading)
@@ -291,8 +306,6 @@ class World:
             self._event_time = (self._steps + (k + 1) / self.substeps) * dt
             self.space.step(h)
         self._steps += 1
-        self.drive_twist[:, 0] = v
-        self.drive_twist[:, 1] = omega
         self._update_state(self._read())
 
     def drain_collisions(self) -> list[Collision]:
@@ -317,6 +330,7 @@ class World:
         return flat.reshape(self._records, self._stride)[:, self._cols]
 
     def _update_state(self, rows: NDArray[np.float64]) -> None:
+        self._rows = rows
         n = self.n
         self.pose[:, 0] = rows[:n, 1]
         self.pose[:, 1] = rows[:n, 2]

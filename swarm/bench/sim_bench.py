@@ -10,11 +10,12 @@ switched off: the transport is the in-process bus (``comms.transport =
 local``), leadership is off, no log, no plot.
 
 Two runs of it are built. The first runs :meth:`swarm.runner.Run.step`
-(brains, IMUs, bus, physics); the second only its world, stepped with the
-very commands the first issued in that tick, so it holds the same bodies in
-the same state (pymunk is deterministic; the result says whether they stayed
-equal): the *floor*, :meth:`swarm.world.World.step` with its drive model,
-bulk velocity write, substeps and bulk pose read. They alternate tick by
+(brains, IMUs, bus, drive model, physics); the second only its pymunk world,
+its control bodies given the very twists the first one's drives delivered in
+that tick, so it holds the same bodies in the same state (pymunk is
+deterministic; the result says whether they stayed equal): the *floor*,
+:meth:`swarm.world.World.advance`, which is one bulk velocity write, the
+substeps and one bulk state read: bare pymunk on these bodies. They alternate tick by
 tick, so the machine's noise falls on both alike. Timing starts after a
 warm-up that covers the leader's calibration at rest, so the followers are
 tracking. With ``--profile`` a further stretch of ticks runs under cProfile.
@@ -91,7 +92,7 @@ def bench_size(
         a = time.perf_counter_ns()
         run.step()
         b = time.perf_counter_ns()
-        floor.step(*run.commands)
+        floor.advance(run.world.drive_twist[:, 0], run.world.drive_twist[:, 1])
         c = time.perf_counter_ns()
         run.world.drain_collisions()  # as execute() would; the floor's are only forgotten
         floor.drain_collisions()
@@ -226,7 +227,7 @@ def format_sim(result: dict) -> str:
         f"swarm bench sim: {result['base']} grown to N robots (grid at {result['spacing']:g} m), "
         "IMU + codec + reconstruction + tracking over the in-process bus, leadership off",
         f"{first['steps']} ticks timed after {first['warmup']} warm-up ticks (dt {result['dt']:g} s, "
-        f"{result['substeps']} substeps); floor: World.step alone on the same bodies with the same commands",
+        f"{result['substeps']} substeps); floor: bare pymunk (World.advance) on the same bodies at the same twists",
         "",
         table(
             [
