@@ -63,7 +63,12 @@ def scaled_scenario(base: Scenario, n: int) -> Scenario:
 
 
 def bench_size(
-    scenario: Scenario, steps: int, warmup: int | None, profile: int = 0, sort: str = "cumulative"
+    scenario: Scenario,
+    steps: int,
+    warmup: int | None,
+    profile: int = 0,
+    sort: str = "cumulative",
+    host_followers: bool = True,
 ) -> dict:
     """Time ``steps`` ticks of the full scenario and of its bare world; optionally profile ``profile`` more.
 
@@ -73,6 +78,8 @@ def bench_size(
         warmup: ticks run first, untimed; ``None``: the leader's warm-up plus ``EXTRA_S``.
         profile: ticks of :meth:`Run.step` run under cProfile after the timing (0: none).
         sort: the profile's order, ``cumulative`` or ``tottime``.
+        host_followers: as :class:`swarm.runner.Run` takes it; ``False`` gives
+            every robot its own brain and bus (over Zenoh: its own session).
     """
     from swarm.runner import Run  # the runner pulls in scipy and matplotlib: only when benchmarking
 
@@ -82,8 +89,8 @@ def bench_size(
     total = (warmup + steps + profile) * dt
     scenario = replace(scenario, duration=max(scenario.duration, total))
     began = time.perf_counter()
-    run = Run(scenario, Path("out") / "bench")
-    bare = Run(scenario, Path("out") / "bench")
+    run = Run(scenario, Path("out") / "bench", host_followers=host_followers)
+    bare = Run(replace(scenario, comms=replace(scenario.comms, transport="local")), Path("out") / "bench")
     bare.close()  # only its world is used
     floor = bare.world
     built = time.perf_counter() - began
@@ -116,6 +123,9 @@ def bench_size(
     full_s, floor_s = full_ns * 1e-9, floor_ns * 1e-9
     result = {
         "n": n,
+        "transport": scenario.comms.transport,
+        "sessions": len(run.agents) + (run.flock is not None),
+        "hosted": run.flock is not None,
         "followers": followers,
         "steps": steps,
         "warmup": warmup,
@@ -184,8 +194,9 @@ def bench_sim(
     warmup: int | None = None,
     profile: int = 0,
     sort: str = "cumulative",
+    zenoh_sizes: tuple[int, ...] = (),
 ) -> dict:
-    """Every size of ``sizes`` timed, the largest last (see :func:`bench_size`)."""
+    """Every size of ``sizes`` timed, then ``zenoh_sizes`` over Zenoh."""
     from swarm import scenario
 
     if steps < 1:
@@ -194,8 +205,24 @@ def bench_sim(
         raise ValueError(f"warmup must be >= 0, got {warmup}")
     loaded = scenario.load(base, list(overrides))
     results = [bench_size(scaled_scenario(loaded, n), steps, warmup, profile, sort) for n in sizes]
+    # Over Zenoh, one session per robot, then the followers hosted on one (a star round a hub: a mesh
+    # of many peers in one process is the topology not to use, see the README).
+    zenoh = [
+        bench_size(
+            replace(
+                star := scaled_scenario(loaded, n),
+                comms=replace(star.comms, transport="zenoh", zenoh={**star.comms.zenoh, "mode": "client"}),
+            ),
+            steps,
+            warmup,
+            host_followers=hosted,
+        )
+        for n in zenoh_sizes
+        for hosted in (False, True)
+    ]
     world = loaded.world
     return {
+        "zenoh": zenoh,
         "base": loaded.name,
         "overrides": list(overrides),
         "dt": world.dt,
@@ -227,7 +254,8 @@ def format_sim(result: dict) -> str:
         f"swarm bench sim: {result['base']} grown to N robots (grid at {result['spacing']:g} m), "
         "IMU + codec + reconstruction + tracking over the in-process bus, leadership off",
         f"{first['steps']} ticks timed after {first['warmup']} warm-up ticks (dt {result['dt']:g} s, "
-        f"{result['substeps']} substeps); floor: bare pymunk (World.advance) on the same bodies at the same twists",
+        f"{result['substeps']} substeps); floor: bare pymunk (World.advance) on the same bodies "
+        "at the same twists",
         "",
         table(
             [
@@ -243,6 +271,28 @@ def format_sim(result: dict) -> str:
             rows,
         ),
     ]
+    local = {r["n"]: r for r in result["sizes"]}
+    if result.get("zenoh"):
+        lines += [
+            "",
+            "over Zenoh on loopback (clients of one hub): a session per robot, or the leader's and "
+            "one for the hosted followers:",
+            table(
+                ["N", "sessions", "steps/s", "µs/robot-step", "in-process, hosted, is"],
+                [
+                    [
+                        f"{r['n']:,}",
+                        f"{r['sessions']:,}",
+                        f"{r['full']['steps_per_s']:,.0f}",
+                        f"{r['full']['us_per_robot_step']:,.1f}",
+                        f"{local[r['n']]['full']['steps_per_s'] / r['full']['steps_per_s']:,.1f}× faster"
+                        if r["n"] in local
+                        else "",
+                    ]
+                    for r in result["zenoh"]
+                ],
+            ),
+        ]
     if not all(r["floor_in_lockstep"] for r in result["sizes"]):
         lines.append("note: a floor world drifted from the full run's (same commands, different state)")
     for r in result["sizes"]:
@@ -296,6 +346,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="override a key of the scenario before it is grown (robots, formation, arena, obstacles, "
         "transport, leadership and output are the bench's)",
     )
+    parser.add_argument(
+        "--zenoh-sizes",
+        type=_sizes,
+        default=(),
+        metavar="N,N,...",
+        help="also time these sizes over Zenoh, one session per robot (default none)",
+    )
     parser.add_argument("--steps", type=int, default=300, help="ticks timed per size (default 300)")
     parser.add_argument(
         "--warmup", type=int, help="ticks run first, untimed (default: the leader's warm-up + 0.5 s)"
@@ -322,6 +379,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
         args.warmup,
         args.profile_steps if args.profile else 0,
         args.sort,
+        args.zenoh_sizes,
     )
     print(format_sim(result))
     if args.json is not None:
