@@ -92,6 +92,10 @@ def cmd_run(args: argparse.Namespace) -> int:
 
     overrides = [*args.set, *([f"comms.transport={args.transport}"] if args.transport else [])]
     sc = scenario.load(args.scenario, overrides)
+    if args.robots is not None:
+        from swarm.grow import grown
+
+        sc = grown(sc, args.robots)
     out = args.out or Path("out") / sc.name
     run = Run(sc, out, seed=args.seed, duration=args.duration)
     try:
@@ -195,6 +199,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--transport",
         choices=["zenoh", "local"],
         help="zenoh (one session per robot; the default of every scenario) or local (in-process)",
+    )
+    p.add_argument(
+        "--robots",
+        type=int,
+        metavar="N",
+        help="grow the swarm to N robots: the followers' kinds repeated in a grid behind the leader",
     )
     p.add_argument("--gif", action="store_true", help="also write an animated GIF")
     p.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -200,3 +200,27 @@ def animate_run(
         label.set_text(f"t = {t[k]:.1f} s")
 
     FuncAnimation(fig, draw, frames=frames).save(out, writer=PillowWriter(fps=fps))
+
+
+def plot_growth(out: str | Path, sizes: list[dict], title: str) -> None:
+    """Cost per swarm-step against N, the full tick beside the bare-physics floor, log–log.
+
+    ``sizes`` are ``swarm bench sim``'s results, one per N. A dotted line of
+    slope one through the floor's first point shows what linear growth would be.
+    """
+    n = np.array([r["n"] for r in sizes], dtype=np.float64)
+    full = np.array([1e6 / r["full"]["steps_per_s"] for r in sizes])
+    floor = np.array([1e6 / r["floor"]["steps_per_s"] for r in sizes])
+    fig = Figure(figsize=(6.5, 4.5), layout="constrained")
+    ax = fig.add_subplot()
+    ax.loglog(n, full, "o-", label="full tick (IMU, codec, reconstruction, tracking, bus, drive, physics)")
+    ax.loglog(n, floor, "s--", label="floor: bare pymunk on the same bodies")
+    ax.loglog(n, floor[0] * n / n[0], ":", color="grey", label="linear in N")
+    for x, y in zip(n, full, strict=True):
+        ax.annotate(f"{1e6 / y:,.0f}/s", (x, y), textcoords="offset points", xytext=(4, 6), fontsize=8)
+    ax.set_xlabel("robots N")
+    ax.set_ylabel("µs per swarm-step")
+    ax.set_title(title)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.savefig(out, dpi=120)

@@ -89,3 +89,16 @@ def test_sim_bench_refuses_a_size_of_zero(capsys):
     with pytest.raises(SystemExit):
         bench(["bench", "sim", "--sizes", "0,10"])
     assert "at least 1 robot" in capsys.readouterr().err
+
+
+def test_sim_bench_over_zenoh_and_its_growth_plot(tmp_path, capsys):
+    out, plot = tmp_path / "sim.json", tmp_path / "growth.png"
+    argv = ["bench", "sim", "--sizes", "2,4", "--zenoh-sizes", "3", "--steps", "5", "--warmup", "5"]
+    assert bench([*argv, "--json", str(out), "--plot", str(plot)]) == 0
+    assert "over Zenoh on loopback" in capsys.readouterr().out
+    result = json.loads(out.read_text())
+    own, hosted = result["zenoh"]
+    assert (own["transport"], own["sessions"], own["hosted"]) == ("zenoh", 3, False)
+    assert (hosted["sessions"], hosted["hosted"]) == (2, True)  # the leader's, and the followers' host
+    assert all(r["floor_in_lockstep"] for r in result["zenoh"])
+    assert plot.stat().st_size > 10_000

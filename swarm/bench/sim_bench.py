@@ -367,6 +367,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--sort", choices=("cumulative", "tottime"), default="cumulative", help="the profile's order"
     )
     parser.add_argument("--json", type=Path, help="also write the results to this JSON file")
+    parser.add_argument("--plot", type=Path, help="also draw cost per step against N into this PNG")
 
 
 def cmd_sim(args: argparse.Namespace) -> int:
@@ -384,4 +385,10 @@ def cmd_sim(args: argparse.Namespace) -> int:
     print(format_sim(result))
     if args.json is not None:
         print(f"wrote {write_json(args.json, result)}")
+    if args.plot is not None:
+        from swarm.plots import plot_growth
+
+        title = f"{result['base']} grown to N robots, dt {result['dt']:g} s, {result['substeps']} substeps"
+        plot_growth(args.plot, result["sizes"], title)
+        print(f"wrote {args.plot}")
     return 0
