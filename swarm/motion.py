@@ -144,13 +144,17 @@ class RouteFollower:
     def _closest(self, p: NDArray[np.float64], since: float) -> float:
         """Arc length of the point of the route nearest ``p``, at or ahead of ``since``."""
         window = since + max(2.0 * self.lookahead, 1.0)
-        seg = np.flatnonzero((self._start + self._len >= since) & (self._start <= window))
-        a, d, ln = self.waypoints[seg], self._seg[seg], self._len[seg]
-        u = np.einsum("ij,ij->i", p - a, d) / ln**2
-        u = np.clip(u, np.clip((since - self._start[seg]) / ln, 0.0, 1.0), 1.0)
-        gap = np.hypot(*(a + u[:, None] * d - p).T)
+        # The segments that reach ``since`` and start by ``window``: a run of consecutive ones.
+        first = max(int(np.searchsorted(self._start, since, side="right")) - 1, 0)
+        last = int(np.searchsorted(self._start, window, side="right"))
+        a, d, ln = self.waypoints[first:last], self._seg[first:last], self._len[first:last]
+        rel = p - a
+        u = (rel[:, 0] * d[:, 0] + rel[:, 1] * d[:, 1]) / (ln * ln)
+        floor = np.minimum(np.maximum((since - self._start[first:last]) / ln, 0.0), 1.0)
+        u = np.minimum(np.maximum(u, floor), 1.0)
+        gap = np.hypot(u * d[:, 0] - rel[:, 0], u * d[:, 1] - rel[:, 1])
         best = int(np.argmin(gap))
-        return float(self._start[seg[best]] + u[best] * ln[best])
+        return float(self._start[first + best] + u[best] * ln[best])
 
     def _point_at(self, s: float) -> NDArray[np.float64]:
         i = min(max(int(np.searchsorted(self._start, s, side="right")) - 1, 0), len(self._len) - 1)
