@@ -189,9 +189,12 @@ class FollowerFlock:
 
 
 def _turn(v: NDArray[np.float64], angle: float | NDArray[np.float64]) -> NDArray[np.float64]:
-    """Rows of ``v`` (``(..., 2)``) turned by ``angle`` (a scalar or one per row)."""
+    """Rows of ``v`` (``(k, 2)``) turned by ``angle`` (a scalar or one per row)."""
     c, s = np.cos(angle), np.sin(angle)
-    return np.stack([c * v[..., 0] - s * v[..., 1], s * v[..., 0] + c * v[..., 1]], axis=-1)
+    out = np.empty(v.shape)
+    out[..., 0] = c * v[..., 0] - s * v[..., 1]
+    out[..., 1] = s * v[..., 0] + c * v[..., 1]
+    return out
 
 
 class FlockMember:

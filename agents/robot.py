@@ -185,16 +185,30 @@ class RobotAgent:
         else:
             self.estimator.push(t, accel_body, gyro_z)
 
+    def tracking(self) -> FollowerBrain | None:
+        """Read the bus; the follower whose slot the wheels should track now, if any.
+
+        ``None`` for a leader (driven from outside), for a robot that is not yet
+        told whom to follow (after a reboot), while its IMU calibrates at rest
+        (at start, after a reboot), and before the first symbol arrives: then
+        the wheels stand still. A simulator hosting many robots batches the
+        trackers' pursuit (:func:`agents.pursuit.pursuit_commands`).
+        """
+        if self.leader is not None or self.follower is None:
+            return None
+        self.follower.receive()
+        if self.estimator.calibrating or not self.follower.slots:
+            return None
+        return self.follower
+
     def command(self, pose: ArrayLike) -> tuple[float, float] | None:
         """Read the bus and return the wheel command; ``None`` for a leader, which is driven from outside."""
         if self.leader is not None:
             return None
-        if self.follower is None:
-            return 0.0, 0.0  # rebooted, not yet told whom to follow
-        self.follower.receive()
-        if self.estimator.calibrating:
-            return 0.0, 0.0  # stand still while the IMU calibrates (at start, after a reboot)
-        return self.follower.command(np.asarray(pose, dtype=np.float64))
+        follower = self.tracking()
+        if follower is None:
+            return 0.0, 0.0
+        return follower.command(np.asarray(pose, dtype=np.float64))
 
     def publish(self) -> SymbolMessage | None:
         """Send what the leader sampled this tick; the message sent, if any."""

@@ -51,6 +51,7 @@ transport, however the robots' publishes and drains interleave within a tick.
 
 from __future__ import annotations
 
+import functools
 import re
 from collections import deque
 from dataclasses import dataclass
@@ -182,6 +183,12 @@ def key_matches(pattern: str, key: str) -> bool:
     >>> key_matches("swarm/*", "swarm/3/symbols")
     False
     """
+    return _matches(pattern, key)
+
+
+@functools.lru_cache(maxsize=4096)
+def _matches(pattern: str, key: str) -> bool:
+    """:func:`key_matches`, remembered: a swarm uses a few keys and patterns over and over."""
     return _match(pattern.split("/"), key.split("/"))
 
 
@@ -217,6 +224,7 @@ class LocalNetwork:
     def __init__(self, lockstep: bool = False) -> None:
         self.lockstep = lockstep
         self._subscriptions: list[_LocalSubscription] = []
+        self._routes: dict[str, list[_LocalSubscription]] = {}  # key → its subscribers, until one changes
         self._present: dict[str, int] = {}
         self._buses: list[LocalBus] = []
         self._next_id = 0
@@ -258,9 +266,13 @@ class LocalNetwork:
         self.close()
 
     def _deliver(self, source: int, seq: int, message: Message) -> None:
-        for sub in self._subscriptions:
-            if key_matches(sub.pattern, message.key):
-                sub.queue.append((source, seq, message))
+        route = self._routes.get(message.key)
+        if route is None:
+            route = self._routes[message.key] = [
+                sub for sub in self._subscriptions if key_matches(sub.pattern, message.key)
+            ]
+        for sub in route:
+            sub.queue.append((source, seq, message))
 
     def _presence(self, key: str, delta: int) -> None:
         after = self._present.get(key, 0) + delta
@@ -276,8 +288,11 @@ class _LocalSubscription:
         self.queue: deque[tuple[int, int, Message]] = deque()
         self._network = network
         network._subscriptions.append(self)
+        network._routes.clear()
 
     def drain(self) -> list[Message]:
+        if not self.queue:
+            return []
         if not self._network.lockstep:
             out = sorted(self.queue, key=lambda item: item[:2])
             self.queue.clear()
@@ -294,6 +309,7 @@ class _LocalSubscription:
     def close(self) -> None:
         if self in self._network._subscriptions:
             self._network._subscriptions.remove(self)
+            self._network._routes.clear()
         self.queue.clear()
 
 
@@ -334,6 +350,7 @@ class LocalBus:
         self.id = bus_id
         self._network = network
         self._subscriptions: list[_LocalSubscription] = []
+        self._routes: dict[str, list[_LocalSubscription]] = {}  # key → its subscribers, until one changes
         self._watches: list[_LocalWatch] = []
         self._tokens: list[_LocalToken] = []
         self._seq = 0

@@ -31,7 +31,7 @@ from agents.follower import FollowerBrain
 from agents.formation import formation_offsets
 from agents.kinematics import Fleet
 from agents.leader import symbols_key
-from agents.pursuit import PursuitConfig
+from agents.pursuit import PursuitConfig, PursuitGains, pursuit_commands
 from agents.robot import AgentConfig, RobotAgent
 from comms.bus import Bus, LocalNetwork
 from comms.faults import FaultSpec, FaultyBus, robot_from_key
@@ -223,6 +223,7 @@ class Run:
             c.robot: RobotAgent(c, self._bus(c.robot)) for c in self.configs if c.robot not in hosted
         }
         self.flock = self._flock(hosted) if hosted else None
+        self._gains = PursuitGains.stack([c.pursuit for c in self.configs])
         self._hosted = np.array(hosted, dtype=np.intp)
         self._has_brain = np.isin(np.arange(self.n), hosted, invert=True)
         self.followers: list[FollowerBrain | FlockMember] = [
@@ -291,15 +292,26 @@ class Run:
         t_move = world.t - self.scenario.leader.warmup
         if lead is not None and t_move >= 0 and not self.motion.done:
             cmd_v[lead], cmd_w[lead] = self.motion.command(t_move, world.pose[lead])
+        # Every follower's slot, then one pursuit for all of them (a robot with no slot stands still).
+        tracks = np.zeros(self.n, dtype=bool)
+        slot, slot_velocity = np.zeros((self.n, 2)), np.zeros((self.n, 2))
         for agent in self.agents.values():
             if alive[agent.robot] and agent.robot != lead:
-                command = agent.command(world.pose[agent.robot])
-                if command is not None and t_move >= 0:  # everyone calibrates at rest during the warm-up
-                    cmd_v[agent.robot], cmd_w[agent.robot] = command
+                follower = agent.tracking()
+                if follower is not None:
+                    tracks[agent.robot] = True
+                    slot[agent.robot], slot_velocity[agent.robot] = (
+                        follower.slot[0],
+                        follower.slot_velocity[0],
+                    )
         if self.flock is not None:
             self.flock.receive()
-            if t_move >= 0:
-                cmd_v[self._hosted], cmd_w[self._hosted] = self.flock.commands(world.pose[self._hosted])
+            if self.flock.slots:
+                tracks[self._hosted] = True
+                slot[self._hosted], slot_velocity[self._hosted] = self.flock.slot, self.flock.slot_velocity
+        if t_move >= 0 and tracks.any():  # everyone calibrates at rest during the warm-up
+            v, w = pursuit_commands(world.pose, slot, slot_velocity, self._gains)
+            cmd_v, cmd_w = np.where(tracks, v, cmd_v), np.where(tracks, w, cmd_w)
         if drive is not None:
             v, w, mask = drive
             mask = np.asarray(mask, dtype=bool) & alive  # a crashed robot stays where it fell
