@@ -7,7 +7,9 @@ arena enlarged to hold it; obstacles the grid would cover are dropped. All
 the rest is the file's: IMU noise and gyro, codec, estimator, reconstruction,
 pursuit, the leader's motion. Only what a benchmark must not pay for is
 switched off: the transport is the in-process bus (``comms.transport =
-local``), leadership is off, no log, no plot.
+local``), leadership is off (``--leadership`` turns it on: every robot
+runs its election, heartbeats and all, and then has a brain of its own), no
+log, no plot.
 
 Two runs of it are built. The first runs :meth:`swarm.runner.Run.step`
 (brains, IMUs, bus, drive model, physics); the second only its pymunk world,
@@ -45,10 +47,11 @@ EXTRA_S = 0.5
 """Seconds of simulated motion after the leader's warm-up that the warm-up also covers."""
 
 
-def scaled_scenario(base: Scenario, n: int) -> Scenario:
+def scaled_scenario(base: Scenario, n: int, leadership: bool = False) -> Scenario:
     """``base`` grown to ``n`` robots (:func:`swarm.grow.grown`), on the bench's terms.
 
-    The bench's terms: the in-process bus, leadership off, no log, no plot.
+    The bench's terms: the in-process bus, no log, no plot, and leadership off
+    unless ``leadership`` (then elections run as the base's leadership table says).
     """
     from swarm.grow import grown
 
@@ -57,7 +60,7 @@ def scaled_scenario(base: Scenario, n: int) -> Scenario:
         sc,
         description=f"{sc.description} (swarm bench sim)",
         comms=replace(sc.comms, transport="local"),
-        leadership=replace(sc.leadership, enabled=False),
+        leadership=replace(sc.leadership, enabled=leadership),
         output=replace(sc.output, log=False, plot=False, gif=False),
     )
 
@@ -195,6 +198,7 @@ def bench_sim(
     profile: int = 0,
     sort: str = "cumulative",
     zenoh_sizes: tuple[int, ...] = (),
+    leadership: bool = False,
 ) -> dict:
     """Every size of ``sizes`` timed, then ``zenoh_sizes`` over Zenoh."""
     from swarm import scenario
@@ -204,13 +208,15 @@ def bench_sim(
     if warmup is not None and warmup < 0:
         raise ValueError(f"warmup must be >= 0, got {warmup}")
     loaded = scenario.load(base, list(overrides))
-    results = [bench_size(scaled_scenario(loaded, n), steps, warmup, profile, sort) for n in sizes]
+    results = [
+        bench_size(scaled_scenario(loaded, n, leadership), steps, warmup, profile, sort) for n in sizes
+    ]
     # Over Zenoh, one session per robot, then the followers hosted on one (a star round a hub: a mesh
     # of many peers in one process is the topology not to use, see the README).
     zenoh = [
         bench_size(
             replace(
-                star := scaled_scenario(loaded, n),
+                star := scaled_scenario(loaded, n, leadership),
                 comms=replace(star.comms, transport="zenoh", zenoh={**star.comms.zenoh, "mode": "client"}),
             ),
             steps,
@@ -224,6 +230,7 @@ def bench_sim(
     return {
         "zenoh": zenoh,
         "base": loaded.name,
+        "leadership": leadership,
         "overrides": list(overrides),
         "dt": world.dt,
         "substeps": world.substeps,
@@ -252,7 +259,8 @@ def format_sim(result: dict) -> str:
         )
     lines = [
         f"swarm bench sim: {result['base']} grown to N robots (grid at {result['spacing']:g} m), "
-        "IMU + codec + reconstruction + tracking over the in-process bus, leadership off",
+        "IMU + codec + reconstruction + tracking over the in-process bus, "
+        + ("elections on" if result["leadership"] else "leadership off"),
         f"{first['steps']} ticks timed after {first['warmup']} warm-up ticks (dt {result['dt']:g} s, "
         f"{result['substeps']} substeps); floor: bare pymunk (World.advance) on the same bodies "
         "at the same twists",
@@ -353,6 +361,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="N,N,...",
         help="also time these sizes over Zenoh, one session per robot (default none)",
     )
+    parser.add_argument(
+        "--leadership", action="store_true", help="run the elections too (every robot then has its own brain)"
+    )
     parser.add_argument("--steps", type=int, default=300, help="ticks timed per size (default 300)")
     parser.add_argument(
         "--warmup", type=int, help="ticks run first, untimed (default: the leader's warm-up + 0.5 s)"
@@ -381,6 +392,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
         args.profile_steps if args.profile else 0,
         args.sort,
         args.zenoh_sizes,
+        args.leadership,
     )
     print(format_sim(result))
     if args.json is not None:
