@@ -218,6 +218,15 @@ def build_parser() -> argparse.ArgumentParser:
     add_arguments(p)
     p.set_defaults(func=cmd_stress)
 
+    p = sub.add_parser(
+        "sweep", help="run a scenario over a grid of values × seeds, in parallel; a tidy table and plots"
+    )
+    from swarm.sweep import add_arguments as add_sweep_arguments
+    from swarm.sweep import cmd_sweep
+
+    add_sweep_arguments(p)
+    p.set_defaults(func=cmd_sweep)
+
     from swarm.bench import add_bench_commands
 
     add_bench_commands(sub)

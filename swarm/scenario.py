@@ -122,17 +122,24 @@ class FormationSpec:
 
 @dataclass(frozen=True)
 class ImuSpec:
-    """The IMU of every robot: ``datasheet`` (MPU-6050 noise and bias) or ``noiseless``."""
+    """The IMU of every robot: ``datasheet`` (MPU-6050 noise and bias) or ``noiseless``.
+
+    ``noise_scale`` multiplies every noise and bias term of the preset (0 is
+    noiseless, 2 a part twice as bad), so experiments can sweep the noise level.
+    """
 
     preset: str = "datasheet"
     rate_hz: float = 10.0
     gyro: bool = True
+    noise_scale: float = 1.0
 
     def __post_init__(self) -> None:
         if self.preset not in ("datasheet", "noiseless"):
             raise ValueError(f"preset must be 'datasheet' or 'noiseless', got {self.preset!r}")
         if not self.rate_hz > 0:
             raise ValueError("rate_hz must be positive")
+        if not self.noise_scale >= 0:
+            raise ValueError("noise_scale must be >= 0")
 
 
 @dataclass(frozen=True)
