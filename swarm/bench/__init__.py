@@ -3,7 +3,9 @@
 ``swarm bench comms`` (:mod:`swarm.bench.comms_bench`) times eight-star symbols
 between two processes over Zenoh against raw Zenoh puts on the same link;
 ``swarm bench sim`` (:mod:`swarm.bench.sim_bench`) times whole scenario steps
-at growing swarm sizes against bare physics stepping the same bodies.
+at growing swarm sizes against bare physics stepping the same bodies;
+``swarm bench env`` (:mod:`swarm.bench.env_bench`) times the PettingZoo
+environment against mpe2's ``simple_spread`` at the same sizes.
 Benchmarks are measured and printed, never asserted: these machines are
 noisy, so compare the numbers of one run with each other, not across runs.
 
@@ -17,8 +19,8 @@ import argparse
 
 
 def add_bench_commands(sub: argparse._SubParsersAction) -> None:
-    """Register ``bench comms`` and ``bench sim`` on the ``swarm`` command's subparsers."""
-    from swarm.bench import comms_bench, sim_bench
+    """Register ``bench comms``, ``bench sim`` and ``bench env`` on the ``swarm`` command's subparsers."""
+    from swarm.bench import comms_bench, env_bench, sim_bench
 
     bench = sub.add_parser("bench", help="benchmarks: comms latency and throughput, simulation speed")
     kinds = bench.add_subparsers(dest="bench", required=True)
@@ -28,3 +30,6 @@ def add_bench_commands(sub: argparse._SubParsersAction) -> None:
     p = kinds.add_parser("sim", help="swarm-steps per second of a full scenario against bare physics")
     sim_bench.add_arguments(p)
     p.set_defaults(func=sim_bench.cmd_sim)
+    p = kinds.add_parser("env", help="PettingZoo env steps per second against mpe2's simple_spread")
+    env_bench.add_arguments(p)
+    p.set_defaults(func=env_bench.cmd_env)

@@ -1,0 +1,189 @@
+"""Learning that works: a cross-entropy-method search for a linear follower policy, in numpy alone.
+
+Every follower of the swarm runs the same policy, linear in the part of its
+observation that feedback needs (its own velocity and yaw rate, its slot and
+the slot's velocity: :data:`FEATURES`) and squashed into the action box,
+``a = tanh(W·o + b)`` (the turn scaled by :data:`REACH`); the search looks for
+the ``W`` and ``b`` (16 numbers) that earn the swarm's return (the sum of
+every follower's rewards) over a short episode. (The heading, the flags, the
+path window and the neighbours are there for richer policies: in a linear
+policy the constant ones act as extra biases that swamp the feedback at
+first, and the search needs many times the episodes.)
+
+1. sample a population of parameter vectors from a diagonal Gaussian;
+2. run one episode with each, all on the same training seed, so that they
+   differ only by their parameters (common random numbers);
+3. refit the Gaussian to the best few (the elite, always with the best met so
+   far), plus a little extra noise that fades, so that the search does not
+   collapse early.
+
+The best parameters met are then evaluated on seeds never trained on, beside
+the two policies any learning must beat: zero actions (every follower stands
+still while the leader drives away) and uniformly random actions. Everything
+is seeded, so a run is reproducible exactly.
+
+Run it (the defaults: ``wedge``, five followers, 8 rounds of 12 episodes of 3 s
+at 20 Hz)::
+
+    python examples/train_cem.py
+
+Measured with the defaults (96 training episodes, 22 s on two cores): the swarm's
+return on the two evaluation seeds is −2.2 for the policy found, against −7.3
+for zero actions and −6.4 for random ones (the built-in controller, for
+scale: −0.4). ``tests/test_env_train.py`` runs 30 episodes of one follower.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from collections.abc import Callable, Mapping
+
+import numpy as np
+from numpy.typing import NDArray
+
+from swarm.env import SwarmEnv, parallel_env
+from swarm.envspaces import observation_fields
+
+Policy = Callable[[Mapping[str, NDArray[np.float32]]], dict[str, NDArray[np.float32]]]
+
+INIT_STD = 1.0
+"""The search's first spread: wide enough to try both signs of a gain, narrow enough not to saturate tanh."""
+
+DISTANCE = 1.0
+"""m: relative positions are observed in metres up to 1 m (clipped beyond), so small gains act on them."""
+
+FAST_START = {"leader.warmup": 0.5, "estimator.calibrate_s": 0.4}
+"""A shorter calibration at rest than the scenario's 2 s: the episodes are short and many."""
+
+
+def make_env(scenario: str, steps: int, ticks: int) -> SwarmEnv:
+    """The training environment: followers controlled, ``steps`` steps of ``ticks`` ticks, no noise."""
+    return parallel_env(
+        scenario,
+        controlled="followers",
+        max_steps=steps,
+        ticks=ticks,
+        distance=DISTANCE,
+        set=FAST_START,
+    )
+
+
+FEATURES = ("v_forward", "v_left", "yaw_rate", "slot_x", "slot_y", "slot_vx", "slot_vy")
+"""The observation's fields the policy reads."""
+
+SIZE = len(FEATURES)
+
+REACH = np.array([1.0, 0.25])
+"""The policy's reach in each action: all of the speed, a quarter of the turn.
+
+A differential robot's full turn is its turn in place (10 rad/s for the paper's
+car): tracking needs a fraction of it, and a policy that can spin at full rate
+spins for most of the parameters the search tries first.
+"""
+
+
+def linear(theta: NDArray[np.float64]) -> Policy:
+    """The shared linear policy of parameters ``theta`` (``W`` row by row, then ``b``)."""
+    W = theta[: 2 * SIZE].reshape(2, SIZE)
+    b = theta[2 * SIZE :]
+    fields = observation_fields(1, 0)  # the fields before the window keep their places whatever its size
+    columns = [fields.index(name) for name in FEATURES]
+
+    def act(obs: Mapping[str, NDArray[np.float32]]) -> dict[str, NDArray[np.float32]]:
+        names = list(obs)
+        a = (np.tanh(np.stack([obs[k] for k in names])[:, columns] @ W.T + b) * REACH).astype(np.float32)
+        return dict(zip(names, a, strict=True))
+
+    return act
+
+
+def _sampled(env: SwarmEnv) -> dict[str, NDArray[np.float32]]:
+    """Uniformly random actions, from the action spaces (seeded by ``reset``)."""
+    return {a: env.action_space(a).sample() for a in env.agents}
+
+
+def episode(env: SwarmEnv, policy: Policy | None, seed: int) -> float:
+    """The swarm's return of one episode; ``policy=None`` samples random actions from the spaces."""
+    obs, _ = env.reset(seed=seed)
+    total = 0.0
+    while env.agents:
+        actions = policy(obs) if policy is not None else _sampled(env)
+        obs, rewards, _, _, _ = env.step(actions)
+        total += sum(rewards.values())
+    return total
+
+
+def main(
+    iterations: int = 8,
+    population: int = 12,
+    elite: int = 3,
+    steps: int = 60,
+    ticks: int = 5,
+    scenario: str = "wedge",
+    seed: int = 0,
+    eval_seeds: tuple[int, ...] = (101, 102),
+) -> dict:
+    """Search, then evaluate the best policy found against the zero and random policies.
+
+    Args:
+        iterations: rounds of sampling and refitting (the budget, with ``population``).
+        population: parameter vectors tried per round.
+        elite: how many of the best the Gaussian is refitted to.
+        steps: steps per episode (``steps · ticks · 10 ms`` of simulated time).
+        ticks: simulator ticks per step (each action is held that long).
+        scenario: the shipped scenario trained on.
+        seed: seeds the search and the training episodes.
+        eval_seeds: the episodes the three policies are compared on.
+
+    Returns:
+        ``{"zero", "random", "cem"}``: mean returns on ``eval_seeds``; ``"history"``:
+        the best return of each round on the training seed.
+    """
+    if not 1 <= elite <= population:
+        raise ValueError(f"elite must be between 1 and population ({population}), got {elite}")
+    if iterations < 1:
+        raise ValueError(f"iterations must be at least 1, got {iterations}")
+    env = make_env(scenario, steps, ticks)
+    rng = np.random.Generator(np.random.PCG64(seed))
+    mean = np.zeros(2 * SIZE + 2)
+    std = np.full_like(mean, INIT_STD)
+    best, best_return, history = mean.copy(), -np.inf, []
+    try:
+        for k in range(iterations):
+            candidates = mean + std * rng.standard_normal((population, mean.size))
+            returns = np.array([episode(env, linear(theta), seed) for theta in candidates])
+            if returns.max() > best_return:
+                best, best_return = candidates[int(np.argmax(returns))], float(returns.max())
+            # Refit to the elite, the best met so far among them (so a round cannot lose it).
+            top = np.vstack([best, candidates[np.argsort(returns)[::-1][: elite - 1]]])
+            mean = top.mean(axis=0)
+            std = top.std(axis=0) + 0.1 / (k + 1)  # extra noise that fades: no early collapse
+            history.append(float(returns.max()))
+        zero = np.zeros_like(best)
+        result = {
+            "zero": float(np.mean([episode(env, linear(zero), s) for s in eval_seeds])),
+            "random": float(np.mean([episode(env, None, s) for s in eval_seeds])),
+            "cem": float(np.mean([episode(env, linear(best), s) for s in eval_seeds])),
+            "history": history,
+        }
+    finally:
+        env.close()
+    return result
+
+
+def _arguments() -> argparse.Namespace:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--iterations", type=int, default=8)
+    parser.add_argument("--population", type=int, default=12)
+    parser.add_argument("--elite", type=int, default=3)
+    parser.add_argument("--steps", type=int, default=60)
+    parser.add_argument("--ticks", type=int, default=5)
+    parser.add_argument("--scenario", default="wedge")
+    parser.add_argument("--seed", type=int, default=0)
+    return parser.parse_args()
+
+
+if __name__ == "__main__":
+    args = _arguments()
+    print(json.dumps(main(**vars(args)), indent=2))

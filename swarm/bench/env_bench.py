@@ -1,0 +1,194 @@
+"""``swarm bench env``: environment steps per second at N robots, beside MPE's ``simple_spread`` at N.
+
+Both run in this process, in turns of about a tenth of a second each, so the
+machine's noise falls on both alike: ours, :func:`swarm.env.parallel_env` of a
+shipped scenario (``wedge`` by default) grown to N robots, with every
+follower driven by random actions; and mpe2's ``simple_spread_v3`` parallel
+env with ``N`` agents and continuous random actions. The actions are sampled
+from each env's own action spaces before the clock starts (sampling a
+gymnasium ``Box`` costs more than a small env's step, and it is the same for
+any env), and terminations are off on our side, so neither env resets inside
+the timing. What one step is differs: ours is one simulator tick (10 ms of
+simulated time, ``--ticks`` to hold each action longer), MPE's is its own
+``dt`` (0.1 s); both are what a learner calls ``step`` on.
+
+Ours is also split into :meth:`swarm.runner.Run.step` (the simulator: brains,
+IMUs, bus, physics) and the environment's own code (actions in, observations,
+rewards and dicts out), to show where the time goes. mpe2 is not a dependency
+of the package: ``pip install '.[bench]'``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+from typing import Any
+
+from swarm.bench.report import table, write_json
+
+DEFAULT_SIZES = (3, 10, 30, 100)
+TURN_S = 0.1
+"""Seconds of stepping per turn, before the other env's turn."""
+
+
+class _Timed:
+    """One env stepped through a fixed cycle of pre-sampled action dicts, with the time it took."""
+
+    def __init__(self, env: Any, pool: int, seed: int) -> None:
+        self.env = env
+        env.reset(seed=seed)
+        for k, agent in enumerate(env.possible_agents):
+            env.action_space(agent).seed(seed + k)
+        self.actions = [{a: env.action_space(a).sample() for a in env.agents} for _ in range(pool)]
+        self.steps = 0
+        self.ns = 0
+
+    def turn(self, seconds: float) -> None:
+        """Step for about ``seconds``."""
+        end = time.perf_counter_ns() + int(seconds * 1e9)
+        while True:
+            began = time.perf_counter_ns()
+            self.env.step(self.actions[self.steps % len(self.actions)])
+            now = time.perf_counter_ns()
+            self.ns += now - began
+            self.steps += 1
+            if now >= end:
+                return
+
+    @property
+    def rate(self) -> float:
+        return self.steps / (self.ns * 1e-9)
+
+
+def bench_size(n: int, scenario: str, seconds: float, ticks: int, seed: int = 0) -> dict:
+    """Time our env and ``simple_spread_v3`` at ``n`` robots/agents for about ``seconds`` each."""
+    from mpe2 import simple_spread_v3
+
+    from swarm.env import parallel_env
+
+    ours_env = parallel_env(
+        scenario, robots=n, ticks=ticks, max_steps=10**9, collision_limit=None, lost_distance=None
+    )
+    mpe_env = simple_spread_v3.parallel_env(N=n, max_cycles=10**9, continuous_actions=True)
+    try:
+        ours = _Timed(ours_env, 16, seed)
+        run = ours_env.run
+        inner = run.step
+        sim_ns = [0]
+
+        def timed_step(drive: Any = None) -> None:
+            began = time.perf_counter_ns()
+            inner(drive)
+            sim_ns[0] += time.perf_counter_ns() - began
+
+        run.step = timed_step  # this run only: the bench's own clock round the simulator
+        mpe = _Timed(mpe_env, 16, seed)
+        while min(ours.ns, mpe.ns) < seconds * 1e9:
+            ours.turn(TURN_S)
+            mpe.turn(TURN_S)
+        agents = len(ours_env.possible_agents)
+    finally:
+        ours_env.close()
+        mpe_env.close()
+    step_us = ours.ns / ours.steps * 1e-3
+    sim_us = sim_ns[0] / ours.steps * 1e-3
+    return {
+        "n": n,
+        "agents": agents,
+        "ours": {"steps": ours.steps, "steps_per_s": ours.rate},
+        "mpe": {"steps": mpe.steps, "steps_per_s": mpe.rate},
+        "ratio": ours.rate / mpe.rate,
+        "step_us": step_us,
+        "run_step_us": sim_us,
+        "env_us": step_us - sim_us,
+        "env_share": (step_us - sim_us) / step_us,
+    }
+
+
+def bench_env(
+    sizes: tuple[int, ...] = DEFAULT_SIZES, scenario: str = "wedge", seconds: float = 2.0, ticks: int = 1
+) -> dict:
+    """Every size of ``sizes`` timed (see :func:`bench_size`)."""
+    if not seconds > 0:
+        raise ValueError(f"seconds must be positive, got {seconds}")
+    if ticks < 1:
+        raise ValueError(f"ticks must be at least 1, got {ticks}")
+    try:
+        import mpe2  # noqa: F401 (only to fail early with the extra's name)
+    except ImportError:
+        raise SystemExit("swarm bench env needs mpe2: pip install '.[bench]'") from None
+    return {
+        "scenario": scenario,
+        "ticks": ticks,
+        "seconds": seconds,
+        "sizes": [bench_size(n, scenario, seconds, ticks) for n in sizes],
+    }
+
+
+def format_env(result: dict) -> str:
+    """The table ``swarm bench env`` prints."""
+    rows = [
+        [
+            f"{r['n']:,}",
+            f"{r['ours']['steps_per_s']:,.0f}",
+            f"{r['mpe']['steps_per_s']:,.1f}",
+            f"{r['ratio']:,.2f}×",
+            f"{r['run_step_us']:,.0f}",
+            f"{r['env_us']:,.0f}",
+            f"{100 * r['env_share']:.0f} %",
+        ]
+        for r in result["sizes"]
+    ]
+    tick = "one tick (10 ms)" if result["ticks"] == 1 else f"{result['ticks']} ticks"
+    return "\n".join(
+        [
+            f"swarm bench env: {result['scenario']} grown to N robots (followers driven by random actions), "
+            "beside mpe2 simple_spread_v3 with N agents (continuous random actions)",
+            f"one step: ours {tick}, MPE its own dt (0.1 s); about {result['seconds']:g} s of stepping each, "
+            "in alternating turns; actions sampled beforehand",
+            "",
+            table(
+                ["N", "ours steps/s", "MPE steps/s", "ours/MPE", "Run.step µs", "env's own µs", "env share"],
+                rows,
+            ),
+        ]
+    )
+
+
+def _sizes(text: str) -> tuple[int, ...]:
+    try:
+        sizes = tuple(int(part) for part in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected sizes like 3,10,100, got {text!r}") from None
+    if not sizes or min(sizes) < 2:
+        raise argparse.ArgumentTypeError(f"every size must be at least 2 robots, got {text!r}")
+    return sizes
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options of ``swarm bench env``."""
+    parser.add_argument(
+        "--sizes",
+        type=_sizes,
+        default=DEFAULT_SIZES,
+        metavar="N,N,...",
+        help="swarm sizes (default 3,10,30,100)",
+    )
+    parser.add_argument(
+        "--scenario", default="wedge", help="the shipped scenario (or TOML) grown (default wedge)"
+    )
+    parser.add_argument(
+        "--seconds", type=float, default=2.0, help="seconds of stepping per env and size (default 2)"
+    )
+    parser.add_argument("--ticks", type=int, default=1, help="simulator ticks per env step (default 1)")
+    parser.add_argument("--json", type=Path, help="also write the results to this JSON file")
+
+
+def cmd_env(args: argparse.Namespace) -> int:
+    """Run ``swarm bench env`` as ``args`` say, print the table, write the JSON if asked."""
+    result = bench_env(args.sizes, args.scenario, args.seconds, args.ticks)
+    print(format_env(result))
+    if args.json is not None:
+        print(f"wrote {write_json(args.json, result)}")
+    return 0

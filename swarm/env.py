@@ -1,0 +1,719 @@
+"""The PettingZoo environment: any scenario as a multi-agent RL environment.
+
+.. code-block:: python
+
+    from swarm.env import parallel_env
+
+    env = parallel_env("wedge", robots=10, controlled="followers", max_steps=500)
+    obs, infos = env.reset(seed=0)
+    while env.agents:
+        actions = {a: env.action_space(a).sample() for a in env.agents}
+        obs, rewards, terminations, truncations, infos = env.step(actions)
+    env.close()
+
+:func:`parallel_env` gives a :class:`pettingzoo.ParallelEnv`, :func:`env` the
+same environment in the AEC form (``pettingzoo.utils.parallel_to_aec``). Each
+episode is a :class:`swarm.runner.Run` of the scenario: the same pymunk world,
+IMUs, eight-star symbols over the scenario's bus, reconstruction and
+leadership as ``swarm run``; the policy's actions replace the wheel commands of
+the robots it controls (``Run.step(drive=...)``), while every brain still
+receives and reconstructs.
+
+==================  ==========================================================================
+agents              ``robot_<id>`` for each robot the policy may ever drive: with
+                    ``controlled="followers"`` every robot but the leader, ``"leader"`` the
+                    leader, ``"all"`` every robot; in a scenario with leadership (where any
+                    robot may come to lead or follow) every robot. The set never changes
+                    during an episode (SuperSuit's vector wrappers need that): an agent
+                    whose robot does not hold a controlled role at the moment (a follower
+                    that was elected leader, a crashed robot) stays, its action is ignored,
+                    its reward is 0 and its observation says so (``is_controlled = 0``).
+                    An action applies under the roles its agent last observed; a
+                    handover inside the step takes effect on the next one. An agent left
+                    out of the action dict runs its built-in brain for that step (and is
+                    rewarded for it as usual, with no effort term).
+action space        ``Box(-1, 1, (2,), float32)`` for every agent, in its robot's own
+                    kinematics. ``[0]`` speed: ``+1`` full ahead (``max_speed``), ``-1``
+                    full reverse (a diff drive reverses at full speed, a car at its
+                    ``min_speed``), linear either side of 0 (stop). ``[1]`` turn: a
+                    differential robot's yaw rate as a fraction of its turn in place
+                    (``2·max_wheel_speed/track_width``); a car's steering angle as a
+                    fraction of ``max_steer`` (a car holds its steering at standstill).
+                    The fleet's limits (wheel speeds, accelerations, steering rate) still
+                    apply, as for the built-in brains.
+observation space   ``Box(-1, 1, (13 + 2·window + 3·neighbours,), float32)``, every value
+                    clipped to ``[-1, 1]``; positions relative to the robot, in its own
+                    frame (x ahead, y left), divided by ``distance`` (m); velocities
+                    divided by its ``max_speed``. In order (names in
+                    :func:`swarm.envspaces.observation_fields`), first the vectors, each
+                    as (ahead, left): its velocity; its formation slot (the latest point
+                    of its reconstructed reference, ``follower.reference``) and the
+                    slot's velocity; the last ``window`` points of that reference, oldest
+                    first (the oldest repeated while fewer exist; a robot with no slot,
+                    the leader, sees its own position: zeros); the ``neighbours`` nearest
+                    robots (zeros where the swarm has fewer). Then the scalars: its yaw
+                    rate over its fastest turn, cos and sin of its heading, the flags
+                    ``is_leader``, ``is_controlled`` (its next action applies),
+                    ``is_alive``, ``is_ackermann``, and a ``present`` flag per neighbour.
+rewards             per agent and step, summed (rates are taken at the end of the step and
+                    multiplied by its duration ``ticks·dt``, so a return does not depend
+                    on ``ticks``): ``−formation·e·Δt`` with ``e`` the distance from its
+                    slot in metres, the slot as it reconstructed it (what it can know;
+                    the true slot drifts away from that with the leader's IMU bias, which
+                    no policy can see); a leader's ``e`` is its followers' mean: it is
+                    rewarded for a swarm that keeps up; ``+progress·max(v_ahead, 0)/
+                    max_speed·Δt`` for a leader only; ``−collision`` per contact it began
+                    (robots, walls, obstacles); ``−effort·mean(action²)·Δt``. Weights
+                    default to :class:`Weights`. ``info[agent]`` has every term
+                    (``r_formation``, ``r_progress``, ``r_collision``, ``r_effort``) and
+                    the metrics behind them (``formation_error``, ``collisions``,
+                    ``effort``, ``progress``), its roles, and the time ``t``.
+termination         for every agent at once (the swarm fails together) when the swarm has
+                    had ``collision_limit`` collisions in the episode (a robot–robot
+                    contact counts once), or a live follower is lost: farther than
+                    ``lost_distance`` from its slot (``None`` turns either off).
+                    ``info[agent]["ended"]`` says which. A robot crashed by the scenario
+                    (``leadership.crashes``) does not end it: the scenario may restart it.
+truncation          for every agent at once after ``max_steps`` steps (default: the
+                    scenario's duration after the warm-up).
+==================  ==========================================================================
+
+**Steps and time.** One step is one simulator tick (``world.dt``, 10 ms) by
+default; ``ticks=k`` repeats each action for ``k`` ticks. ``reset`` runs the
+leader's warm-up (``leader.warmup``, 2 s) with every robot at rest, as the
+IMUs need to calibrate standing still, so an episode starts as the leader
+starts moving.
+
+**Options** (keywords of :func:`parallel_env`; an unknown one is an error naming
+it): ``robots`` (grow the scenario to N robots, :func:`swarm.grow.grown`),
+``controlled`` (``"followers"``), ``weights`` (a mapping of :class:`Weights`
+fields), ``max_steps``, ``ticks`` (1), ``window`` (8), ``neighbours`` (4),
+``distance`` (4 m), ``collision_limit`` (20), ``lost_distance`` (5 m),
+``render_mode`` (``None``; ``rgb_array``: an
+``H×W×3`` uint8 frame from matplotlib's Agg; ``human``: a matplotlib window,
+drawn every step), and ``set``: scenario keys, as a mapping
+``{"imu.preset": "noiseless"}`` or ``KEY=VALUE`` strings in TOML syntax (as
+``swarm run --set``), checked as strictly as the file. The environment runs on
+the in-process bus (``comms.transport = "local"``) unless ``set`` asks for
+``"zenoh"``, and never writes logs or plots.
+
+**Seeding.** ``reset(seed=s)`` builds the episode's run with seed ``s`` and seeds
+each agent's action space with ``s + k`` (``k`` its index in
+``possible_agents``), so two environments reset with one seed give identical
+rollouts under sampled actions. Later ``reset()`` calls without a seed draw
+the next episode's seed from a generator the environment owns, started from
+``s`` (or from the scenario's own seed if it was never given one). Nothing
+global is touched.
+
+**Pickling** keeps the configuration, not the episode: an unpickled
+environment is a fresh one with the same scenario and options (Zenoh sessions
+and pymunk spaces are rebuilt, not copied); reset it before stepping.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import numbers
+import tempfile
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, fields
+from pathlib import Path
+from typing import Any, ClassVar
+
+import numpy as np
+from gymnasium import logger, spaces
+from numpy.typing import NDArray
+from pettingzoo import AECEnv, ParallelEnv
+from pettingzoo.utils.conversions import parallel_to_aec
+
+from agents.flock import FollowerFlock
+from agents.kinematics import Fleet
+from swarm.envspaces import ActionScale, Observer, Situation, from_twist, to_twist
+from swarm.grow import grown
+from swarm.runner import Run, scene_of
+from swarm.scenario import Scenario, load, robot_limits
+
+CONTROLLED = ("followers", "leader", "all")
+RENDER_MODES = ("human", "rgb_array")
+
+BASE_SET = ('comms.transport="local"', "output.log=false", "output.plot=false", "output.gif=false")
+"""Set before the caller's ``set``: the in-process bus (``set`` may ask for Zenoh), and no files."""
+
+
+def _whole(name: str, value: object, least: int, optional: bool = False) -> None:
+    if optional and value is None:
+        return
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < least:
+        raise ValueError(
+            f"{name} must be an integer >= {least}{' or None' if optional else ''}, got {value!r}"
+        )
+
+
+def _real(name: str, value: object, optional: bool = False) -> None:
+    if optional and value is None:
+        return
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, numbers.Real)
+        or not (math.isfinite(value) and value > 0)
+    ):
+        raise ValueError(f"{name} must be a positive number{' or None' if optional else ''}, got {value!r}")
+
+
+@dataclass(frozen=True)
+class Weights:
+    """The reward's weights (see the module's table); each finite and at least 0.
+
+    Args:
+        formation: per metre from the slot, per second.
+        progress: a leader's forward speed as a fraction of its top speed, per second.
+        collision: per contact begun.
+        effort: per unit of mean squared action, per second.
+    """
+
+    formation: float = 1.0
+    progress: float = 1.0
+    collision: float = 1.0
+    effort: float = 0.05
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if (
+                isinstance(value, bool)
+                or not isinstance(value, numbers.Real)
+                or not (math.isfinite(value) and value >= 0)
+            ):
+                raise ValueError(f"weights.{f.name} must be a finite number >= 0, got {value!r}")
+
+
+@dataclass(frozen=True)
+class Options:
+    """The environment's options, validated; see the module's documentation for each."""
+
+    robots: int | None = None
+    controlled: str = "followers"
+    weights: Weights = Weights()
+    max_steps: int | None = None
+    ticks: int = 1
+    window: int = 8
+    neighbours: int = 4
+    distance: float = 4.0
+    collision_limit: int | None = 20
+    lost_distance: float | None = 5.0
+    render_mode: str | None = None
+    set: tuple[str, ...] = ()
+
+    def __post_init__(self) -> None:
+        _whole("robots", self.robots, 1, optional=True)
+        if self.controlled not in CONTROLLED:
+            raise ValueError(f"controlled must be one of {', '.join(CONTROLLED)}, got {self.controlled!r}")
+        _whole("max_steps", self.max_steps, 1, optional=True)
+        _whole("ticks", self.ticks, 1)
+        _whole("window", self.window, 1)
+        _whole("neighbours", self.neighbours, 0)
+        _real("distance", self.distance)
+        _whole("collision_limit", self.collision_limit, 1, optional=True)
+        _real("lost_distance", self.lost_distance, optional=True)
+        if self.render_mode is not None and self.render_mode not in RENDER_MODES:
+            raise ValueError(
+                f"render_mode must be None or one of {', '.join(RENDER_MODES)}, got {self.render_mode!r}"
+            )
+
+    @classmethod
+    def parse(cls, given: Mapping[str, Any]) -> Options:
+        """Options from keywords: ``weights`` as a mapping, ``set`` as a mapping or ``KEY=VALUE`` strings.
+
+        Raises:
+            TypeError: an unknown option (named) or a ``set`` of the wrong kind.
+            ValueError: a value out of range (named).
+        """
+        names = [f.name for f in fields(cls)]
+        for name in given:
+            if name not in names:
+                raise TypeError(f"unknown environment option {name!r} (options: {', '.join(names)})")
+        values = dict(given)
+        if "weights" in values and not isinstance(values["weights"], Weights):
+            weights = values["weights"]
+            if not isinstance(weights, Mapping):
+                raise TypeError(f"weights must be a mapping of weight names to numbers, got {weights!r}")
+            known = [f.name for f in fields(Weights)]
+            for name in weights:
+                if name not in known:
+                    raise TypeError(f"unknown reward weight {name!r} (weights: {', '.join(known)})")
+            values["weights"] = Weights(**weights)
+        if "set" in values:
+            values["set"] = _assignments(values["set"])
+        return cls(**values)
+
+
+def _assignments(value: object) -> tuple[str, ...]:
+    """Scenario overrides as ``KEY=VALUE`` strings, from a mapping or a sequence of such strings."""
+    if isinstance(value, Mapping):
+        return tuple(f"{key}={_toml(item)}" for key, item in value.items())
+    if isinstance(value, Sequence) and not isinstance(value, str) and all(isinstance(v, str) for v in value):
+        return tuple(value)
+    raise TypeError(
+        f"set must be a mapping of scenario keys to values or a list of 'KEY=VALUE' strings, got {value!r}"
+    )
+
+
+def _toml(value: object) -> str:
+    """A Python value written as a TOML value.
+
+    >>> _toml({"kind": "circle", "x": 1, "r": 0.5}), _toml([True, "a"])
+    ('{ "kind" = "circle", "x" = 1, "r" = 0.5 }', '[true, "a"]')
+    """
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, numbers.Integral):
+        return str(int(value))
+    if isinstance(value, numbers.Real):
+        return repr(float(value))
+    if isinstance(value, str):
+        return json.dumps(value)
+    if isinstance(value, Mapping):
+        return "{ " + ", ".join(f"{json.dumps(str(k))} = {_toml(v)}" for k, v in value.items()) + " }"
+    if isinstance(value, Sequence):
+        return "[" + ", ".join(_toml(v) for v in value) + "]"
+    raise TypeError(f"cannot write {value!r} as a scenario value")
+
+
+class SwarmEnv(ParallelEnv):
+    """A scenario as a parallel multi-agent environment; see the module's documentation.
+
+    Args:
+        scenario: a shipped scenario's name or a path to a scenario file.
+        **options: see :class:`Options`.
+
+    Attributes:
+        scenario: the scenario as run (overrides applied, grown if ``robots`` was given).
+        run: the current episode's :class:`swarm.runner.Run` (``None`` before the first reset).
+        options: the validated options.
+    """
+
+    metadata: ClassVar[dict] = {
+        "name": "swarm_v0",
+        "render_modes": list(RENDER_MODES),
+        "render_fps": 25,
+        "is_parallelizable": True,
+    }
+
+    def __init__(self, scenario: str | Path = "wedge", **options: Any) -> None:
+        self._given = (str(scenario), dict(options))
+        self.options = opts = Options.parse(options)
+        sc = load(scenario, [*BASE_SET, *opts.set])
+        self.scenario: Scenario = grown(sc, opts.robots) if opts.robots is not None else sc
+        robots = self.scenario.expanded_robots()
+        self.n = len(robots)
+        self.scale = ActionScale.of(Fleet([robot_limits(r) for r in robots]))
+        self.radii = np.array([r.radius for r in robots])
+        dt = self.scenario.world.dt
+        self.warmup_ticks = math.ceil(self.scenario.leader.warmup / dt - 1e-9)
+        self.step_s = dt * opts.ticks
+        remaining = self.scenario.duration - self.warmup_ticks * dt
+        self.max_steps = opts.max_steps or max(1, math.floor(remaining / self.step_s + 1e-9))
+        ids = self._candidates()
+        if not ids:
+            raise ValueError(
+                f"{self.scenario.name}: no robot can be controlled with controlled={opts.controlled!r}"
+            )
+        self._everyone = np.ones(self.n, dtype=bool)
+        self._candidate = np.zeros(self.n, dtype=bool)
+        self._candidate[ids] = True
+        self.possible_agents = [f"robot_{i}" for i in ids]
+        self._robot = np.array(ids)
+        self._index = {name: k for k, name in enumerate(self.possible_agents)}
+        self._observe = Observer(self.scale, opts.distance, opts.window, opts.neighbours)
+        w, dt = opts.weights, self.step_s
+        self._weights = np.array([-w.formation * dt, w.progress * dt, -w.collision, -w.effort * dt])
+        size = self._observe.size
+        self._observation_spaces = {
+            a: spaces.Box(-1.0, 1.0, (size,), np.float32) for a in self.possible_agents
+        }
+        self._action_spaces = {a: spaces.Box(-1.0, 1.0, (2,), np.float32) for a in self.possible_agents}
+        self.render_mode = opts.render_mode
+        self.agents: list[str] = []
+        self.run: Run | None = None
+        self._renderer = None
+        self._seeds: np.random.Generator | None = None
+
+    def _candidates(self) -> list[int]:
+        """The robots the policy may ever drive (see the table: agents)."""
+        sc, everyone = self.scenario, list(range(self.n))
+        if self.options.controlled == "all" or sc.leadership.enabled:
+            return everyone
+        if self.options.controlled == "leader":
+            return [sc.leader.robot]
+        return [i for i in everyone if i != sc.leader.robot]
+
+    # -- spaces -----------------------------------------------------------------------------------
+
+    def observation_space(self, agent: str) -> spaces.Box:
+        """The agent's observation space (the same object every call, so seeding it sticks)."""
+        return self._observation_spaces[agent]
+
+    def action_space(self, agent: str) -> spaces.Box:
+        """The agent's action space (the same object every call, so seeding it sticks)."""
+        return self._action_spaces[agent]
+
+    # -- episode ------------------------------------------------------------------------------------
+
+    def reset(
+        self, seed: int | None = None, options: dict | None = None
+    ) -> tuple[dict[str, NDArray[np.float32]], dict[str, dict]]:
+        """Start an episode: a new run with this seed, through the warm-up at rest.
+
+        Args:
+            seed: the run's seed (see the module's Seeding); ``None``: the next from the env's own generator.
+            options: accepted for the API and ignored (the options are the constructor's).
+        """
+        if seed is not None:
+            _whole("seed", seed, 0)
+            episode = int(seed)
+            self._seeds = np.random.Generator(np.random.PCG64(episode))
+            for k, agent in enumerate(self.possible_agents):
+                self._action_spaces[agent].seed(episode + k)
+        elif self._seeds is None:
+            episode = self.scenario.seed
+            self._seeds = np.random.Generator(np.random.PCG64(episode))
+        else:
+            episode = int(self._seeds.integers(2**31))
+        self._close_run()
+        dt = self.scenario.world.dt
+        duration = (self.warmup_ticks + self.max_steps * self.options.ticks) * dt
+        self.run = run = Run(
+            self.scenario, Path(tempfile.gettempdir()) / "swarm-env", seed=episode, duration=duration
+        )
+        for _ in range(self.warmup_ticks):
+            run.step()
+        run.world.drain_collisions()
+        self._collisions = self._robot_collisions()
+        self._collisions_before = sum(run.world.collision_counts.values())
+        self._steps = 0
+        k = self.options.window
+        self._slot = np.zeros((self.n, 2))
+        self._slot_velocity = np.zeros((self.n, 2))
+        self._path = np.zeros((self.n, k, 2))
+        self._has_slot = np.zeros(self.n, dtype=bool)
+        self._seen: dict[int, tuple[FollowerFlock, int, NDArray[np.intp]]] = {}
+        self.agents = self.possible_agents[:]
+        situation = self._situation()
+        zero = np.zeros(self.n)
+        error = self._formation_error(situation)
+        infos = self._infos(situation, ~self._everyone, error, zero, zero, zero, np.zeros((4, self.n)), "")
+        if self.render_mode == "human":
+            self.render()
+        return self._split(self._observe(situation)), infos
+
+    def step(
+        self, actions: Mapping[str, Any]
+    ) -> tuple[
+        dict[str, NDArray[np.float32]], dict[str, float], dict[str, bool], dict[str, bool], dict[str, dict]
+    ]:
+        """Drive the controlled robots with ``actions`` for ``ticks`` ticks; see the module's table.
+
+        Raises:
+            RuntimeError: before :meth:`reset`, or after the episode ended.
+            ValueError: an unknown agent, or an action that is not two finite numbers.
+        """
+        run = self.run
+        if run is None:
+            raise RuntimeError("call reset() before step()")
+        if not self.agents:
+            raise RuntimeError("the episode is over (every agent terminated or truncated): call reset()")
+        action, given = self._actions(actions)
+        held = self._role  # the controlled roles the agents observed; rewarded whoever drives
+        drive = given & held
+        v, omega = to_twist(action, self.scale)
+        for _ in range(self.options.ticks):
+            run.step((v, omega, drive))
+        run.world.drain_collisions()  # counted below from the world's per-robot counters
+        counts = self._robot_collisions()
+        collisions = counts - self._collisions
+        self._collisions = counts
+        self._steps += 1
+
+        situation = self._situation()
+        observed = self._observe(situation)
+        held = held & situation.is_alive
+        error = self._formation_error(situation)
+        # v_forward / max_speed, as observed: a leader's progress
+        progress = np.where(situation.is_leader, np.maximum(observed[:, 0], 0.0), 0.0)
+        effort = np.where(drive, 0.5 * (action * action).sum(axis=1), 0.0)
+        terms = np.stack([error, progress, collisions, effort]) * self._weights[:, None]
+        terms = np.where(held, terms, 0.0) + 0.0  # + 0.0 turns the −0.0 of a zero penalty into 0.0
+        ended = self._ended(situation, error)
+        truncated = not ended and self._steps >= self.max_steps
+        infos = self._infos(situation, held, error, collisions, effort, progress, terms, ended)
+        obs = self._split(observed)
+        rewards = dict(zip(self.agents, terms.sum(axis=0)[self._robot].tolist(), strict=True))
+        terminations = dict.fromkeys(self.agents, bool(ended))
+        truncations = dict.fromkeys(self.agents, truncated)
+        if ended or truncated:
+            self.agents = []
+        if self.render_mode == "human":
+            self.render()
+        return obs, rewards, terminations, truncations, infos
+
+    def _actions(self, actions: Mapping[str, Any]) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+        """The actions as an ``(n, 2)`` array by robot, and which robots were given one."""
+        if not isinstance(actions, Mapping):
+            raise TypeError(
+                f"actions must be a mapping of agent names to actions, got {type(actions).__name__}"
+            )
+        action = np.zeros((self.n, 2))
+        given = np.zeros(self.n, dtype=bool)
+        if not actions:
+            return action, given
+        names = list(actions)
+        everyone = names == self.possible_agents  # the usual case: every agent, in order
+        for name in () if everyone else names:
+            if name not in self._index:
+                raise ValueError(f"unknown agent {name!r} (agents: {', '.join(self.possible_agents)})")
+        try:
+            values = np.asarray(list(actions.values()), dtype=np.float64)
+        except (TypeError, ValueError):
+            values = np.zeros(0)
+        if values.shape != (len(names), 2) or not np.all(np.isfinite(values)):
+            bad = next(
+                (n for n in names if np.shape(actions[n]) != (2,) or not np.all(np.isfinite(actions[n]))),
+                names[0],
+            )
+            raise ValueError(f"the action of {bad!r} must be two finite numbers, got {actions[bad]!r}")
+        rows = self._robot if everyone else self._robot[[self._index[name] for name in names]]
+        action[rows] = np.minimum(np.maximum(values, -1.0), 1.0)  # the box's bounds, as the fleet sees them
+        given[rows] = True
+        return action, given
+
+    def _robot_collisions(self) -> NDArray[np.int64]:
+        """Contacts each robot took part in so far, all kinds together."""
+        return sum(self.run.world.robot_collision_counts.values())
+
+    def _situation(self) -> Situation:
+        """The robots' state, roles, slots and windows now (a :class:`swarm.envspaces.Situation`)."""
+        run = self.run
+        world = run.world
+        alive = run.leadership.alive.copy() if run.leadership is not None else self._everyone
+        is_leader = np.zeros(self.n, dtype=bool)
+        if run.current_leader is not None:
+            is_leader[run.current_leader] = True
+        controlled = self.options.controlled
+        role = ~is_leader if controlled == "followers" else is_leader if controlled == "leader" else alive
+        self._role = role & alive & self._candidate
+        self._update_slots()
+        xy = world.pose[:, :2]
+        has = self._has_slot[:, None]
+        return Situation(
+            pose=world.pose.copy(),
+            velocity=world.velocity.copy(),
+            is_leader=is_leader,
+            is_controlled=self._role.copy(),
+            is_alive=alive,
+            slot=np.where(has, self._slot, xy),
+            slot_velocity=np.where(has, self._slot_velocity, 0.0),
+            path=np.where(has[:, :, None], self._path, xy[:, None, :]),
+        )
+
+    def _brains(self) -> list[tuple[FollowerFlock, bool]]:
+        """Every follower brain of the run with whether it may drive yet (not calibrating).
+
+        A brain is a :class:`agents.flock.FollowerFlock`: a robot's own follower is a
+        flock of one, and followers the run hosts together share one.
+        """
+        run = self.run
+        brains = [
+            (agent.follower, not agent.estimator.calibrating)
+            for agent in run.agents.values()
+            if agent.follower is not None
+        ]
+        if run.flock is not None:
+            brains.append((run.flock, True))
+        return brains
+
+    def _update_slots(self) -> None:
+        """Refresh the slots and windows of the brains whose reference grew or that are new.
+
+        References grow at the IMU rate (10 Hz), a tenth of the ticks, so most steps
+        this only compares one length per brain; a brain's robots are updated as
+        arrays, and who has a slot at all is worked out again only when the set of
+        brains changes (a handover, a crash).
+        """
+        k = self.options.window
+        brains = self._brains()
+        seen: dict[int, tuple[FollowerFlock, int, NDArray[np.intp]]] = {}
+        for brain, _ in brains:
+            m = len(brain.slots)
+            known = self._seen.get(id(brain))
+            if known is not None and known[0] is brain:
+                rows = known[2]
+                seen[id(brain)] = (brain, m, rows)
+                if known[1] == m:
+                    continue
+            else:
+                rows = np.asarray(brain.robots, dtype=np.intp)
+                seen[id(brain)] = (brain, m, rows)
+            if m == 0:  # not a symbol yet: the slot is where the brain was anchored
+                self._slot[rows] = brain.start[:, :2]
+                self._slot_velocity[rows] = 0.0
+                self._path[rows] = brain.start[:, None, :2]
+                continue
+            points = np.asarray(brain.slots[-k:]).transpose(1, 0, 2)  # (robots, ≤ k, 2)
+            self._path[rows, k - points.shape[1] :] = points
+            self._path[rows, : k - points.shape[1]] = points[:, :1]
+            self._slot[rows] = brain.slot
+            self._slot_velocity[rows] = brain.slot_velocity
+        if seen.keys() != self._seen.keys():
+            self._has_slot[:] = False
+            for _, _, rows in seen.values():
+                self._has_slot[rows] = True
+        self._seen = seen
+
+    def _formation_error(self, s: Situation) -> NDArray[np.float64]:
+        """Metres from the slot for each live follower with one; a leader's is their mean; 0 otherwise."""
+        follower = self._has_slot & ~s.is_leader & s.is_alive
+        d = s.slot - s.pose[:, :2]
+        error = np.sqrt((d * d).sum(axis=1)) * follower
+        count = follower.sum()
+        if count:
+            error[s.is_leader] = error.sum() / count
+        return error
+
+    def _ended(self, s: Situation, error: NDArray[np.float64]) -> str:
+        """Why the episode terminates now, or ``""``."""
+        limit, lost = self.options.collision_limit, self.options.lost_distance
+        episode = sum(self.run.world.collision_counts.values()) - self._collisions_before
+        if limit is not None and episode >= limit:
+            return "collisions"
+        if lost is not None and np.any((error > lost) & self._has_slot & ~s.is_leader & s.is_alive):
+            return "lost"
+        return ""
+
+    def _split(self, obs: NDArray[np.float32]) -> dict[str, NDArray[np.float32]]:
+        return dict(zip(self.possible_agents, obs[self._robot], strict=True))
+
+    def _infos(
+        self,
+        s: Situation,
+        held: NDArray[np.bool_],
+        error: NDArray[np.float64],
+        collisions: NDArray,
+        effort: NDArray[np.float64],
+        progress: NDArray[np.float64],
+        terms: NDArray[np.float64],
+        ended: str,
+    ) -> dict[str, dict]:
+        """Each agent's metrics, reward terms and roles, as plain Python values (one dict per agent).
+
+        Written as one dict display per agent, the cheapest way Python builds them.
+        """
+        rows = self._robot
+        terms = terms[:, rows].tolist()
+        columns = zip(
+            error[rows].tolist(),
+            np.asarray(collisions, dtype=np.int64)[rows].tolist(),
+            effort[rows].tolist(),
+            progress[rows].tolist(),
+            *terms,
+            s.is_leader[rows].tolist(),
+            held[rows].tolist(),
+            s.is_alive[rows].tolist(),
+            strict=True,
+        )
+        t = self.run.world.t
+        infos = [
+            {
+                "formation_error": e,
+                "collisions": c,
+                "effort": u,
+                "progress": p,
+                "r_formation": rf,
+                "r_progress": rp,
+                "r_collision": rc,
+                "r_effort": ru,
+                "leader": leader,
+                "controlled": controlled,
+                "alive": alive,
+                "t": t,
+            }
+            for e, c, u, p, rf, rp, rc, ru, leader, controlled, alive in columns
+        ]
+        if ended:
+            for info in infos:
+                info["ended"] = ended
+        return dict(zip(self.possible_agents, infos, strict=True))
+
+    # -- the built-in controller as a policy ---------------------------------------------------------
+
+    def heuristic_actions(self) -> dict[str, NDArray[np.float32]]:
+        """The built-in tracking controller's commands as normalised actions, for the controlled followers.
+
+        Each follower brain's own pure pursuit (``FollowerFlock.commands``) towards its
+        reconstructed slots, mapped into the action space; agents without one (a
+        leader, a robot without a brain or still calibrating) are left out, so
+        they run their built-in brains.
+        """
+        if self.run is None:
+            raise RuntimeError("call reset() before asking for actions")
+        v, omega = np.zeros(self.n), np.zeros(self.n)
+        chosen = np.zeros(self.n, dtype=bool)
+        pose = self.run.world.pose
+        for brain, ready in self._brains():
+            rows = np.asarray(brain.robots, dtype=np.intp)
+            if ready and self._role[rows].any():
+                v[rows], omega[rows] = brain.commands(pose[rows])
+                chosen[rows] = self._role[rows]
+        actions = from_twist(v, omega, self.scale, self.run.world.fleet.steer_target).astype(np.float32)
+        return {self.possible_agents[k]: actions[i] for k, i in enumerate(self._robot) if chosen[i]}
+
+    # -- rendering, closing, pickling ----------------------------------------------------------------
+
+    def render(self) -> NDArray[np.uint8] | None:
+        """Draw the swarm: an ``H×W×3`` uint8 frame for ``rgb_array``, a window for ``human``."""
+        if self.render_mode is None:
+            logger.warn("render() called without a render_mode: pass render_mode='rgb_array' or 'human'")
+            return None
+        if self.run is None:
+            raise RuntimeError("call reset() before render()")
+        if self._renderer is None:
+            from swarm.envrender import Renderer  # matplotlib only when drawing
+
+            obstacles, _ = scene_of(self.scenario)
+            self._renderer = Renderer(self.render_mode, self.scenario.world.arena, obstacles, self.radii)
+        return self._renderer.draw(self._situation(), self._has_slot.copy(), self.run.world.t)
+
+    def _close_run(self) -> None:
+        if self.run is not None:
+            self.run.close()
+            self.run = None
+
+    def close(self) -> None:
+        """Close the run's buses (Zenoh sessions are sockets and threads) and any window."""
+        self._close_run()
+        self.agents = []
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    def __getstate__(self) -> dict:
+        """The configuration only (see the module's Pickling): runs and sessions are rebuilt, not copied."""
+        return {"scenario": self._given[0], "options": self._given[1]}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__init__(state["scenario"], **state["options"])
+
+
+def parallel_env(scenario: str | Path = "wedge", **options: Any) -> SwarmEnv:
+    """The scenario as a :class:`pettingzoo.ParallelEnv`; ``options`` as in the module's documentation."""
+    return SwarmEnv(scenario, **options)
+
+
+def env(scenario: str | Path = "wedge", **options: Any) -> AECEnv:
+    """The scenario as a :class:`pettingzoo.AECEnv` (the parallel env through ``parallel_to_aec``)."""
+    return parallel_to_aec(SwarmEnv(scenario, **options))
+
+
+def heuristic_policy(environment: SwarmEnv | AECEnv) -> dict[str, NDArray[np.float32]]:
+    """The built-in controller as a policy: :meth:`SwarmEnv.heuristic_actions` of a parallel or AEC env."""
+    return environment.unwrapped.heuristic_actions()

@@ -1,0 +1,335 @@
+"""The PettingZoo environment: every PettingZoo check on every shipped scenario, and what they leave out."""
+
+import functools
+import pickle
+import warnings
+
+import numpy as np
+import pytest
+from pettingzoo.test import api_test, parallel_api_test, parallel_seed_test, render_test, seed_test
+
+from swarm import env as swarm_env
+from swarm.env import heuristic_policy, parallel_env
+from swarm.envspaces import observation_fields
+from swarm.scenario import shipped
+
+QUICK = {"leader.warmup": 0.3, "estimator.calibrate_s": 0.2}
+"""A short warm-up at rest: the checks reset often, and the API does not depend on its length."""
+
+FIELD = {name: k for k, name in enumerate(observation_fields(8, 4))}
+
+
+def quick(name, **options):
+    """A short-episode env of scenario ``name`` (a parallel one, or the AEC one with ``aec=True``)."""
+    aec = options.pop("aec", False)
+    options = {"max_steps": 12, "set": QUICK, **options}
+    return (swarm_env.env if aec else parallel_env)(name, **options)
+
+
+@pytest.mark.parametrize("name", sorted(shipped()))
+def test_every_pettingzoo_check_passes_on_every_shipped_scenario(name):
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a check's warning is a failure here
+        parallel_api_test(quick(name), num_cycles=15)
+        parallel_seed_test(functools.partial(quick, name), num_cycles=15)
+        api_test(quick(name, aec=True), num_cycles=15)
+        seed_test(functools.partial(quick, name, aec=True), num_cycles=15)
+        render_test(functools.partial(quick, name, aec=True, max_steps=4))
+
+
+def rollout(env, seed, steps):
+    """Observations, rewards and infos of ``steps`` steps of sampled actions after ``reset(seed=seed)``."""
+    obs, infos = env.reset(seed=seed)
+    trace = [(obs, infos)]
+    for _ in range(steps):
+        actions = {a: env.action_space(a).sample() for a in env.agents}
+        obs, rewards, _, _, infos = env.step(actions)
+        trace.append((obs, rewards, infos))
+        if not env.agents:
+            break
+    return trace
+
+
+def same(a, b):
+    """Exactly equal nested dicts, lists and arrays."""
+    if isinstance(a, dict):
+        return a.keys() == b.keys() and all(same(a[k], b[k]) for k in a)
+    if isinstance(a, list | tuple):
+        return len(a) == len(b) and all(same(x, y) for x, y in zip(a, b, strict=True))
+    if isinstance(a, np.ndarray):
+        return a.dtype == b.dtype and np.array_equal(a, b)
+    return a == b
+
+
+def test_two_envs_with_one_seed_give_identical_rollouts_and_another_seed_does_not():
+    first = rollout(quick("wedge", max_steps=60), 7, 60)
+    again = rollout(quick("wedge", max_steps=60), 7, 60)
+    other = rollout(quick("wedge", max_steps=60), 8, 60)
+    assert same(first, again)
+    assert not same(first, other)  # IMU noise and sampled actions both differ
+
+
+def test_unseeded_resets_draw_their_seeds_from_the_env_alone():
+    a, b = quick("pattern_open"), quick("pattern_open")
+    a.reset(seed=5)
+    b.reset(seed=5)
+    assert same(a.reset(), b.reset())  # the next episode's seed comes from one generator per env
+    c, d = quick("pattern_open"), quick("pattern_open")
+    assert same(c.reset(), d.reset(seed=c.scenario.seed))  # never seeded: the scenario's own seed
+
+
+def test_the_env_pickles_as_its_configuration_fresh_and_mid_episode():
+    env = quick("relay", robots=4, ticks=2)
+    copy = pickle.loads(pickle.dumps(env))
+    assert copy.possible_agents == env.possible_agents and copy.run is None
+    env.reset(seed=3)
+    env.step({a: env.action_space(a).sample() for a in env.agents})
+    later = pickle.loads(pickle.dumps(env))  # a live run (sessions, a pymunk space) is not copied
+    assert later.run is None and later.options == env.options
+    assert same(later.reset(seed=3), env.reset(seed=3)) and same(copy.reset(seed=3), env.reset(seed=3))
+
+
+def test_unknown_or_bad_options_are_errors_that_name_them():
+    with pytest.raises(TypeError, match="'speed'"):
+        parallel_env("wedge", speed=2)
+    with pytest.raises(TypeError, match="'colision'"):
+        parallel_env("wedge", weights={"colision": 2.0})
+    with pytest.raises(ValueError, match="ticks"):
+        parallel_env("wedge", ticks=0)
+    with pytest.raises(ValueError, match="controlled"):
+        parallel_env("wedge", controlled="some")
+    with pytest.raises(ValueError, match=r"weights\.effort"):
+        parallel_env("wedge", weights={"effort": -1.0})
+    with pytest.raises(ValueError, match=r"imu\.presett"):  # a scenario key is checked like the file's
+        parallel_env("wedge", set={"imu.presett": "noiseless"})
+    with pytest.raises(TypeError, match="set must be"):
+        parallel_env("wedge", set="imu.preset=noiseless")
+    with pytest.raises(ValueError, match="no robot can be controlled"):
+        parallel_env("wedge", robots=1)
+
+
+def test_bad_actions_and_steps_out_of_turn_are_errors():
+    env = quick("pattern_open", max_steps=2)
+    with pytest.raises(RuntimeError, match="reset"):
+        env.step({})
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="'robot_0'"):  # the leader is not an agent here
+        env.step({"robot_0": np.zeros(2)})
+    with pytest.raises(ValueError, match="'robot_2'"):
+        env.step({"robot_1": np.zeros(2), "robot_2": np.zeros(3)})
+    with pytest.raises(ValueError, match="'robot_1'"):
+        env.step({"robot_1": np.array([np.nan, 0.0])})
+    env.step({})
+    env.step({})
+    assert env.agents == []
+    with pytest.raises(RuntimeError, match="episode is over"):
+        env.step({})
+
+
+def test_agents_and_spaces_follow_the_roles_and_the_scenario():
+    assert parallel_env("wedge").possible_agents == [f"robot_{i}" for i in range(1, 6)]
+    assert parallel_env("wedge", controlled="leader").possible_agents == ["robot_0"]
+    assert len(parallel_env("wedge", controlled="all").possible_agents) == 6
+    assert len(parallel_env("handover_schedule").possible_agents) == 5  # anyone may follow
+    env = parallel_env("wedge", robots=12, window=3, neighbours=2)
+    assert len(env.possible_agents) == 11
+    space = env.observation_space("robot_4")
+    assert space is env.observation_space("robot_4") and space == env.observation_space("robot_9")
+    assert space.shape == (len(observation_fields(3, 2)),) == (13 + 2 * 3 + 3 * 2,)
+    assert space.dtype == np.float32 and space.low.min() == -1.0 and space.high.max() == 1.0
+    action = env.action_space("robot_4")
+    assert action is env.action_space("robot_4") and action.shape == (2,)
+
+
+def test_an_observation_is_in_the_robots_own_frame_and_normalised():
+    from agents.kinematics import AckermannLimits, DiffDriveLimits, Fleet
+    from swarm.envspaces import ActionScale, Observer, Situation
+
+    scale = ActionScale.of(Fleet([DiffDriveLimits(), AckermannLimits(max_speed=1.5)]))
+    observer = Observer(scale, distance=2.0, window=2, neighbours=2)
+    s = Situation(
+        pose=np.array([[0.0, 0.0, np.pi / 2], [1.0, 0.0, 0.0]]),  # robot 0 faces +y
+        velocity=np.array([[0.0, 0.5, 1.0], [0.75, 0.0, 0.0]]),
+        is_leader=np.array([True, False]),
+        is_controlled=np.array([False, True]),
+        is_alive=np.array([True, True]),
+        slot=np.array([[0.0, 0.0], [1.0, 1.0]]),
+        slot_velocity=np.array([[0.0, 0.0], [0.0, 1.5]]),
+        path=np.array([[[0.0, 0.0], [0.0, 0.0]], [[1.0, -9.0], [1.0, 1.0]]]),
+    )
+    obs = observer(s)
+    fields = {name: k for k, name in enumerate(observation_fields(2, 2))}
+    first = {name: float(obs[0, k]) for name, k in fields.items()}
+    second = {name: float(obs[1, k]) for name, k in fields.items()}
+    assert first["v_forward"] == pytest.approx(0.5) and first["v_left"] == pytest.approx(0.0, abs=1e-12)
+    assert first["yaw_rate"] == pytest.approx(1.0 / (2 * 1.0 / 0.3))
+    assert (first["cos_heading"], first["sin_heading"]) == pytest.approx((0.0, 1.0), abs=1e-12)
+    assert first["neighbour_0_x"] == pytest.approx(0.0, abs=1e-12)  # robot 1 is to its right
+    assert first["neighbour_0_y"] == pytest.approx(-0.5)
+    assert (first["neighbour_0_present"], first["neighbour_1_present"]) == (1.0, 0.0)
+    assert (first["is_leader"], first["is_controlled"], first["is_ackermann"]) == (1.0, 0.0, 0.0)
+    assert second["v_forward"] == pytest.approx(0.5)  # 0.75 of the car's 1.5 m/s
+    assert (second["slot_x"], second["slot_y"]) == pytest.approx((0.0, 0.5))  # 1 m to its left, over 2 m
+    assert (second["slot_vx"], second["slot_vy"]) == pytest.approx((0.0, 1.0))
+    assert second["path_0_y"] == -1.0  # 9 m away: clipped to the box
+    assert (second["is_controlled"], second["is_ackermann"]) == (1.0, 1.0)
+    assert obs.dtype == np.float32 and obs.shape == (2, observer.size)
+
+
+def test_actions_map_each_robots_kinematics_to_the_unit_box_and_back():
+    from agents.kinematics import AckermannLimits, DiffDriveLimits, Fleet
+    from swarm.envspaces import ActionScale, from_twist, to_twist
+
+    scale = ActionScale.of(Fleet([DiffDriveLimits(), AckermannLimits(min_speed=-0.5, max_steer=0.6)]))
+    v, omega = to_twist(np.array([[-1.0, -1.0], [-1.0, -1.0]]), scale)
+    assert v.tolist() == [-1.0, -0.5]  # a diff drive reverses at full speed, a car at its min_speed
+    assert omega[0] == pytest.approx(-1.0 / 0.15) and omega[1] == pytest.approx(-0.5 * np.tan(-0.6) / 0.3)
+    actions = np.random.default_rng(0).uniform(-1.0, 1.0, (2, 2))
+    back = from_twist(*to_twist(actions, scale), scale, steer_held=np.zeros(2))
+    assert np.allclose(back, actions)
+    assert to_twist(np.array([[3.0, 0.0], [0.0, 0.0]]), scale)[0][0] == 1.0  # clipped to the box
+
+
+def test_the_policy_drives_its_robots_and_the_leader_keeps_to_its_route():
+    env = parallel_env("pattern_open", max_steps=150, set=QUICK)
+    env.reset(seed=0)
+    start = env.run.world.pose.copy()
+    for _ in range(150):
+        env.step({a: np.zeros(2, np.float32) for a in env.agents})
+    moved = np.hypot(*(env.run.world.pose[:, :2] - start[:, :2]).T)
+    assert moved[0] > 0.3 and moved[1:].max() < 1e-6  # the followers were told to stand still
+    leader = parallel_env("pattern_open", controlled="leader", max_steps=100, set=QUICK)
+    leader.reset(seed=0)
+    for _ in range(100):
+        leader.step({"robot_0": np.array([1.0, 0.0], np.float32)})
+    pose = leader.run.world.pose
+    assert pose[0, 0] - start[0, 0] > 0.5 and abs(pose[0, 1] - start[0, 1]) < 1e-6  # straight ahead
+
+
+def test_roles_change_with_leadership_and_the_agent_set_stays():
+    env = parallel_env("handover_schedule", max_steps=700, set={**QUICK, "leadership.rotate_every": 2.5})
+    obs, _ = env.reset(seed=0)
+    leaders, column = set(), FIELD["is_leader"]
+    while env.agents:
+        actions = heuristic_policy(env)
+        leading = [agent for agent, o in obs.items() if o[column] == 1.0]  # as the agents saw it
+        obs, rewards, _, _, infos = env.step(actions)
+        assert sorted(obs) == env.possible_agents
+        for agent in leading:
+            leaders.add(agent)
+            assert agent not in actions  # the heuristic leaves the leader to its route
+            assert not infos[agent]["controlled"] and rewards[agent] == 0.0
+        for o in obs.values():
+            assert o[FIELD["is_controlled"]] == 1.0 - o[column]
+    assert len(leaders) >= 2, leaders
+
+
+def test_rewards_add_up_from_the_terms_the_info_breaks_down():
+    env = parallel_env("experiment1", max_steps=300, set=QUICK, lost_distance=None)
+    env.reset(seed=0)
+    total, errors = 0.0, []
+    while env.agents:
+        _, rewards, _, _, infos = env.step(
+            {"robot_1": np.array([0.0, 0.5], np.float32)}
+        )  # turning on the spot
+        info = infos["robot_1"]
+        terms = info["r_formation"] + info["r_progress"] + info["r_collision"] + info["r_effort"]
+        assert rewards["robot_1"] == pytest.approx(terms)
+        assert info["r_effort"] == pytest.approx(-0.05 * 0.125 * 0.01)  # mean(a²) = 0.125, 10 ms
+        assert info["r_formation"] == pytest.approx(-info["formation_error"] * 0.01)
+        errors.append(info["formation_error"])
+        total += rewards["robot_1"]
+    assert errors[-1] > 0.5 > 0.05 > errors[0]  # it fell behind
+    assert total < -0.5
+
+
+def test_a_lost_robot_or_too_many_collisions_terminate_and_the_time_limit_truncates():
+    env = parallel_env("experiment1", max_steps=500, set=QUICK, lost_distance=0.3)
+    env.reset(seed=0)
+    while env.agents:
+        _, _, terminations, truncations, infos = env.step({"robot_1": np.zeros(2, np.float32)})
+    assert terminations == {"robot_1": True} and truncations == {"robot_1": False}
+    assert infos["robot_1"]["ended"] == "lost" and infos["robot_1"]["formation_error"] > 0.3
+    ram = parallel_env("experiment1", max_steps=1000, set=QUICK, collision_limit=1)  # the follower is behind
+    ram.reset(seed=0)
+    while ram.agents:
+        _, _, terminations, _, infos = ram.step({"robot_1": np.array([1.0, 0.0], np.float32)})
+    assert terminations == {"robot_1": True} and infos["robot_1"]["ended"] == "collisions"
+    assert infos["robot_1"]["collisions"] == 1 and infos["robot_1"]["r_collision"] == -1.0
+    short = parallel_env("experiment1", max_steps=5, set=QUICK)
+    short.reset(seed=0)
+    for _ in range(5):
+        _, _, terminations, truncations, _ = short.step({})
+    assert truncations == {"robot_1": True} and terminations == {"robot_1": False} and short.agents == []
+
+
+def test_symbols_travel_over_zenoh_when_asked():
+    env = parallel_env("relay", max_steps=60, set={**QUICK, "comms.transport": "zenoh"})
+    try:
+        env.reset(seed=0)
+        assert type(env.run.network).__name__ == "ZenohNetwork"
+        while env.agents:
+            env.step(heuristic_policy(env))
+        slots = [len(brain.slots) for brain, _ in env._brains()]
+        assert len(slots) == 4 and min(slots) > 0  # every follower rebuilt the leader's path from symbols
+    finally:
+        env.close()
+    assert env.run is None
+
+
+def test_rgb_array_frames_and_a_headless_human_window():
+    env = quick("wedge", render_mode="rgb_array")
+    env.reset(seed=0)
+    frame = env.render()
+    assert frame.shape == (480, 480, 3) and frame.dtype == np.uint8 and frame.min() < frame.max()
+    env.close()
+    human = quick("pattern_open", render_mode="human")
+    human.reset(seed=0)
+    assert human.render() is None
+    human.close()
+    with pytest.warns(UserWarning, match="render_mode"):
+        assert quick("wedge").render() is None
+
+
+def test_supersuit_vector_envs_run_it_in_several_processes():
+    import supersuit as ss
+
+    vec = ss.pettingzoo_env_to_vec_env_v1(quick("wedge", max_steps=8))
+    envs = ss.concat_vec_envs_v1(vec, 2, num_cpus=2, base_class="gymnasium")
+    try:
+        obs, _ = envs.reset(seed=0)
+        assert obs.shape == (2 * 5, len(observation_fields(8, 4)))
+        ended = []
+        for _ in range(12):  # past an episode's end: the vector env resets it
+            # SuperSuit's action_space is one agent's (gymnasium 1.x would call it single_action_space)
+            actions = np.stack([envs.action_space.sample() for _ in range(envs.num_envs)])
+            obs, rewards, _, truncations, _ = envs.step(actions)
+            ended.append(bool(truncations.all()))
+        assert ended.index(True) == 7 and ended.count(True) == 1  # the 8th step ends both episodes
+        assert obs.shape == (10, 41) and rewards.shape == (10,) and np.isfinite(rewards).all()
+        assert type(envs).__name__ == "ProcConcatVec"  # two worker processes
+    finally:
+        envs.close()
+
+
+def test_the_built_in_controller_as_a_policy_keeps_the_wedge_in_formation():
+    """Measured: mean 1.8 cm, worst 6 cm over 15 s (zero actions: mean 3.5 m); stated with margin."""
+    env = parallel_env("wedge", max_steps=1500, lost_distance=None, collision_limit=None)
+    env.reset(seed=0)
+    errors = []
+    while env.agents:
+        _, _, _, _, infos = env.step(heuristic_policy(env))
+        errors.append([info["formation_error"] for info in infos.values()])
+    errors = np.array(errors)
+    assert errors.mean() < 0.05 and errors.max() < 0.15, (errors.mean(), errors.max())
+
+
+def test_the_env_bench_prints_ratios_against_mpe(capsys):
+    pytest.importorskip("mpe2")  # the bench extra, not the test one
+    from swarm.bench.env_bench import bench_env, format_env
+
+    result = bench_env((3,), seconds=0.05)
+    row = result["sizes"][0]
+    assert row["ours"]["steps_per_s"] > 0 and row["mpe"]["steps_per_s"] > 0 and row["ratio"] > 0
+    assert 0 < row["env_share"] < 1
+    assert "ours/MPE" in format_env(result)
