@@ -70,6 +70,8 @@ class Leadership:
         # crashes drops out when its token goes, as a real one would.
         self._presence = self._operator.watch(keys.presence(sc.swarm, "*"))
         self.members: set[int] = set()
+        self._live: frozenset[int] = frozenset()  # the live members, one object while they do not change
+        self._live_sorted: list[int] = []
         run.network.settle()  # the robots' tokens, announced as they booted, are known at t = 0
         self._restarts: list[tuple[float, int]] = []
         self._last_xy = run.world.pose[:, :2].copy()
@@ -129,10 +131,13 @@ class Leadership:
             robot = presence_robot(key)
             if robot is not None:
                 (self.members.add if present else self.members.discard)(robot)
-        members = sorted(i for i in self.members if self.alive[i])
+        live = frozenset(i for i in self.members if self.alive[i])
+        if live != self._live:  # the electors compare members by identity first: pass one object
+            self._live, self._live_sorted = live, sorted(live)
+        members = self._live_sorted
         scores = self.scores()
         for i in members:
-            for event in self.electors[i].tick(t, members, float(scores[i])):
+            for event in self.electors[i].tick(t, self._live, float(scores[i])):
                 events.append(event.as_dict())
                 if event.kind == "transfer":
                     self._last_transfer_reason[event.robot] = str(event.details.get("reason", "transfer"))
