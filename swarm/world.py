@@ -236,7 +236,8 @@ class World:
             raise RuntimeError("pymunk's body order is not robots, controls, static; the bulk API changed")
         self._records = len(order)
         layout = batch.get_body_layout(_READ)
-        self._cols = [layout[f][0] + i for f, size in _fields(layout) for i in range(size)]
+        cols = [layout[f][0] + i for f, size in _fields(layout) for i in range(size)]
+        self._cols = None if cols == list(range(layout.float_stride)) else cols  # None: the rows as read
         self._stride = layout.float_stride
         self._read_buffer = batch.Buffer()
         self._write_rows = np.zeros((self._records, batch.get_body_layout(_WRITE).float_stride))
@@ -292,8 +293,8 @@ class World:
         rows = self._rows  # the state the last step read: nothing moved the bodies since
         heading = rows[:n, 0] + rows[:n, 5] * (dt / self.substeps) + 0.5 * omega * dt
         half = 0.5 * omega * dt
-        with np.errstate(invalid="ignore", divide="ignore"):
-            chord = np.where(half == 0.0, 1.0, np.sin(half) / half)  # sinc, without np.sinc's cost
+        chord = np.ones(n)  # sinc(half), without np.sinc's cost
+        np.divide(np.sin(half), half, out=chord, where=half != 0.0)
         speed = v * chord
         out = self._write_rows
         out[:] = rows[:, 3:6]  # every other body keeps its velocity exactly
@@ -327,7 +328,9 @@ class World:
         flat = np.frombuffer(self._read_buffer.float_buf(), dtype=np.float64)
         if flat.size != self._records * self._stride:
             raise RuntimeError("bodies were added to or removed from World.space; the bulk layout is broken")
-        return flat.reshape(self._records, self._stride)[:, self._cols]
+        rows = flat.reshape(self._records, self._stride)
+        # A copy either way: the buffer's memory is pymunk's, reused by the next read.
+        return rows.copy() if self._cols is None else rows[:, self._cols]
 
     def _update_state(self, rows: NDArray[np.float64]) -> None:
         self._rows = rows
