@@ -43,6 +43,7 @@ from agents.robot import RobotAgent
 from comms import keys
 from comms.wire import Inbox, encode
 from comms.zenoh_bus import ZenohConfig, ZenohNetwork
+from swarm.plant import start_poses
 from swarm.processes import (
     DEFAULT_ENDPOINT,
     Drive,
@@ -52,7 +53,7 @@ from swarm.processes import (
     presence_robot,
     read_sensor,
 )
-from swarm.runner import agent_configs, start_poses
+from swarm.runner import agent_configs
 from swarm.scenario import Scenario, robot_limits
 
 POLL_S = 0.0005

@@ -17,18 +17,15 @@ the errors are measured (see :mod:`swarm.runmetrics`).
 from __future__ import annotations
 
 import json
-import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
 
-from agents.eightstar import StarCodec
 from agents.estimator import EstimatorConfig
 from agents.flock import FlockMember, FollowerFlock
 from agents.follower import FollowerBrain
-from agents.formation import formation_offsets
 from agents.kinematics import Fleet
 from agents.leader import symbols_key
 from agents.pursuit import PursuitConfig, PursuitGains, pursuit_commands
@@ -36,13 +33,10 @@ from agents.robot import AgentConfig, RobotAgent
 from comms.bus import Bus, LocalNetwork
 from comms.faults import FaultSpec, FaultyBus, robot_from_key
 from comms.zenoh_bus import ZenohNetwork
-from swarm.imu import ImuArray, ImuConfig
 from swarm.leadership import Leadership
-from swarm.motion import make_motion
+from swarm.plant import Plant, imu_config, with_overrides
 from swarm.runmetrics import base_report, leadership_metrics, run_metrics
-from swarm.scenario import Scenario, robot_limits, zenoh_config
-from swarm.schema import ScenarioError
-from swarm.world import CircleObstacle, PolygonObstacle, RobotBody, World
+from swarm.scenario import Scenario, star_codec, zenoh_config
 
 
 @dataclass
@@ -61,65 +55,13 @@ class Trace:
         return np.array(self.t), np.array(self.poses), np.array(self.estimate).reshape(-1, 2)
 
 
-def start_poses(scenario: Scenario) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Start poses ``(n, 3)`` and each robot's slot in the leader's start frame ``(n, 2)``.
-
-    The leader starts where its spec says (the arena's centre, facing +x, if
-    not given). A follower with no start pose starts in its formation slot,
-    facing the leader's way; a follower with one keeps it, and its slot is
-    where it stands relative to the leader.
-    """
-    robots = scenario.expanded_robots()
-    lead = scenario.leader.robot
-    w, h = scenario.world.arena
-    leader_pose = np.array(robots[lead].start if robots[lead].start is not None else (w / 2, h / 2, 0.0))
-    followers = [i for i in range(len(robots)) if i != lead]
-    f = scenario.formation
-    slots = formation_offsets(f.shape, len(followers), f.spacing, f.offsets if f.offsets else None)
-    c, s = math.cos(leader_pose[2]), math.sin(leader_pose[2])
-    poses = np.zeros((len(robots), 3))
-    offsets = np.zeros((len(robots), 2))
-    poses[lead] = leader_pose
-    for slot, i in zip(slots, followers, strict=True):
-        if robots[i].start is not None:
-            poses[i] = robots[i].start
-            d = poses[i, :2] - leader_pose[:2]
-            offsets[i] = (c * d[0] + s * d[1], -s * d[0] + c * d[1])
-        else:
-            offsets[i] = slot
-            poses[i] = (
-                leader_pose[0] + c * slot[0] - s * slot[1],
-                leader_pose[1] + s * slot[0] + c * slot[1],
-                leader_pose[2],
-            )
-    return poses, offsets
-
-
-def imu_config(scenario: Scenario) -> ImuConfig:
-    """Every robot's IMU, as the scenario's ``[imu]`` table says."""
-    imu = ImuConfig.datasheet() if scenario.imu.preset == "datasheet" else ImuConfig.noiseless()
-    noise = {name: getattr(imu, name) * scenario.imu.noise_scale for name in _NOISE_TERMS}
-    return replace(imu, rate_hz=scenario.imu.rate_hz, gyro_enabled=scenario.imu.gyro, **noise)
-
-
-_NOISE_TERMS = (
-    "accel_noise_density",
-    "accel_bias_tolerance",
-    "accel_bias_walk",
-    "gyro_noise_density",
-    "gyro_bias_tolerance",
-    "gyro_bias_walk",
-)
-"""The :class:`ImuConfig` fields that ``imu.noise_scale`` multiplies."""
-
-
 def agent_configs(
     scenario: Scenario, fleet: Fleet, poses0: NDArray[np.float64], offsets: NDArray[np.float64]
 ) -> list[AgentConfig]:
     """What every robot's brain is told at boot: the same in-process and in a ``swarm agent`` process."""
     sc = scenario
     follow = sc.follower
-    codec = StarCodec(directions=sc.codec.directions, bits=sc.codec.bits, feedback=sc.codec.feedback)
+    codec = star_codec(sc)
     return [
         AgentConfig(
             robot=i,
@@ -167,54 +109,19 @@ class Run:
         duration: float | None = None,
         host_followers: bool = True,
     ):
-        self.scenario = replace(
-            scenario,
-            seed=scenario.seed if seed is None else seed,
-            duration=scenario.duration if duration is None else duration,
-        )
-        object.__setattr__(self.scenario, "source", scenario.source)  # replace() does not copy it
-        sc = self.scenario
+        self.scenario = sc = with_overrides(scenario, seed, duration)
         self.out = Path(out)
         self.rng = np.random.Generator(np.random.PCG64(sc.seed))
-        robots = sc.expanded_robots()
-        self.n = len(robots)
-        self.lead = sc.leader.robot
-        where = sc.source or sc.name
-        fleet = Fleet([robot_limits(r) for r in robots])
-        self.poses0, self.offsets = start_poses(sc)
-        obstacles = [
-            CircleObstacle(o.x, o.y, o.radius) if o.kind == "circle" else PolygonObstacle(o.vertices)
-            for o in sc.world.obstacles
-        ]
-        # What the schema cannot check: placement in the arena, the motion's parameters.
-        try:
-            self.world = World(
-                sc.world.arena,
-                obstacles,
-                [RobotBody(r.radius, r.mass) for r in robots],
-                self.poses0,
-                fleet,
-                dt=sc.world.dt,
-                substeps=sc.world.substeps,
-                friction=sc.world.friction,
-            )
-        except ValueError as exc:
-            raise ScenarioError(f"{where}: world and robots: {exc}") from None
-        params = {k: v for k, v in sc.leader.motion.items() if k != "kind"}
-        if sc.leader.motion.get("kind") == "pattern":  # the route starts where the leader stands
-            params.setdefault("origin", list(self.poses0[self.lead, :2]))
-            params.setdefault("heading", float(self.poses0[self.lead, 2]))
-        try:
-            self.motion = make_motion(sc.leader.motion.get("kind", ""), params, self.rng, sc.world.arena)
-        except (ValueError, TypeError) as exc:
-            raise ScenarioError(f"{where}: 'leader.motion': {exc}") from None
-        self.imu = ImuArray(imu_config(sc), self.n, self.rng)
+        self.plant = plant = Plant(sc, self.rng)
+        self.n, self.lead = plant.n, sc.leader.robot
+        self.world, self.motion, self.imu = plant.world, plant.motion, plant.imu
+        self.poses0, self.offsets = plant.poses0, plant.offsets
         # Lockstep: what a robot publishes in a tick is read in the next, on either transport.
         if sc.comms.transport == "zenoh":
             self.network = ZenohNetwork(zenoh_config(sc), lockstep=True)
         else:
             self.network = LocalNetwork(lockstep=True)
-        self.configs = agent_configs(sc, fleet, self.poses0, self.offsets)
+        self.configs = agent_configs(sc, self.world.fleet, self.poses0, self.offsets)
         # Robots that cannot lead and see the same frames share one host, one connection and one
         # decoded stream (agents.flock): that holds when leadership is off and no link is faulty.
         shareable = host_followers and not sc.leadership.enabled and sc.comms.faults == FaultSpec.none()

@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 
+from agents.eightstar import StarCodec
 from agents.election import ElectionConfig
 from agents.kinematics import AckermannLimits, DiffDriveLimits
 from comms.faults import FaultSpec
@@ -394,6 +395,12 @@ def zenoh_config(scenario: Scenario) -> ZenohConfig:
     if "router" not in settings and "config_file" not in settings:
         settings.setdefault("mode", "peer")
     return ZenohConfig(**settings)
+
+
+def star_codec(scenario: Scenario) -> StarCodec:
+    """The codec the scenario's swarm agreed on (``[codec]``)."""
+    c = scenario.codec
+    return StarCodec(directions=c.directions, bits=c.bits, feedback=c.feedback)
 
 
 def robot_limits(spec: RobotSpec) -> DiffDriveLimits | AckermannLimits:

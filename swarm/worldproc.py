@@ -29,7 +29,7 @@ from __future__ import annotations
 import json
 import math
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -41,6 +41,7 @@ from comms import keys
 from comms.wire import Inbox, Kind, encode
 from comms.zenoh_bus import ZenohConfig, ZenohNetwork
 from swarm.imu import ImuSamples
+from swarm.plant import Plant, with_overrides
 from swarm.processes import (
     DEFAULT_ENDPOINT,
     Sensor,
@@ -49,8 +50,8 @@ from swarm.processes import (
     sensor_frame,
 )
 from swarm.runmetrics import formation_errors
-from swarm.runner import Run, scene_of
-from swarm.scenario import Scenario
+from swarm.runner import scene_of
+from swarm.scenario import Scenario, star_codec
 
 LEAVE_S = 3.0
 """Wall seconds the world waits at the end for the agents to leave before it closes the hub."""
@@ -97,16 +98,13 @@ class WorldProcess:
         duration: float | None = None,
     ) -> None:
         self.options = options or WorldOptions()
-        local = replace(scenario, comms=replace(scenario.comms, transport="local"))
-        local = replace(local, leadership=replace(scenario.leadership, enabled=False))
-        object.__setattr__(local, "source", scenario.source)
-        self.run = Run(local, out, seed=seed, duration=duration)
-        self.scenario = sc = self.run.scenario
+        self.scenario = sc = with_overrides(scenario, seed, duration)
+        self.plant = Plant(sc, np.random.Generator(np.random.PCG64(sc.seed)))
         self.out = Path(out)
-        self.world = self.run.world
-        self.n = n = self.run.n
+        self.world = self.plant.world
+        self.n = n = self.plant.n
         self.key = sc.comms.key.encode() or None
-        self.codec = self.run.configs[0].codec
+        self.codec = star_codec(sc)
         self.present = np.zeros(n, dtype=bool)
         self.answering = np.zeros(n, dtype=bool)
         self.drive_t = np.full(n, -math.inf)
@@ -221,7 +219,7 @@ class WorldProcess:
         return time.monotonic() - start
 
     def _tick(self) -> None:
-        world, sc, run = self.world, self.scenario, self.run
+        world, sc, plant = self.world, self.scenario, self.plant
         t = world.t
         self._presence(t)
         self._drives(t)
@@ -242,12 +240,12 @@ class WorldProcess:
             follow = driven & ~self.leading & ~self.calibrating
             v[follow], w[follow] = self.drive_v[follow], self.drive_w[follow]
             lead = self.leader
-            if lead is not None and not self.calibrating[lead] and not run.motion.done:
-                v[lead], w[lead] = run.motion.command(t_move, world.pose[lead])
+            if lead is not None and not self.calibrating[lead] and not plant.motion.done:
+                v[lead], w[lead] = plant.motion.command(t_move, world.pose[lead])
         before = world.pose[:, :2].copy()
         world.step(v, w)
         self.distance += np.hypot(*(world.pose[:, :2] - before).T)
-        samples = run.imu.update(world.t, world.velocity[:, :2], world.pose[:, 2], world.velocity[:, 2])
+        samples = plant.imu.update(world.t, world.velocity[:, :2], world.pose[:, 2], world.velocity[:, 2])
         self._publish(samples)
         self._record(samples, v, w, driven)
 
@@ -358,7 +356,6 @@ class WorldProcess:
             metrics = self.metrics(status, waited, wall)
             (self.out / "metrics.json").write_text(json.dumps(metrics, indent=2))
             self.network.close()
-            self.run.close()
             if self.log:
                 self.log.metrics(world.t, metrics)
                 self.log.close()
@@ -434,7 +431,7 @@ class WorldProcess:
         if not keep.any():
             return {}
         poses = np.array(self.trace_poses)[keep]
-        offsets = np.broadcast_to(self.run.offsets, (len(poses), self.n, 2))
+        offsets = np.broadcast_to(self.plant.offsets, (len(poses), self.n, 2))
         err = formation_errors(poses, leaders[keep], offsets, np.array(self.trace_driven)[keep])
         out = {}
         for i in range(self.n):

@@ -325,7 +325,6 @@ def test_the_built_in_controller_as_a_policy_keeps_the_wedge_in_formation():
 
 
 def test_the_env_bench_prints_ratios_against_mpe(capsys):
-    pytest.importorskip("mpe2")  # the bench extra, not the test one
     from swarm.bench.env_bench import bench_env, format_env
 
     result = bench_env((3,), seconds=0.05)

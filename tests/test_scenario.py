@@ -3,7 +3,7 @@
 import pytest
 
 from swarm import scenario
-from swarm.runner import start_poses
+from swarm.plant import start_poses
 from swarm.schema import ScenarioError
 
 SHIPPED = sorted(scenario.shipped())
