@@ -13,10 +13,10 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.collections import EllipseCollection, LineCollection
 from matplotlib.figure import Figure
-from matplotlib.patches import Circle, Polygon
 from numpy.typing import NDArray
 
 from swarm.envspaces import Situation
+from swarm.plots import draw_world
 
 SIZE_IN, DPI = 4.8, 100
 """The frame is 480 × 480 pixels."""
@@ -60,12 +60,7 @@ class Renderer:
         xs, ys = np.arange(0.0, w + 1e-9, GRID), np.arange(0.0, h + 1e-9, GRID)
         lines = [((x, 0.0), (x, h)) for x in xs] + [((0.0, y), (w, y)) for y in ys]
         ax.add_collection(LineCollection(lines, colors="0.9", linewidths=0.5))
-        ax.plot([0, w, w, 0, 0], [0, 0, h, h, 0], color="0.3", lw=1.5)
-        for o in obstacles:
-            if o["kind"] == "circle":
-                ax.add_patch(Circle((o["x"], o["y"]), o["radius"], color="0.75"))
-            else:
-                ax.add_patch(Polygon(o["vertices"], closed=True, color="0.75"))
+        draw_world(ax, arena, obstacles)
         n = len(radii)
         self.radii = radii
         self.bodies = EllipseCollection(

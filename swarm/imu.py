@@ -48,6 +48,17 @@ _EPS = 1e-9
 """Seconds of slack when comparing a step time with a sample time (sums of dt round)."""
 
 
+NOISE_TERMS = (
+    "accel_noise_density",
+    "accel_bias_tolerance",
+    "accel_bias_walk",
+    "gyro_noise_density",
+    "gyro_bias_tolerance",
+    "gyro_bias_walk",
+)
+"""The :class:`ImuConfig` fields that are noise and bias (0 in a perfect part)."""
+
+
 @dataclass(frozen=True)
 class ImuConfig:
     """One IMU's configuration; the defaults are the MPU-6050 datasheet at the paper's 10 Hz.
@@ -96,14 +107,7 @@ class ImuConfig:
             _require(self.bandwidth_hz, "bandwidth_hz", positive=True)
         for name in ("accel_range", "gyro_range", "tolerance_sigmas"):
             _require(getattr(self, name), name, positive=True)
-        for name in (
-            "accel_noise_density",
-            "accel_bias_tolerance",
-            "accel_bias_walk",
-            "gyro_noise_density",
-            "gyro_bias_tolerance",
-            "gyro_bias_walk",
-        ):
+        for name in NOISE_TERMS:
             _require(getattr(self, name), name, positive=False)
         for name in ("accel_bits", "gyro_bits"):
             bits = getattr(self, name)

@@ -17,7 +17,7 @@ from numpy.typing import NDArray
 
 from agents.formation import formation_offsets
 from agents.kinematics import Fleet
-from swarm.imu import ImuArray, ImuConfig
+from swarm.imu import NOISE_TERMS, ImuArray, ImuConfig
 from swarm.motion import make_motion
 from swarm.scenario import Scenario, robot_limits
 from swarm.schema import ScenarioError
@@ -72,19 +72,8 @@ def start_poses(scenario: Scenario) -> tuple[NDArray[np.float64], NDArray[np.flo
 def imu_config(scenario: Scenario) -> ImuConfig:
     """Every robot's IMU, as the scenario's ``[imu]`` table says."""
     imu = ImuConfig.datasheet() if scenario.imu.preset == "datasheet" else ImuConfig.noiseless()
-    noise = {name: getattr(imu, name) * scenario.imu.noise_scale for name in _NOISE_TERMS}
+    noise = {name: getattr(imu, name) * scenario.imu.noise_scale for name in NOISE_TERMS}
     return replace(imu, rate_hz=scenario.imu.rate_hz, gyro_enabled=scenario.imu.gyro, **noise)
-
-
-_NOISE_TERMS = (
-    "accel_noise_density",
-    "accel_bias_tolerance",
-    "accel_bias_walk",
-    "gyro_noise_density",
-    "gyro_bias_tolerance",
-    "gyro_bias_walk",
-)
-"""The :class:`ImuConfig` fields that ``imu.noise_scale`` multiplies."""
 
 
 class Plant:

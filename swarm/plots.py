@@ -87,7 +87,8 @@ def _style(ax: Axes, title: str, unit: str) -> None:
     ax.legend(fontsize=7, loc="lower right")
 
 
-def _draw_world(ax: Axes, arena: tuple[float, float], obstacles: list[dict]) -> None:
+def draw_world(ax: Axes, arena: tuple[float, float], obstacles: list[dict]) -> None:
+    """The arena's walls and its obstacles, as every figure of a run draws them."""
     w, h = arena
     ax.plot([0, w, w, 0, 0], [0, 0, h, h, 0], color="0.3", lw=1.5)
     for o in obstacles:
@@ -124,7 +125,7 @@ def plot_run(
     """
     fig = Figure(figsize=(8, 7), layout="constrained")
     ax = fig.add_subplot()
-    _draw_world(ax, arena, obstacles)
+    draw_world(ax, arena, obstacles)
     xs, ys = poses[..., 0], poses[..., 1]
     if leaders is None:
         leaders = np.full(len(poses), leader)
@@ -183,7 +184,7 @@ def animate_run(
 
     fig = Figure(figsize=(5, 5), layout="constrained")
     ax = fig.add_subplot()
-    _draw_world(ax, arena, obstacles)
+    draw_world(ax, arena, obstacles)
     ax.set_aspect("equal")
     ax.set_xlim(-0.5, arena[0] + 0.5)
     ax.set_ylim(-0.5, arena[1] + 0.5)

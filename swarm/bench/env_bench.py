@@ -25,7 +25,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from swarm.bench.report import table, write_json
+from swarm.bench.report import sizes_type, table, write_json
 
 DEFAULT_SIZES = (3, 10, 30, 100)
 TURN_S = 0.1
@@ -156,14 +156,7 @@ def format_env(result: dict) -> str:
     )
 
 
-def _sizes(text: str) -> tuple[int, ...]:
-    try:
-        sizes = tuple(int(part) for part in text.split(","))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected sizes like 3,10,100, got {text!r}") from None
-    if not sizes or min(sizes) < 2:
-        raise argparse.ArgumentTypeError(f"every size must be at least 2 robots, got {text!r}")
-    return sizes
+_sizes = sizes_type(2, "3,10,100")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -11,8 +11,9 @@ symbols    900
 
 from __future__ import annotations
 
+import argparse
 import json
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -55,3 +56,19 @@ def write_json(path: str | Path, data: dict) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(data, indent=2) + "\n")
     return path
+
+
+def sizes_type(smallest: int, example: str) -> Callable[[str], tuple[int, ...]]:
+    """An argparse type for ``--sizes N,N,...``: swarm sizes, each at least ``smallest`` robots."""
+
+    def parse(text: str) -> tuple[int, ...]:
+        try:
+            sizes = tuple(int(part) for part in text.split(","))
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected sizes like {example}, got {text!r}") from None
+        if not sizes or min(sizes) < smallest:
+            unit = "robot" if smallest == 1 else "robots"
+            raise argparse.ArgumentTypeError(f"every size must be at least {smallest} {unit}, got {text!r}")
+        return sizes
+
+    return parse

@@ -36,7 +36,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from swarm.bench.report import table, write_json
+from swarm.bench.report import sizes_type, table, write_json
 
 if TYPE_CHECKING:
     from swarm.runner import Run
@@ -328,14 +328,7 @@ def format_sim(result: dict) -> str:
     return "\n".join(lines)
 
 
-def _sizes(text: str) -> tuple[int, ...]:
-    try:
-        sizes = tuple(int(part) for part in text.split(","))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected sizes like 10,100,1000, got {text!r}") from None
-    if not sizes or min(sizes) < 1:
-        raise argparse.ArgumentTypeError(f"every size must be at least 1 robot, got {text!r}")
-    return sizes
+_sizes = sizes_type(1, "10,100,1000")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
