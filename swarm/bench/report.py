@@ -1,4 +1,4 @@
-"""What both benches share: latency statistics, a plain text table, the JSON file.
+"""What the benches share: latency statistics, a plain text table, the JSON file, the sizes option.
 
 Kept apart from the benches so that their modules hold only what they measure.
 
