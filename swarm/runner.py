@@ -9,6 +9,12 @@ One tick of the loop, every ``dt``:
    estimator and encoder, and the symbols of this tick are published (the
    followers read them on the next tick, as over a real link).
 
+Followers that cannot lead (leadership off) and hear the same frames (no
+faulty links) are hosted together, one connection and one decoded stream
+(:class:`agents.flock.FollowerFlock`); either way one pursuit call per tick
+gives every follower its command. The world, the leader's motion and the
+IMUs are the scenario's :class:`swarm.plant.Plant`.
+
 All randomness comes from one generator seeded by the scenario (or
 ``--seed``). The truth is recorded at every leader sample, which is when
 the errors are measured (see :mod:`swarm.runmetrics`).
