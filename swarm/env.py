@@ -76,6 +76,9 @@ termination         for every agent at once (the swarm fails together) when the 
                     (``leadership.crashes``) does not end it: the scenario may restart it.
 truncation          for every agent at once after ``max_steps`` steps (default: the
                     scenario's duration after the warm-up).
+state               ``state()``, in ``state_space`` = ``Box(-1, 1, (12·n,), float32)``: every
+                    robot in the arena's frame, for centralised critics (true poses, the
+                    slots, velocities, role flags; :func:`swarm.envspaces.global_state`).
 ==================  ==========================================================================
 
 **Steps and time.** One step is one simulator tick (``world.dt``, 10 ms) by
@@ -129,7 +132,7 @@ from pettingzoo.utils.conversions import parallel_to_aec
 
 from agents.flock import FollowerFlock
 from agents.kinematics import Fleet
-from swarm.envspaces import ActionScale, Observer, Situation, from_twist, to_twist
+from swarm.envspaces import STATE_FIELDS, ActionScale, Observer, Situation, from_twist, global_state, to_twist
 from swarm.grow import grown
 from swarm.runner import Run, scene_of
 from swarm.scenario import Scenario, load, robot_limits
@@ -333,11 +336,22 @@ class SwarmEnv(ParallelEnv):
             a: spaces.Box(-1.0, 1.0, (size,), np.float32) for a in self.possible_agents
         }
         self._action_spaces = {a: spaces.Box(-1.0, 1.0, (2,), np.float32) for a in self.possible_agents}
+        self.state_space = spaces.Box(-1.0, 1.0, (len(STATE_FIELDS) * self.n,), np.float32)
         self.render_mode = opts.render_mode
         self.agents: list[str] = []
         self.run: Run | None = None
         self._renderer = None
         self._seeds: np.random.Generator | None = None
+
+    def state(self) -> NDArray[np.float32]:
+        """The whole swarm now, for a centralised critic (see the module's table: state).
+
+        Raises:
+            RuntimeError: before :meth:`reset`.
+        """
+        if self.run is None:
+            raise RuntimeError("call reset() before asking for the state")
+        return global_state(self._now, self.scenario.world.arena, self.scale, self._has_slot)
 
     def _candidates(self) -> list[int]:
         """The robots the policy may ever drive (see the table: agents)."""
@@ -399,7 +413,7 @@ class SwarmEnv(ParallelEnv):
         self._has_slot = np.zeros(self.n, dtype=bool)
         self._seen: dict[int, tuple[FollowerFlock, int, NDArray[np.intp]]] = {}
         self.agents = self.possible_agents[:]
-        situation = self._situation()
+        situation = self._now = self._situation()
         zero = np.zeros(self.n)
         error = self._formation_error(situation)
         infos = self._infos(situation, ~self._everyone, error, zero, zero, zero, np.zeros((4, self.n)), "")
@@ -435,7 +449,7 @@ class SwarmEnv(ParallelEnv):
         self._collisions = counts
         self._steps += 1
 
-        situation = self._situation()
+        situation = self._now = self._situation()
         observed = self._observe(situation)
         held = held & situation.is_alive
         error = self._formation_error(situation)

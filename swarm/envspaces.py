@@ -185,6 +185,51 @@ class Situation:
     path: FloatArray
 
 
+STATE_FIELDS = (
+    "x",
+    "y",
+    "cos_heading",
+    "sin_heading",
+    "vx",
+    "vy",
+    "yaw_rate",
+    "slot_x",
+    "slot_y",
+    "is_leader",
+    "is_alive",
+    "has_slot",
+)
+"""The columns of :func:`global_state`, per robot."""
+
+
+def global_state(
+    s: Situation, arena: tuple[float, float], scale: ActionScale, has_slot: NDArray[np.bool_]
+) -> NDArray[np.float32]:
+    """The whole swarm in the arena's frame, robot after robot: what a centralised critic sees.
+
+    Positions (the robot's and its slot's) are mapped from the arena onto
+    ``[-1, 1]``, velocities divided by the robot's top speed, its yaw rate by
+    its fastest turn, then the role flags; every value clipped to ``[-1, 1]``.
+    Unlike an observation it is not relative to anyone, and it uses the true
+    poses: a critic trained centrally may know what no robot does.
+
+    >>> s = Situation(np.array([[10.0, 5.0, 0.0]]), np.zeros((1, 3)), np.array([True]), np.array([False]),
+    ...               np.array([True]), np.array([[10.0, 5.0]]), np.zeros((1, 2)), np.zeros((1, 1, 2)))
+    >>> scale = ActionScale(np.ones(1), np.ones(1), np.ones(1), np.zeros(1, bool), np.ones(1), np.ones(1))
+    >>> global_state(s, (20.0, 10.0), scale, np.array([False])).tolist()
+    [0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 1.0, 0.0]
+    """
+    half = np.array(arena, dtype=np.float64) / 2.0
+    out = np.empty((len(s.pose), len(STATE_FIELDS)))
+    out[:, 0:2] = s.pose[:, :2] / half - 1.0
+    out[:, 2], out[:, 3] = np.cos(s.pose[:, 2]), np.sin(s.pose[:, 2])
+    out[:, 4:6] = s.velocity[:, :2] / scale.v_max[:, None]
+    out[:, 6] = s.velocity[:, 2] / scale.yaw_max
+    out[:, 7:9] = s.slot / half - 1.0
+    out[:, 9], out[:, 10], out[:, 11] = s.is_leader, s.is_alive, has_slot
+    return np.minimum(np.maximum(out, -1.0), 1.0).astype(np.float32).ravel()
+
+
 class Observer:
     """Turns a :class:`Situation` into every robot's observation, ``(n, len(observation_fields(...)))``.
 

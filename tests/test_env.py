@@ -6,7 +6,14 @@ import warnings
 
 import numpy as np
 import pytest
-from pettingzoo.test import api_test, parallel_api_test, parallel_seed_test, render_test, seed_test
+from pettingzoo.test import (
+    api_test,
+    parallel_api_test,
+    parallel_seed_test,
+    render_test,
+    seed_test,
+    state_test,  # its functions are named test_*: not imported by name
+)
 
 from swarm import env as swarm_env
 from swarm.env import heuristic_policy, parallel_env
@@ -35,6 +42,22 @@ def test_every_pettingzoo_check_passes_on_every_shipped_scenario(name):
         api_test(quick(name, aec=True), num_cycles=15)
         seed_test(functools.partial(quick, name, aec=True), num_cycles=15)
         render_test(functools.partial(quick, name, aec=True, max_steps=4))
+        state_test(quick(name, aec=True), quick(name), num_cycles=15)
+
+
+def test_the_state_is_the_whole_swarm_in_the_arena_frame():
+    env = quick("wedge")
+    with pytest.raises(RuntimeError, match="reset"):
+        env.state()
+    env.reset(seed=1)
+    state = env.state().reshape(env.n, 12)
+    pose = env.run.world.pose
+    w, h = env.scenario.world.arena
+    assert state[:, 0] == pytest.approx(2 * pose[:, 0] / w - 1, abs=1e-6)
+    assert state[:, 1] == pytest.approx(2 * pose[:, 1] / h - 1, abs=1e-6)
+    assert state[:, 9].tolist() == [1.0] + [0.0] * (env.n - 1)  # robot 0 leads wedge
+    assert env.state_space.contains(env.state())
+    env.close()
 
 
 def rollout(env, seed, steps):
