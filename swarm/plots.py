@@ -203,11 +203,12 @@ def animate_run(
     FuncAnimation(fig, draw, frames=frames).save(out, writer=PillowWriter(fps=fps))
 
 
-def plot_growth(out: str | Path, sizes: list[dict], title: str) -> None:
+def plot_growth(out: str | Path, sizes: list[dict], title: str, elections: list[dict] | None = None) -> None:
     """Cost per swarm-step against N, the full tick beside the bare-physics floor, log–log.
 
-    ``sizes`` are ``swarm bench sim``'s results, one per N. A dotted line of
-    slope one through the floor's first point shows what linear growth would be.
+    ``sizes`` are ``swarm bench sim``'s results, one per N, and ``elections``
+    the same sizes with every robot's election running, if timed. A dotted line
+    of slope one through the floor's first point shows what linear growth would be.
     """
     n = np.array([r["n"] for r in sizes], dtype=np.float64)
     full = np.array([1e6 / r["full"]["steps_per_s"] for r in sizes])
@@ -215,6 +216,12 @@ def plot_growth(out: str | Path, sizes: list[dict], title: str) -> None:
     fig = Figure(figsize=(6.5, 4.5), layout="constrained")
     ax = fig.add_subplot()
     ax.loglog(n, full, "o-", label="full tick (IMU, codec, reconstruction, tracking, bus, drive, physics)")
+    if elections:
+        m = np.array([r["n"] for r in elections], dtype=np.float64)
+        cost = np.array([1e6 / r["full"]["steps_per_s"] for r in elections])
+        ax.loglog(m, cost, "^-", color="C3", label="the same with every robot's election (a brain each)")
+        for x, y in zip(m, cost, strict=True):
+            ax.annotate(f"{1e6 / y:,.0f}/s", (x, y), textcoords="offset points", xytext=(4, 6), fontsize=8)
     ax.loglog(n, floor, "s--", label="floor: bare pymunk on the same bodies")
     ax.loglog(n, floor[0] * n / n[0], ":", color="grey", label="linear in N")
     for x, y in zip(n, full, strict=True):

@@ -199,8 +199,9 @@ def bench_sim(
     sort: str = "cumulative",
     zenoh_sizes: tuple[int, ...] = (),
     leadership: bool = False,
+    with_elections: bool = False,
 ) -> dict:
-    """Every size of ``sizes`` timed, then ``zenoh_sizes`` over Zenoh."""
+    """Every size of ``sizes`` timed (again with elections: ``with_elections``), then ``zenoh_sizes`` over Zenoh."""
     from swarm import scenario
 
     if steps < 1:
@@ -211,6 +212,7 @@ def bench_sim(
     results = [
         bench_size(scaled_scenario(loaded, n, leadership), steps, warmup, profile, sort) for n in sizes
     ]
+    elections = [bench_size(scaled_scenario(loaded, n, True), steps, warmup) for n in sizes if with_elections]
     # Over Zenoh, one session per robot, then the followers hosted on one (a star round a hub: a mesh
     # of many peers in one process is the topology not to use, see the README).
     zenoh = [
@@ -229,6 +231,7 @@ def bench_sim(
     world = loaded.world
     return {
         "zenoh": zenoh,
+        "elections": elections,
         "base": loaded.name,
         "leadership": leadership,
         "overrides": list(overrides),
@@ -239,24 +242,37 @@ def bench_sim(
     }
 
 
+def _size_table(sizes: list[dict]) -> str:
+    """One row per size: the full tick, the floor, and what lies between."""
+    rows = [
+        [
+            f"{r['n']:,}",
+            f"{r['full']['steps_per_s']:,.0f}",
+            f"{r['full']['us_per_robot_step']:,.1f}",
+            f"{r['floor']['steps_per_s']:,.0f}",
+            f"{r['floor']['us_per_robot_step']:,.2f}",
+            f"{r['gap']:,.1f}×",
+            f"{r['brains_us_per_robot_step']:,.1f}",
+            f"{r['realtime_factor']:,.1f}×",
+        ]
+        for r in sizes
+    ]
+    headers = [
+        "N",
+        "steps/s",
+        "µs/robot-step",
+        "floor steps/s",
+        "floor µs/robot-step",
+        "gap",
+        "brains µs/robot-step",
+        "real time",
+    ]
+    return table(headers, rows)
+
+
 def format_sim(result: dict) -> str:
     """The table (and, if profiled, the profiles) ``swarm bench sim`` prints."""
     first = result["sizes"][0]
-    rows = []
-    for r in result["sizes"]:
-        full, floor = r["full"], r["floor"]
-        rows.append(
-            [
-                f"{r['n']:,}",
-                f"{full['steps_per_s']:,.0f}",
-                f"{full['us_per_robot_step']:,.1f}",
-                f"{floor['steps_per_s']:,.0f}",
-                f"{floor['us_per_robot_step']:,.2f}",
-                f"{r['gap']:,.1f}×",
-                f"{r['brains_us_per_robot_step']:,.1f}",
-                f"{r['realtime_factor']:,.1f}×",
-            ]
-        )
     lines = [
         f"swarm bench sim: {result['base']} grown to N robots (grid at {result['spacing']:g} m), "
         "IMU + codec + reconstruction + tracking over the in-process bus, "
@@ -265,20 +281,10 @@ def format_sim(result: dict) -> str:
         f"{result['substeps']} substeps); floor: bare pymunk (World.advance) on the same bodies "
         "at the same twists",
         "",
-        table(
-            [
-                "N",
-                "steps/s",
-                "µs/robot-step",
-                "floor steps/s",
-                "floor µs/robot-step",
-                "gap",
-                "brains µs/robot-step",
-                "real time",
-            ],
-            rows,
-        ),
+        _size_table(result["sizes"]),
     ]
+    if result.get("elections"):
+        lines += ["", "the same with every robot's election running:", _size_table(result["elections"])]
     local = {r["n"]: r for r in result["sizes"]}
     if result.get("zenoh"):
         lines += [
@@ -357,6 +363,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--leadership", action="store_true", help="run the elections too (every robot then has its own brain)"
     )
+    parser.add_argument(
+        "--with-elections",
+        action="store_true",
+        help="also time every size with the elections running (a second table, a third line in the plot)",
+    )
     parser.add_argument("--steps", type=int, default=300, help="ticks timed per size (default 300)")
     parser.add_argument(
         "--warmup", type=int, help="ticks run first, untimed (default: the leader's warm-up + 0.5 s)"
@@ -386,6 +397,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
         args.sort,
         args.zenoh_sizes,
         args.leadership,
+        args.with_elections,
     )
     print(format_sim(result))
     if args.json is not None:
@@ -394,6 +406,6 @@ def cmd_sim(args: argparse.Namespace) -> int:
         from swarm.plots import plot_growth
 
         title = f"{result['base']} grown to N robots, dt {result['dt']:g} s, {result['substeps']} substeps"
-        plot_growth(args.plot, result["sizes"], title)
+        plot_growth(args.plot, result["sizes"], title, result["elections"])
         print(f"wrote {args.plot}")
     return 0
