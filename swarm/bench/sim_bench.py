@@ -201,7 +201,10 @@ def bench_sim(
     leadership: bool = False,
     with_elections: bool = False,
 ) -> dict:
-    """Every size of ``sizes`` timed (again with elections: ``with_elections``), then ``zenoh_sizes`` over Zenoh."""
+    """Every size of ``sizes`` timed, then ``zenoh_sizes`` over Zenoh.
+
+    With ``with_elections`` every size is timed a second time with the elections on.
+    """
     from swarm import scenario
 
     if steps < 1:
