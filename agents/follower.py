@@ -1,10 +1,10 @@
 """A follower's brain: symbols off the bus → the leader's path in its own frame → a command.
 
-The maths lives in :mod:`agents.flock` (a follower is a flock of one); this is the
-single robot's view of it. The follower knows nothing of where the leader is. It assumes only what the
-formation says: that it starts in its slot, ``offset`` in the leader's frame,
-facing the way the leader faces. So it anchors the reconstructed path at its
-own start pose: its slot at time ``t`` is
+The maths lives in :mod:`agents.flock` (a follower is a flock of one); this is
+the single robot's view of it. The follower knows nothing of where the leader
+is. It assumes only what the formation says: that it starts in its slot,
+``offset`` in the leader's frame, facing the way the leader faces. So it
+anchors the reconstructed path at its own start pose: its slot at time ``t`` is
 
     start + R(θ_start − ψ₀) · (p_L(t) − p₀ + R(ψ_L(t))·offset − R(ψ₀)·offset)
 
