@@ -87,7 +87,7 @@ class FollowerFlock:
         self._sub = bus.subscribe(leader_key)
         self._stream = VerletStream()
         self._heading = 0.0
-        self._heading0 = 0.0  # the leader's heading in its stream's frame when we anchored
+        self._anchor_heading(0.0)
         self._base = np.zeros(2)  # the stream's position when we anchored
         self._next_seq: int | None = None
         self.bad_payloads = 0
@@ -152,17 +152,25 @@ class FollowerFlock:
         if self._awaiting:  # joining: the slot is where we were told it is now, wherever the stream is
             self._base = np.asarray(keyframe.position, dtype=np.float64)
             if self.turn_with_leader and math.hypot(*keyframe.velocity) > MOVING:
-                self._heading = self._heading0 = math.atan2(keyframe.velocity[1], keyframe.velocity[0])
+                self._heading = math.atan2(keyframe.velocity[1], keyframe.velocity[0])
+                self._anchor_heading(self._heading)
         self._lost = self._awaiting = False
         self.reanchors += 1
+
+    def _anchor_heading(self, heading: float) -> None:
+        """Anchor on the leader's heading ``ψ₀`` (in its stream's frame), and keep what it fixes."""
+        self._heading0 = heading
+        self._offset0 = _turn(self.offset, heading)  # R(ψ₀)·offset
+        turn = self.start[:, 2] - heading
+        self._into_own = (np.cos(turn), np.sin(turn))  # R(θ_start − ψ₀), per robot
 
     def _add_sample(self, t: float, accel: NDArray[np.float64]) -> None:
         position = self._stream.push(t, accel)
         velocity = self._stream.velocity
         if self.turn_with_leader and math.hypot(*velocity) > MOVING:
             self._heading = math.atan2(velocity[1], velocity[0])
-        turned = _turn(self.offset, self._heading) - _turn(self.offset, self._heading0)
-        slot = self.start[:, :2] + _turn(position - self._base + turned, self.start[:, 2] - self._heading0)
+        turned = _turn(self.offset, self._heading) - self._offset0
+        slot = self.start[:, :2] + _rotate(position - self._base + turned, *self._into_own)
         if self.slots:
             self.slot_velocity = (slot - self.slot) / (t - self.times[-1])
         self.slot = slot
@@ -190,7 +198,11 @@ class FollowerFlock:
 
 def _turn(v: NDArray[np.float64], angle: float | NDArray[np.float64]) -> NDArray[np.float64]:
     """Rows of ``v`` (``(k, 2)``) turned by ``angle`` (a scalar or one per row)."""
-    c, s = np.cos(angle), np.sin(angle)
+    return _rotate(v, np.cos(angle), np.sin(angle))
+
+
+def _rotate(v: NDArray[np.float64], c: ArrayLike, s: ArrayLike) -> NDArray[np.float64]:
+    """Rows of ``v`` (``(k, 2)``) turned by the angle whose cosine and sine are ``c`` and ``s``."""
     out = np.empty(v.shape)
     out[..., 0] = c * v[..., 0] - s * v[..., 1]
     out[..., 1] = s * v[..., 0] + c * v[..., 1]
