@@ -256,7 +256,7 @@ class StarCodec:
         return Symbols(direction, level * self.step, level)
 
     def _widths(self) -> tuple[int, int]:
-        dbits = int(np.ceil(np.log2(self.directions)))
+        dbits = (self.directions - 1).bit_length()  # ceil(log2(directions)), in integers
         return dbits, dbits + int(self.bits or 0)
 
 
