@@ -79,12 +79,15 @@ class FollowerFlock:
         self.offset = np.asarray(offsets, dtype=np.float64).reshape(k, 2).copy()
         if len(pursuit) != k:
             raise ValueError(f"{len(pursuit)} pursuit configs for {k} robots")
-        self.gains = PursuitGains.stack(pursuit)
+        self._pursuit = list(pursuit)
+        self.gains = PursuitGains.stack(self._pursuit)
+        self.active = np.ones(k, dtype=bool)
         self.term = term
         self.turn_with_leader = turn_with_leader
         self.inbox = Inbox(key)
         self.codec = codec
         self._sub = bus.subscribe(leader_key)
+        self._drained = False
         self._stream = VerletStream()
         self._heading = 0.0
         self._anchor_heading(0.0)
@@ -107,8 +110,40 @@ class FollowerFlock:
         """Messages dropped: malformed, forged, replayed, of an old term, or with a bad payload."""
         return sum(self.inbox.dropped.values()) + self.bad_payloads + self.stale
 
+    @property
+    def started(self) -> bool:
+        """Whether anything has been drained yet (after that no robot may join)."""
+        return self._drained
+
+    def join(self, robot: int, start_pose: ArrayLike, offset: ArrayLike, pursuit: PursuitConfig) -> int:
+        """Add a robot before anything is drained (it then starts in the very state the others do); its row.
+
+        Raises:
+            RuntimeError: the flock has drained already.
+        """
+        if self._drained:
+            raise RuntimeError("a robot can only join a flock before it has drained anything")
+        self.robots = (*self.robots, int(robot))
+        self.start = np.vstack([self.start, np.asarray(start_pose, dtype=np.float64).reshape(1, 3)])
+        self.offset = np.vstack([self.offset, np.asarray(offset, dtype=np.float64).reshape(1, 2)])
+        self._pursuit.append(pursuit)
+        self.gains = PursuitGains.stack(self._pursuit)
+        self.active = np.append(self.active, True)
+        self.slot = np.zeros((len(self.robots), 2))
+        self.slot_velocity = np.zeros((len(self.robots), 2))
+        self._anchor_heading(self._heading0)
+        return len(self.robots) - 1
+
+    def leave(self, row: int) -> None:
+        """The robot of ``row`` stops following this stream; with the last one gone, stop listening."""
+        was_listening = self.active.any()
+        self.active[row] = False
+        if was_listening and not self.active.any():
+            self.close()
+
     def receive(self) -> int:
         """Drain the bus and extend every slot's path; return how many samples arrived."""
+        self._drained = True
         arrived = 0
         for message in self._sub.drain():
             frame = self.inbox.accept(message.payload)

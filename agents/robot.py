@@ -19,6 +19,7 @@ from numpy.typing import ArrayLike
 from agents.eightstar import StarCodec
 from agents.estimator import EstimatorConfig, LeaderEstimator
 from agents.follower import FollowerBrain
+from agents.hosting import FlockHost, FlockSeat
 from agents.leader import LeaderBrain, symbols_key
 from agents.messages import SymbolMessage
 from agents.pursuit import PursuitConfig
@@ -82,15 +83,27 @@ class RobotAgent:
     Every robot runs its estimator from the start (it calibrates standing still
     with the others), so whichever robot is elected later can lead at once,
     with the velocity it has integrated itself.
+
+    A robot hosted with others on one computer that hears the same frames
+    (``host``) follows through a seat of a shared flock
+    (:mod:`agents.hosting`) instead of a follower of its own; it behaves the same.
     """
 
-    def __init__(self, config: AgentConfig, bus: Bus, t0: float = 0.0, rejoin: bool = False) -> None:
+    def __init__(
+        self,
+        config: AgentConfig,
+        bus: Bus,
+        t0: float = 0.0,
+        rejoin: bool = False,
+        host: FlockHost | None = None,
+    ) -> None:
         self.config = config
+        self.host = host
         self.robot = config.robot
         self.bus = bus
         self.estimator = LeaderEstimator(config.estimator, t0)  # calibrates at rest from t0
         self.leader: LeaderBrain | None = None
-        self.follower: FollowerBrain | None = None
+        self.follower: FollowerBrain | FlockSeat | None = None
         self.term = 0
         self.following: int | None = None
         # Presence (a Zenoh liveliness token over Zenoh): it goes when the bus does.
@@ -144,6 +157,11 @@ class RobotAgent:
         self.following = leader
         c = self.config
         self.term = term
+        if self.host is not None:
+            self.follower = self.host.seat(
+                c.robot, symbols_key(c.swarm, leader), term, start_pose, offset, c.pursuit, await_keyframe
+            )
+            return
         self.follower = FollowerBrain(
             c.robot,
             c.codec,
@@ -185,7 +203,7 @@ class RobotAgent:
         else:
             self.estimator.push(t, accel_body, gyro_z)
 
-    def tracking(self) -> FollowerBrain | None:
+    def tracking(self) -> FollowerBrain | FlockSeat | None:
         """Read the bus; the follower whose slot the wheels should track now, if any.
 
         ``None`` for a leader (driven from outside), for a robot that is not yet

@@ -131,6 +131,7 @@ from pettingzoo import AECEnv, ParallelEnv
 from pettingzoo.utils.conversions import parallel_to_aec
 
 from agents.flock import FollowerFlock
+from agents.hosting import FlockSeat
 from agents.kinematics import Fleet
 from swarm.envspaces import STATE_FIELDS, ActionScale, Observer, Situation, from_twist, global_state, to_twist
 from swarm.grow import grown
@@ -411,7 +412,7 @@ class SwarmEnv(ParallelEnv):
         self._slot_velocity = np.zeros((self.n, 2))
         self._path = np.zeros((self.n, k, 2))
         self._has_slot = np.zeros(self.n, dtype=bool)
-        self._seen: dict[int, tuple[FollowerFlock, int, NDArray[np.intp]]] = {}
+        self._seen: dict[tuple[int, int], tuple[FollowerFlock, int, NDArray[np.intp]]] = {}
         self.agents = self.possible_agents[:]
         situation = self._now = self._situation()
         zero = np.zeros(self.n)
@@ -530,20 +531,28 @@ class SwarmEnv(ParallelEnv):
             path=np.where(has[:, :, None], self._path, xy[:, None, :]),
         )
 
-    def _brains(self) -> list[tuple[FollowerFlock, bool]]:
-        """Every follower brain of the run with whether it may drive yet (not calibrating).
+    def _brains(self) -> list[tuple[FollowerFlock, NDArray[np.intp], NDArray[np.intp], bool]]:
+        """Every follower brain of the run: ``(flock, its rows, their robots, may drive yet)``.
 
         A brain is a :class:`agents.flock.FollowerFlock`: a robot's own follower is a
-        flock of one, and followers the run hosts together share one.
+        flock of one; followers the run hosts together share one, all its rows
+        (leadership off) or one row per robot's seat (:mod:`agents.hosting`). A
+        robot may drive once its IMU has calibrated.
         """
         run = self.run
-        brains = [
-            (agent.follower, not agent.estimator.calibrating)
-            for agent in run.agents.values()
-            if agent.follower is not None
-        ]
+        brains = []
+        for agent in run.agents.values():
+            follower = agent.follower
+            if follower is None:
+                continue
+            flock, row = (follower.flock, follower.row) if isinstance(follower, FlockSeat) else (follower, 0)
+            rows = np.array([row], dtype=np.intp)
+            brains.append(
+                (flock, rows, np.array([agent.robot], dtype=np.intp), not agent.estimator.calibrating)
+            )
         if run.flock is not None:
-            brains.append((run.flock, True))
+            everyone = np.arange(len(run.flock.robots), dtype=np.intp)
+            brains.append((run.flock, everyone, np.asarray(run.flock.robots, dtype=np.intp), True))
         return brains
 
     def _update_slots(self) -> None:
@@ -555,33 +564,28 @@ class SwarmEnv(ParallelEnv):
         brains changes (a handover, a crash).
         """
         k = self.options.window
-        brains = self._brains()
-        seen: dict[int, tuple[FollowerFlock, int, NDArray[np.intp]]] = {}
-        for brain, _ in brains:
+        seen: dict[tuple[int, int], tuple[FollowerFlock, int, NDArray[np.intp]]] = {}
+        for brain, rows, robots, _ in self._brains():
             m = len(brain.slots)
-            known = self._seen.get(id(brain))
-            if known is not None and known[0] is brain:
-                rows = known[2]
-                seen[id(brain)] = (brain, m, rows)
-                if known[1] == m:
-                    continue
-            else:
-                rows = np.asarray(brain.robots, dtype=np.intp)
-                seen[id(brain)] = (brain, m, rows)
-            if m == 0:  # not a symbol yet: the slot is where the brain was anchored
-                self._slot[rows] = brain.start[:, :2]
-                self._slot_velocity[rows] = 0.0
-                self._path[rows] = brain.start[:, None, :2]
+            name = (id(brain), int(rows[0]))
+            known = self._seen.get(name)
+            seen[name] = (brain, m, robots)
+            if known is not None and known[0] is brain and known[1] == m:
                 continue
-            points = np.asarray(brain.slots[-k:]).transpose(1, 0, 2)  # (robots, ≤ k, 2)
-            self._path[rows, k - points.shape[1] :] = points
-            self._path[rows, : k - points.shape[1]] = points[:, :1]
-            self._slot[rows] = brain.slot
-            self._slot_velocity[rows] = brain.slot_velocity
+            if m == 0:  # not a symbol yet: the slot is where the brain was anchored
+                self._slot[robots] = brain.start[rows, :2]
+                self._slot_velocity[robots] = 0.0
+                self._path[robots] = brain.start[rows, None, :2]
+                continue
+            points = np.asarray(brain.slots[-k:])[:, rows].transpose(1, 0, 2)  # (robots, ≤ k, 2)
+            self._path[robots, k - points.shape[1] :] = points
+            self._path[robots, : k - points.shape[1]] = points[:, :1]
+            self._slot[robots] = brain.slot[rows]
+            self._slot_velocity[robots] = brain.slot_velocity[rows]
         if seen.keys() != self._seen.keys():
             self._has_slot[:] = False
-            for _, _, rows in seen.values():
-                self._has_slot[rows] = True
+            for _, _, robots in seen.values():
+                self._has_slot[robots] = True
         self._seen = seen
 
     def _formation_error(self, s: Situation) -> NDArray[np.float64]:
@@ -673,11 +677,11 @@ class SwarmEnv(ParallelEnv):
         v, omega = np.zeros(self.n), np.zeros(self.n)
         chosen = np.zeros(self.n, dtype=bool)
         pose = self.run.world.pose
-        for brain, ready in self._brains():
-            rows = np.asarray(brain.robots, dtype=np.intp)
-            if ready and self._role[rows].any():
-                v[rows], omega[rows] = brain.commands(pose[rows])
-                chosen[rows] = self._role[rows]
+        for brain, rows, robots, ready in self._brains():
+            if ready and self._role[robots].any():
+                every_v, every_omega = brain.commands(pose[np.asarray(brain.robots, dtype=np.intp)])
+                v[robots], omega[robots] = every_v[rows], every_omega[rows]
+                chosen[robots] = self._role[robots]
         actions = from_twist(v, omega, self.scale, self.run.world.fleet.steer_target).astype(np.float32)
         return {self.possible_agents[k]: actions[i] for k, i in enumerate(self._robot) if chosen[i]}
 

@@ -29,7 +29,7 @@ from scipy.optimize import linear_sum_assignment
 
 from agents.election import LEADER, Elector
 from agents.formation import formation_offsets, slot_positions
-from agents.robot import RobotAgent, order_frame
+from agents.robot import order_frame
 from comms import keys
 from swarm.processes import presence_robot
 
@@ -237,7 +237,7 @@ class Leadership:
     def _restart(self, t: float, robot: int) -> list[dict]:
         run = self.run
         saved_term, saved_vote = self.electors[robot].saved
-        agent = RobotAgent(run.configs[robot], run._bus(robot), t0=t, rejoin=True)
+        agent = run.boot(robot, t0=t, rejoin=True)
         run.agents[robot] = agent
         self.electors[robot] = Elector(
             robot,

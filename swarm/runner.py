@@ -9,10 +9,12 @@ One tick of the loop, every ``dt``:
    estimator and encoder, and the symbols of this tick are published (the
    followers read them on the next tick, as over a real link).
 
-Followers that cannot lead (leadership off) and hear the same frames (no
-faulty links) are hosted together, one connection and one decoded stream
-(:class:`agents.flock.FollowerFlock`); either way one pursuit call per tick
-gives every follower its command. The world, the leader's motion and the
+Followers that hear the same frames (no faulty links) are hosted together,
+one connection and one decoded stream: all of them in one
+:class:`agents.flock.FollowerFlock` when leadership is off, each group that
+starts following a leader together in one when it is on
+(:mod:`agents.hosting`). Either way one pursuit call per tick gives every
+follower its command. The world, the leader's motion and the
 IMUs are the scenario's :class:`swarm.plant.Plant`.
 
 All randomness comes from one generator seeded by the scenario (or
@@ -32,6 +34,7 @@ from numpy.typing import NDArray
 from agents.estimator import EstimatorConfig
 from agents.flock import FlockMember, FollowerFlock
 from agents.follower import FollowerBrain
+from agents.hosting import FlockHost
 from agents.kinematics import Fleet
 from agents.leader import symbols_key
 from agents.pursuit import PursuitConfig, PursuitGains, pursuit_commands
@@ -102,9 +105,11 @@ class Run:
         out: where :func:`execute` writes.
         seed: instead of the scenario's.
         duration: instead of the scenario's, seconds.
-        host_followers: let followers that cannot lead and see the same frames
-            share one host (:class:`agents.flock.FollowerFlock`); ``False`` gives
-            every robot its own brain and connection, with the same result.
+        host_followers: let followers that see the same frames (no faulty link)
+            share one host: one :class:`agents.flock.FollowerFlock` for all without
+            leadership, one per group that starts following together with it
+            (:mod:`agents.hosting`); ``False`` gives every robot its own follower
+            and connection, with the same result.
     """
 
     def __init__(
@@ -128,12 +133,19 @@ class Run:
         else:
             self.network = LocalNetwork(lockstep=True)
         self.configs = agent_configs(sc, self.world.fleet, self.poses0, self.offsets)
-        # Robots that cannot lead and see the same frames share one host, one connection and one
-        # decoded stream (agents.flock): that holds when leadership is off and no link is faulty.
-        shareable = host_followers and not sc.leadership.enabled and sc.comms.faults == FaultSpec.none()
-        hosted = self._others() if shareable else []
+        # Robots that see the same frames (no faulty link) share one host and one connection for
+        # their followers: without leadership one flock for all (agents.flock), with it one flock
+        # per group that starts following together (agents.hosting).
+        shareable = host_followers and sc.comms.faults == FaultSpec.none()
+        hosted = self._others() if shareable and not sc.leadership.enabled else []
+        first = self.configs[0]
+        self.host = (
+            FlockHost(self.network.connect(), first.codec, first.turn_with_leader, first.key)
+            if shareable and sc.leadership.enabled
+            else None
+        )
         self.agents: dict[int, RobotAgent] = {
-            c.robot: RobotAgent(c, self._bus(c.robot)) for c in self.configs if c.robot not in hosted
+            c.robot: self.boot(c.robot) for c in self.configs if c.robot not in hosted
         }
         self.flock = self._flock(hosted) if hosted else None
         self._gains = PursuitGains.stack([c.pursuit for c in self.configs])
@@ -147,6 +159,10 @@ class Run:
         self.trace = Trace()
         self.events: list[dict] = []
         self.leadership = Leadership(self) if sc.leadership.enabled else None
+
+    def boot(self, robot: int, t0: float = 0.0, rejoin: bool = False) -> RobotAgent:
+        """Robot ``robot``'s brain, booting at ``t0`` on its own bus (on the run's host, if it has one)."""
+        return RobotAgent(self.configs[robot], self._bus(robot), t0=t0, rejoin=rejoin, host=self.host)
 
     def _others(self) -> list[int]:
         """Every robot but the scenario's leader."""
@@ -198,6 +214,8 @@ class Run:
                 fleet's limits still apply.
         """
         world = self.world
+        if self.host is not None:
+            self.host.next_cycle()
         self.events = self.leadership.tick(world.t) if self.leadership else []
         alive = self.leadership.alive if self.leadership else np.ones(self.n, dtype=bool)
         lead = self.current_leader

@@ -10,6 +10,7 @@ from agents.eightstar import StarCodec
 from agents.estimator import EstimatorConfig, LeaderEstimator
 from agents.follower import FollowerBrain
 from agents.formation import formation_offsets
+from agents.hosting import FlockHost
 from agents.leader import LeaderBrain, symbols_key
 from agents.messages import SymbolMessage, decode_symbols, encode_symbols
 from agents.pursuit import PursuitConfig, pursuit_command
@@ -208,3 +209,24 @@ def test_a_leader_taking_over_mid_motion_opens_with_its_velocity():
     step = follower.leader_path[-1]
     assert np.hypot(*step) == pytest.approx(0.1 * speed, rel=0.05)  # it goes on at the speed it had
     assert step[0] > 0.9 * np.hypot(*step)  # and roughly straight ahead of where it took over
+
+
+def test_a_host_seats_robots_that_start_together_in_one_flock_and_a_latecomer_in_its_own():
+    network = LocalNetwork(lockstep=False)
+    host = FlockHost(network.connect(), StarCodec())
+    config = PursuitConfig()
+    first = host.seat(1, "k/symbols", 3, (0.0, 0.0, 0.0), (-1.0, 0.0), config, await_keyframe=True)
+    second = host.seat(2, "k/symbols", 3, (0.0, 1.0, 0.0), (-1.0, 1.0), config, await_keyframe=True)
+    other_term = host.seat(3, "k/symbols", 4, (0.0, 2.0, 0.0), (-1.0, 2.0), config, await_keyframe=True)
+    assert first.flock is second.flock and other_term.flock is not first.flock
+    assert first.flock.robots == (1, 2) and (first.row, second.row) == (0, 1)
+    first.receive()  # the flock has drained: nobody joins it any more, even in this cycle
+    late = host.seat(4, "k/symbols", 3, (0.0, 3.0, 0.0), (-1.0, 3.0), config, await_keyframe=True)
+    assert late.flock is not first.flock
+    host.next_cycle()
+    again = host.seat(5, "k/symbols", 3, (0.0, 4.0, 0.0), (-1.0, 4.0), config, await_keyframe=True)
+    assert again.flock is not late.flock  # a new cycle: a new flock
+    first.close()
+    assert first.flock.active.tolist() == [False, True]
+    second.close()
+    assert not first.flock.active.any()

@@ -171,3 +171,22 @@ def test_hosted_followers_equal_a_brain_each(name: str) -> None:
     finally:
         for run in runs:
             run.close()
+
+
+def test_hosted_followers_through_handovers_and_a_crash_equal_a_brain_each() -> None:
+    """With leadership, robots that start following together share a flock (agents.hosting): same run."""
+    sc = scenario.load("relay", ["comms.transport=local"])
+    runs = [Run(sc, Path("unused"), duration=45.0, host_followers=hosted) for hosted in (True, False)]
+    try:
+        assert runs[0].host is not None and runs[1].host is None
+        for _ in range(4500):  # the handover at 20 s, the leader's crash at 30 s, its reboot at 42 s
+            for run in runs:
+                run.step()
+        assert np.array_equal(runs[0].world.pose, runs[1].world.pose)
+        shared, own = (r.metrics("complete")["leadership"] for r in runs)
+        assert shared == own and len(shared["handovers"]) == 2
+        flocks = {id(a.follower.flock) for a in runs[0].agents.values() if a.follower is not None}
+        assert len(flocks) < sum(a.follower is not None for a in runs[0].agents.values())  # shared
+    finally:
+        for run in runs:
+            run.close()

@@ -1,0 +1,141 @@
+"""Follower brains hosted on one computer: robots that start following together share a flock.
+
+When several robots' brains run on one computer (the simulator, or a base
+station driving them) and hear the same frames on one connection, every robot
+that starts following a leader at the same moment, in the same term, starts in
+the same state and receives the same frames: its reconstruction of the
+leader's path is the same, only its slot differs. A :class:`FlockHost` puts such
+robots in one :class:`agents.flock.FollowerFlock` (decoded and integrated once);
+each robot holds a :class:`FlockSeat` with a single follower's interface, so its
+brain (:class:`agents.robot.RobotAgent`) does not know it is hosted.
+
+"At the same moment" is one control cycle (:meth:`FlockHost.next_cycle`),
+before the flock has drained anything: a robot that comes later gets a flock
+of its own. The host drains each flock once per cycle, whichever seat asks.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from agents.eightstar import StarCodec
+from agents.flock import FollowerFlock
+from agents.pursuit import PursuitConfig
+from comms.bus import Bus
+
+
+class FlockHost:
+    """The follower flocks of the robots one computer hosts, on one connection.
+
+    Args:
+        bus: the host's connection (all its robots hear the same frames on it).
+        codec: the swarm's codec.
+        turn_with_leader: as :class:`agents.flock.FollowerFlock` takes it.
+        key: the swarm's key.
+    """
+
+    def __init__(self, bus: Bus, codec: StarCodec, turn_with_leader: bool = True, key: bytes | None = None):
+        self.bus = bus
+        self.codec = codec
+        self.turn_with_leader = turn_with_leader
+        self.key = key
+        self.cycle = 0
+        self._open: dict[tuple[str, int, bool], FollowerFlock] = {}  # joinable this cycle
+        self._drained: dict[int, int] = {}  # id(flock) → the cycle it last drained in
+
+    def next_cycle(self) -> None:
+        """A new control cycle: flocks may drain again, and no robot joins an older flock."""
+        self.cycle += 1
+        self._open.clear()
+
+    def seat(
+        self,
+        robot: int,
+        leader_key: str,
+        term: int,
+        start_pose: ArrayLike,
+        offset: ArrayLike,
+        pursuit: PursuitConfig,
+        await_keyframe: bool,
+    ) -> FlockSeat:
+        """Robot ``robot`` starts following the stream on ``leader_key`` (see :class:`FollowerFlock`)."""
+        group = (leader_key, term, await_keyframe)
+        flock = self._open.get(group)
+        if flock is not None and not flock.started:
+            return FlockSeat(self, flock, flock.join(robot, start_pose, offset, pursuit))
+        flock = FollowerFlock(
+            [robot],
+            self.codec,
+            self.bus,
+            leader_key,
+            [start_pose],
+            [offset],
+            [pursuit],
+            turn_with_leader=self.turn_with_leader,
+            key=self.key,
+            await_keyframe=await_keyframe,
+            term=term,
+        )
+        self._open[group] = flock
+        return FlockSeat(self, flock, 0)
+
+    def drain(self, flock: FollowerFlock) -> None:
+        """Let ``flock`` receive, once per cycle."""
+        if self._drained.get(id(flock)) != self.cycle:
+            self._drained[id(flock)] = self.cycle
+            flock.receive()
+
+    def forget(self, flock: FollowerFlock) -> None:
+        """``flock`` has no robot left."""
+        self._drained.pop(id(flock), None)
+        for group, open_flock in list(self._open.items()):
+            if open_flock is flock:
+                del self._open[group]
+
+
+class FlockSeat:
+    """One hosted robot's follower: the single-follower interface over its row of a shared flock."""
+
+    def __init__(self, host: FlockHost, flock: FollowerFlock, row: int) -> None:
+        self.host = host
+        self.flock = flock
+        self.row = row
+        self.robot = flock.robots[row]
+
+    def receive(self) -> None:
+        """Have the flock drain its connection, if it has not this cycle."""
+        self.host.drain(self.flock)
+
+    @property
+    def slots(self) -> list[NDArray[np.float64]]:
+        """The flock's slots at every sample received (all robots of it)."""
+        return self.flock.slots
+
+    @property
+    def slot(self) -> NDArray[np.float64]:
+        """``(1, 2)`` this robot's latest slot."""
+        return self.flock.slot[self.row : self.row + 1]
+
+    @property
+    def slot_velocity(self) -> NDArray[np.float64]:
+        """``(1, 2)`` how fast this robot's slot moves."""
+        return self.flock.slot_velocity[self.row : self.row + 1]
+
+    @property
+    def reference(self) -> list[NDArray[np.float64]]:
+        """This robot's slot at every sample received, ``(2,)`` each."""
+        return [slot[self.row] for slot in self.flock.slots]
+
+    def command(self, pose: ArrayLike) -> tuple[float, float]:
+        """This robot's body twist towards its latest slot (what its own follower would say)."""
+        v, omega = self.flock.commands(
+            np.tile(np.asarray(pose, dtype=np.float64), (len(self.flock.robots), 1))
+        )
+        return float(v[self.row]), float(omega[self.row])
+
+    def close(self) -> None:
+        """This robot stops following the stream."""
+        self.flock.leave(self.row)
+        if not self.flock.active.any():
+            self.host.forget(self.flock)
