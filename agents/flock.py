@@ -79,8 +79,8 @@ class FollowerFlock:
         self.offset = np.asarray(offsets, dtype=np.float64).reshape(k, 2).copy()
         if len(pursuit) != k:
             raise ValueError(f"{len(pursuit)} pursuit configs for {k} robots")
-        self._pursuit = list(pursuit)
-        self.gains = PursuitGains.stack(self._pursuit)
+        self.pursuit = list(pursuit)
+        self.gains = PursuitGains.stack(self.pursuit)
         self.active = np.ones(k, dtype=bool)
         self.term = term
         self.turn_with_leader = turn_with_leader
@@ -126,8 +126,8 @@ class FollowerFlock:
         self.robots = (*self.robots, int(robot))
         self.start = np.vstack([self.start, np.asarray(start_pose, dtype=np.float64).reshape(1, 3)])
         self.offset = np.vstack([self.offset, np.asarray(offset, dtype=np.float64).reshape(1, 2)])
-        self._pursuit.append(pursuit)
-        self.gains = PursuitGains.stack(self._pursuit)
+        self.pursuit.append(pursuit)
+        self.gains = PursuitGains.stack(self.pursuit)
         self.active = np.append(self.active, True)
         self.slot = np.zeros((len(self.robots), 2))
         self.slot_velocity = np.zeros((len(self.robots), 2))
@@ -245,7 +245,7 @@ def _rotate(v: NDArray[np.float64], c: ArrayLike, s: ArrayLike) -> NDArray[np.fl
 
 
 class FlockMember:
-    """One robot of a flock seen on its own, with a single follower's attributes (for metrics and logs)."""
+    """One robot of a flock seen on its own, with a single follower's attributes (its row of the arrays)."""
 
     def __init__(self, flock: FollowerFlock, row: int) -> None:
         self.flock = flock
@@ -261,6 +261,21 @@ class FlockMember:
     def leader_path(self) -> list[NDArray[np.float64]]:
         """The leader's reconstructed displacement at each sample (shared by the flock)."""
         return self.flock.leader_path
+
+    @property
+    def slots(self) -> list[NDArray[np.float64]]:
+        """The flock's slots at every sample received (all its robots')."""
+        return self.flock.slots
+
+    @property
+    def slot(self) -> NDArray[np.float64]:
+        """``(1, 2)`` this robot's latest slot."""
+        return self.flock.slot[self.row : self.row + 1]
+
+    @property
+    def slot_velocity(self) -> NDArray[np.float64]:
+        """``(1, 2)`` how fast this robot's slot moves."""
+        return self.flock.slot_velocity[self.row : self.row + 1]
 
     @property
     def reference(self) -> list[NDArray[np.float64]]:

@@ -83,7 +83,12 @@ class FollowerBrain(FollowerFlock):
             term=term,
         )
         self.robot = robot
-        self.pursuit = pursuit
+        self.row = 0  # its row of the flock it is (as a hosted robot's seat has a row of its flock)
+
+    @property
+    def flock(self) -> FollowerFlock:
+        """The flock whose row is this follower: itself."""
+        return self
 
     @property
     def reference(self) -> list[NDArray[np.float64]]:

@@ -17,11 +17,11 @@ of its own. The host drains each flock once per cycle, whichever seat asks.
 from __future__ import annotations
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
 from agents.eightstar import StarCodec
-from agents.flock import FollowerFlock
-from agents.pursuit import PursuitConfig
+from agents.flock import FlockMember, FollowerFlock
+from agents.pursuit import PursuitConfig, pursuit_command
 from comms.bus import Bus
 
 
@@ -42,12 +42,13 @@ class FlockHost:
         self.key = key
         self.cycle = 0
         self._open: dict[tuple[str, int, bool], FollowerFlock] = {}  # joinable this cycle
-        self._drained: dict[int, int] = {}  # id(flock) → the cycle it last drained in
+        self._drained: set[FollowerFlock] = set()  # the flocks drained this cycle
 
     def next_cycle(self) -> None:
         """A new control cycle: flocks may drain again, and no robot joins an older flock."""
         self.cycle += 1
         self._open.clear()
+        self._drained.clear()
 
     def seat(
         self,
@@ -82,57 +83,38 @@ class FlockHost:
 
     def drain(self, flock: FollowerFlock) -> None:
         """Let ``flock`` receive, once per cycle."""
-        if self._drained.get(id(flock)) != self.cycle:
-            self._drained[id(flock)] = self.cycle
+        if flock not in self._drained:
+            self._drained.add(flock)
             flock.receive()
 
     def forget(self, flock: FollowerFlock) -> None:
-        """``flock`` has no robot left."""
-        self._drained.pop(id(flock), None)
+        """``flock`` has no robot left: no robot joins it."""
         for group, open_flock in list(self._open.items()):
             if open_flock is flock:
                 del self._open[group]
 
 
-class FlockSeat:
-    """One hosted robot's follower: the single-follower interface over its row of a shared flock."""
+class FlockSeat(FlockMember):
+    """One hosted robot's follower: its row of a shared flock, drained through the host."""
 
     def __init__(self, host: FlockHost, flock: FollowerFlock, row: int) -> None:
+        super().__init__(flock, row)
         self.host = host
-        self.flock = flock
-        self.row = row
-        self.robot = flock.robots[row]
 
     def receive(self) -> None:
         """Have the flock drain its connection, if it has not this cycle."""
         self.host.drain(self.flock)
 
-    @property
-    def slots(self) -> list[NDArray[np.float64]]:
-        """The flock's slots at every sample received (all robots of it)."""
-        return self.flock.slots
-
-    @property
-    def slot(self) -> NDArray[np.float64]:
-        """``(1, 2)`` this robot's latest slot."""
-        return self.flock.slot[self.row : self.row + 1]
-
-    @property
-    def slot_velocity(self) -> NDArray[np.float64]:
-        """``(1, 2)`` how fast this robot's slot moves."""
-        return self.flock.slot_velocity[self.row : self.row + 1]
-
-    @property
-    def reference(self) -> list[NDArray[np.float64]]:
-        """This robot's slot at every sample received, ``(2,)`` each."""
-        return [slot[self.row] for slot in self.flock.slots]
-
     def command(self, pose: ArrayLike) -> tuple[float, float]:
-        """This robot's body twist towards its latest slot (what its own follower would say)."""
-        v, omega = self.flock.commands(
-            np.tile(np.asarray(pose, dtype=np.float64), (len(self.flock.robots), 1))
+        """This robot's body twist towards its latest slot; stand still until the first symbol."""
+        if not self.flock.slots:
+            return 0.0, 0.0
+        return pursuit_command(
+            np.asarray(pose, dtype=np.float64),
+            self.slot[0],
+            self.slot_velocity[0],
+            self.flock.pursuit[self.row],
         )
-        return float(v[self.row]), float(omega[self.row])
 
     def close(self) -> None:
         """This robot stops following the stream."""

@@ -131,7 +131,6 @@ from pettingzoo import AECEnv, ParallelEnv
 from pettingzoo.utils.conversions import parallel_to_aec
 
 from agents.flock import FollowerFlock
-from agents.hosting import FlockSeat
 from agents.kinematics import Fleet
 from swarm.envspaces import STATE_FIELDS, ActionScale, Observer, Situation, from_twist, global_state, to_twist
 from swarm.grow import grown
@@ -545,8 +544,7 @@ class SwarmEnv(ParallelEnv):
             follower = agent.follower
             if follower is None:
                 continue
-            flock, row = (follower.flock, follower.row) if isinstance(follower, FlockSeat) else (follower, 0)
-            rows = np.array([row], dtype=np.intp)
+            flock, rows = follower.flock, np.array([follower.row], dtype=np.intp)
             brains.append(
                 (flock, rows, np.array([agent.robot], dtype=np.intp), not agent.estimator.calibrating)
             )

@@ -220,6 +220,7 @@ def test_a_host_seats_robots_that_start_together_in_one_flock_and_a_latecomer_in
     other_term = host.seat(3, "k/symbols", 4, (0.0, 2.0, 0.0), (-1.0, 2.0), config, await_keyframe=True)
     assert first.flock is second.flock and other_term.flock is not first.flock
     assert first.flock.robots == (1, 2) and (first.row, second.row) == (0, 1)
+    assert second.command((0.0, 5.0, 0.0)) == (0.0, 0.0)  # no symbol yet: it stands still
     first.receive()  # the flock has drained: nobody joins it any more, even in this cycle
     late = host.seat(4, "k/symbols", 3, (0.0, 3.0, 0.0), (-1.0, 3.0), config, await_keyframe=True)
     assert late.flock is not first.flock
