@@ -22,6 +22,7 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import NDArray
 
+from agents.flock import FlockMember
 from agents.follower import FollowerBrain
 from agents.formation import slot_positions
 from swarm.scenario import Scenario
@@ -66,7 +67,7 @@ def run_metrics(
     t: NDArray[np.float64],
     poses: NDArray[np.float64],
     estimate: NDArray[np.float64],
-    followers: Sequence[FollowerBrain],
+    followers: Sequence[FollowerBrain | FlockMember],
     world: World,
 ) -> dict:
     """The ``metrics.json`` document of a run with one leader throughout (see the module docstring)."""
