@@ -278,9 +278,7 @@ class Fleet:
         wheelbase, max_steer, max_steer_rate, min_speed, max_accel: car parameters, ``(n,)``.
         max_speed: fastest forward speed of each robot, ``(n,)``.
         min_turning_radius: tightest turn of each robot, 0 for diff drives, ``(n,)``.
-        wheels: actuator state, ``(n, 2)`` left and right wheel speeds (0 for cars).
-        speed, steer: actuator state, ``(n,)`` car speed and steering angle (0 for diff drives).
-        steer_target: the steering angle each car is turning toward, ``(n,)``.
+        wheels, speed, steer, steer_target: the actuator state (properties below).
     """
 
     def __init__(self, limits: Sequence[Limits]) -> None:
@@ -310,6 +308,22 @@ class Fleet:
         self.min_turning_radius = np.array(
             [item.min_turning_radius for item in self.limits], dtype=np.float64
         )
+        # Each kind's parameters gathered once, shaped to broadcast over its packed state.
+        d, c = self._diff, self._car
+        self._diff_params = {
+            "half_track": np.stack([-0.5 * self.track_width[d], 0.5 * self.track_width[d]]),
+            "track_width": self.track_width[d],
+            "max_wheel_speed": self.max_wheel_speed[d],
+            "max_wheel_accel": self.max_wheel_accel[d],
+        }
+        self._car_params = {
+            "wheelbase": self.wheelbase[c],
+            "min_steer": -self.max_steer[c],
+            "max_steer": self.max_steer[c],
+            "min_speed": self.min_speed[c],
+            "max_speed": self.max_speed[c],
+            "rates": np.stack([self.max_steer_rate[c], self.max_accel[c]]),
+        }
         self.reset()
 
     @property
@@ -317,12 +331,41 @@ class Fleet:
         """Number of robots."""
         return len(self.limits)
 
+    @property
+    def wheels(self) -> FloatArray:
+        """``(n, 2)`` left and right wheel speeds, m/s (0 for cars); a copy."""
+        out = np.zeros((self.n, 2))
+        out[self._diff] = self._wheels.T
+        return out
+
+    @property
+    def speed(self) -> FloatArray:
+        """``(n,)`` each car's speed, m/s (0 for diff drives); a copy."""
+        return self._scatter(self._car_state[1])
+
+    @property
+    def steer(self) -> FloatArray:
+        """``(n,)`` each car's steering angle, rad (0 for diff drives); a copy."""
+        return self._scatter(self._car_state[0])
+
+    @property
+    def steer_target(self) -> FloatArray:
+        """``(n,)`` the steering angle each car is turning toward, rad; a copy."""
+        return self._scatter(self._steer_target)
+
+    def _scatter(self, car_values: FloatArray) -> FloatArray:
+        out = np.zeros(self.n)
+        out[self._car] = car_values
+        return out
+
     def reset(self) -> None:
         """Put every robot at rest, wheels straight."""
-        self.wheels = np.zeros((self.n, 2))
-        self.speed = np.zeros(self.n)
-        self.steer = np.zeros(self.n)
-        self.steer_target = np.zeros(self.n)
+        # The actuator state of each kind, packed: the diff drives' wheels as (2, diff) rows
+        # (left, right); the cars' (steer, speed) as (2, car) rows beside their steering targets.
+        # One numpy call then moves a pair at once (the step is ~40 calls on tiny arrays).
+        self._wheels = np.zeros((2, self._diff.size))
+        self._car_state = np.zeros((2, self._car.size))
+        self._steer_target = np.zeros(self._car.size)
 
     def step(self, cmd_v: ArrayLike, cmd_omega: ArrayLike, dt: float) -> tuple[FloatArray, FloatArray]:
         """Advance the actuators by ``dt`` toward the desired twists; return the achieved twists.
@@ -347,36 +390,37 @@ class Fleet:
             raise ValueError(f"dt must be positive and finite, got {dt}")
         v = self._command("cmd_v", cmd_v)
         omega = self._command("cmd_omega", cmd_omega)
-        out_v = np.zeros(self.n)
-        out_omega = np.zeros(self.n)
-
-        d = self._diff
-        if d.size:
-            track = self.track_width[d]
-            left, right = _limit_wheels(
-                self.wheels[d, 0],
-                self.wheels[d, 1],
-                *diff_drive_wheels(v[d], omega[d], track),
-                self.max_wheel_speed[d],
-                self.max_wheel_accel[d] * dt,
-            )
-            self.wheels[d, 0], self.wheels[d, 1] = left, right
-            out_v[d], out_omega[d] = diff_drive_twist(left, right, track)
-
-        c = self._car
-        if c.size:
-            moving = np.abs(v[c]) > STEER_HOLD_SPEED
-            safe_v = np.where(moving, v[c], 1.0)  # no division by ~0 where the target is held
-            wanted = np.where(
-                moving, ackermann_steer(safe_v, omega[c], self.wheelbase[c]), self.steer_target[c]
-            )
-            self.steer_target[c] = _clip(wanted, -self.max_steer[c], self.max_steer[c])
-            self.steer[c] = rate_limit(self.steer[c], self.steer_target[c], self.max_steer_rate[c] * dt)
-            goal = _clip(v[c], self.min_speed[c], self.max_speed[c])
-            self.speed[c] = rate_limit(self.speed[c], goal, self.max_accel[c] * dt)
-            out_v[c] = self.speed[c]
-            out_omega[c] = ackermann_yaw_rate(self.speed[c], self.steer[c], self.wheelbase[c])
+        out_v = np.empty(self.n)
+        out_omega = np.empty(self.n)
+        if self._diff.size:
+            out_v[self._diff], out_omega[self._diff] = self._step_diff(v[self._diff], omega[self._diff], dt)
+        if self._car.size:
+            out_v[self._car], out_omega[self._car] = self._step_car(v[self._car], omega[self._car], dt)
         return out_v, out_omega
+
+    def _step_diff(self, v: FloatArray, omega: FloatArray, dt: float) -> tuple[FloatArray, FloatArray]:
+        """:func:`diff_drive_limit` on the packed wheels, both at once."""
+        p = self._diff_params
+        target = v + omega * p["half_track"]  # (2, k): v ∓ ω·track/2, left then right
+        scale = p["max_wheel_speed"] / np.maximum(np.abs(target).max(axis=0), p["max_wheel_speed"])
+        delta = target * scale - self._wheels
+        max_delta = p["max_wheel_accel"] * dt
+        shrink = max_delta / np.maximum(np.abs(delta).max(axis=0), max_delta)
+        self._wheels += delta * shrink
+        left, right = self._wheels
+        return 0.5 * (left + right), (right - left) / p["track_width"]
+
+    def _step_car(self, v: FloatArray, omega: FloatArray, dt: float) -> tuple[FloatArray, FloatArray]:
+        """The bicycle model: steering and speed rate-limited together, as (2, k) rows."""
+        p = self._car_params
+        moving = np.abs(v) > STEER_HOLD_SPEED
+        safe_v = np.where(moving, v, 1.0)  # no division by ~0 where the target is held
+        wanted = np.where(moving, ackermann_steer(safe_v, omega, p["wheelbase"]), self._steer_target)
+        self._steer_target = _clip(wanted, p["min_steer"], p["max_steer"])
+        goal = np.stack([self._steer_target, _clip(v, p["min_speed"], p["max_speed"])])
+        self._car_state = rate_limit(self._car_state, goal, p["rates"] * dt)
+        steer, speed = self._car_state
+        return speed, ackermann_yaw_rate(speed, steer, p["wheelbase"])
 
     def _command(self, name: str, value: ArrayLike) -> FloatArray:
         arr = np.asarray(value, dtype=np.float64)

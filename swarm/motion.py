@@ -19,6 +19,7 @@ Example, a scripted leader:
 
 from __future__ import annotations
 
+import bisect
 import math
 from collections.abc import Mapping, Sequence
 from typing import Protocol, runtime_checkable
@@ -105,6 +106,12 @@ class RouteFollower:
         self._len = np.hypot(self._seg[:, 0], self._seg[:, 1])
         self._start = np.concatenate([[0.0], np.cumsum(self._len)[:-1]])
         self.length = float(self._start[-1] + self._len[-1])
+        # The columns _closest reads every tick, contiguous (a column slice of (m, 2) is not).
+        self._ax, self._ay = pts[:-1, 0].copy(), pts[:-1, 1].copy()
+        self._dx, self._dy = self._seg[:, 0].copy(), self._seg[:, 1].copy()
+        self._len2 = self._len * self._len
+        self._end = (float(pts[-1, 0]), float(pts[-1, 1]))
+        self._starts = self._start.tolist()  # bisect on a list: np.searchsorted of a scalar costs 10 µs
         self.progress = 0.0
         self._v = 0.0
         self._t: float | None = None
@@ -122,15 +129,14 @@ class RouteFollower:
         x, y, theta = _pose(pose)
         if self._done:
             return 0.0, 0.0
-        p = np.array([x, y])
-        self.progress = self._closest(p, self.progress)
-        to_end = float(np.hypot(*(self.waypoints[-1] - p)))
+        self.progress = self._closest(x, y, self.progress)
+        to_end = float(np.hypot(self._end[0] - x, self._end[1] - y))
         left = self.length - self.progress
         if to_end <= self.tolerance and left <= self.lookahead + self.tolerance:
             self._done, self._v = True, 0.0
             return 0.0, 0.0
-        target = self._point_at(min(self.progress + self.lookahead, self.length))
-        dx, dy = target - p
+        tx, ty = self._point_at(min(self.progress + self.lookahead, self.length))
+        dx, dy = tx - x, ty - y
         alpha = wrap_angle(math.atan2(dy, dx) - theta)
         alpha = math.copysign(min(abs(alpha), math.pi / 2), alpha)
         kappa = 2.0 * math.sin(alpha) / max(math.hypot(dx, dy), 1e-6)
@@ -141,24 +147,24 @@ class RouteFollower:
         self._v = min(self.speed, self._v + self.accel * dt, max(stop, creep))
         return self._v, self._v * kappa
 
-    def _closest(self, p: NDArray[np.float64], since: float) -> float:
-        """Arc length of the point of the route nearest ``p``, at or ahead of ``since``."""
+    def _closest(self, x: float, y: float, since: float) -> float:
+        """Arc length of the point of the route nearest ``(x, y)``, at or ahead of ``since``."""
         window = since + max(2.0 * self.lookahead, 1.0)
         # The segments that reach ``since`` and start by ``window``: a run of consecutive ones.
-        first = max(int(np.searchsorted(self._start, since, side="right")) - 1, 0)
-        last = int(np.searchsorted(self._start, window, side="right"))
-        a, d, ln = self.waypoints[first:last], self._seg[first:last], self._len[first:last]
-        rel = p - a
-        u = (rel[:, 0] * d[:, 0] + rel[:, 1] * d[:, 1]) / (ln * ln)
+        first = max(bisect.bisect_right(self._starts, since) - 1, 0)
+        last = bisect.bisect_right(self._starts, window)
+        dx, dy, ln = self._dx[first:last], self._dy[first:last], self._len[first:last]
+        rx, ry = x - self._ax[first:last], y - self._ay[first:last]
+        u = (rx * dx + ry * dy) / self._len2[first:last]
         floor = np.minimum(np.maximum((since - self._start[first:last]) / ln, 0.0), 1.0)
         u = np.minimum(np.maximum(u, floor), 1.0)
-        gap = np.hypot(u * d[:, 0] - rel[:, 0], u * d[:, 1] - rel[:, 1])
-        best = int(np.argmin(gap))
+        best = int(np.argmin(np.hypot(u * dx - rx, u * dy - ry)))
         return float(self._start[first + best] + u[best] * ln[best])
 
-    def _point_at(self, s: float) -> NDArray[np.float64]:
-        i = min(max(int(np.searchsorted(self._start, s, side="right")) - 1, 0), len(self._len) - 1)
-        return self.waypoints[i] + (s - self._start[i]) / self._len[i] * self._seg[i]
+    def _point_at(self, s: float) -> tuple[float, float]:
+        i = min(max(bisect.bisect_right(self._starts, s) - 1, 0), len(self._starts) - 1)
+        f = (s - self._starts[i]) / float(self._len[i])
+        return float(self._ax[i]) + f * float(self._dx[i]), float(self._ay[i]) + f * float(self._dy[i])
 
 
 def pattern_route(
@@ -454,10 +460,14 @@ def _step(last: float | None, t: float) -> float:
 
 
 def _pose(pose: ArrayLike) -> tuple[float, float, float]:
-    p = np.asarray(pose, dtype=np.float64)
-    if p.shape != (3,) or not math.isfinite(p[0] + p[1] + p[2]):
+    values = pose.tolist() if isinstance(pose, np.ndarray) else pose  # floats, cheaper than numpy scalars
+    try:
+        x, y, theta = (float(v) for v in values)
+    except (TypeError, ValueError):
+        raise ValueError(f"pose must be a finite (x, y, theta), got {pose!r}") from None
+    if not math.isfinite(x + y + theta):
         raise ValueError(f"pose must be a finite (x, y, theta), got {pose!r}")
-    return float(p[0]), float(p[1]), float(p[2])
+    return x, y, theta
 
 
 def _arena(arena: object) -> tuple[float, float]:
@@ -470,8 +480,11 @@ def _arena(arena: object) -> tuple[float, float]:
     return _positive("arena width", w), _positive("arena height", h)
 
 
+_NUMBER = (int, float, np.floating, np.integer)
+
+
 def _finite(name: str, value: object) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float | np.floating | np.integer):
+    if isinstance(value, bool) or not isinstance(value, _NUMBER):
         raise ValueError(f"{name} must be a number, got {value!r}")
     if not math.isfinite(value):
         raise ValueError(f"{name} must be finite, got {value!r}")

@@ -156,6 +156,7 @@ class Run:
         ]
         if self.flock is not None:
             self.followers += [FlockMember(self.flock, row) for row in range(len(hosted))]
+        self._everyone = np.ones(self.n, dtype=bool)
         self.trace = Trace()
         self.events: list[dict] = []
         self.leadership = Leadership(self) if sc.leadership.enabled else None
@@ -217,8 +218,9 @@ class Run:
         if self.host is not None:
             self.host.next_cycle()
         self.events = self.leadership.tick(world.t) if self.leadership else []
-        alive = self.leadership.alive if self.leadership else np.ones(self.n, dtype=bool)
+        alive = self.leadership.alive if self.leadership else self._everyone
         lead = self.current_leader
+        driven = None if drive is None else np.asarray(drive[2], dtype=bool) & alive  # a crashed robot stays put
         cmd_v, cmd_w = np.zeros(self.n), np.zeros(self.n)
         t_move = world.t - self.scenario.leader.warmup
         if lead is not None and t_move >= 0 and not self.motion.done:
@@ -240,14 +242,14 @@ class Run:
             if self.flock.slots:
                 tracks[self._hosted] = True
                 slot[self._hosted], slot_velocity[self._hosted] = self.flock.slot, self.flock.slot_velocity
+        if driven is not None:
+            tracks &= ~driven  # no pursuit for a robot whose wheels the policy drives
         if t_move >= 0 and tracks.any():  # everyone calibrates at rest during the warm-up
             v, w = pursuit_commands(world.pose, slot, slot_velocity, self._gains)
             cmd_v, cmd_w = np.where(tracks, v, cmd_v), np.where(tracks, w, cmd_w)
-        if drive is not None:
-            v, w, mask = drive
-            mask = np.asarray(mask, dtype=bool) & alive  # a crashed robot stays where it fell
-            cmd_v = np.where(mask, v, cmd_v)
-            cmd_w = np.where(mask, w, cmd_w)
+        if driven is not None:
+            cmd_v = np.where(driven, drive[0], cmd_v)
+            cmd_w = np.where(driven, drive[1], cmd_w)
         self.commands = (cmd_v, cmd_w)
         world.step(cmd_v, cmd_w)
         samples = self.imu.update(world.t, world.velocity[:, :2], world.pose[:, 2], world.velocity[:, 2])
