@@ -214,6 +214,11 @@ def rate_limit(current: ArrayLike, target: ArrayLike, max_delta: ArrayLike) -> F
     current = np.asarray(current, dtype=np.float64)
     target = np.asarray(target, dtype=np.float64)
     max_delta = np.asarray(max_delta, dtype=np.float64)
+    return _toward(current, target, max_delta)
+
+
+def _toward(current: FloatArray, target: FloatArray, max_delta: FloatArray) -> FloatArray:
+    """:func:`rate_limit` on float arrays, without converting them again."""
     step = target - current
     # Land on the target exactly when it is in reach: current + (target − current) can round past it.
     return np.where(np.abs(step) <= max_delta, target, current + _clip(step, -max_delta, max_delta))
@@ -311,7 +316,7 @@ class Fleet:
         # Each kind's parameters gathered once, shaped to broadcast over its packed state.
         d, c = self._diff, self._car
         self._diff_params = {
-            "half_track": np.stack([-0.5 * self.track_width[d], 0.5 * self.track_width[d]]),
+            "half_track": 0.5 * self.track_width[d],
             "track_width": self.track_width[d],
             "max_wheel_speed": self.max_wheel_speed[d],
             "max_wheel_accel": self.max_wheel_accel[d],
@@ -322,7 +327,8 @@ class Fleet:
             "max_steer": self.max_steer[c],
             "min_speed": self.min_speed[c],
             "max_speed": self.max_speed[c],
-            "rates": np.stack([self.max_steer_rate[c], self.max_accel[c]]),
+            "max_steer_rate": self.max_steer_rate[c],
+            "max_accel": self.max_accel[c],
         }
         self.reset()
 
@@ -335,18 +341,18 @@ class Fleet:
     def wheels(self) -> FloatArray:
         """``(n, 2)`` left and right wheel speeds, m/s (0 for cars); a copy."""
         out = np.zeros((self.n, 2))
-        out[self._diff] = self._wheels.T
+        out[self._diff, 0], out[self._diff, 1] = self._left, self._right
         return out
 
     @property
     def speed(self) -> FloatArray:
         """``(n,)`` each car's speed, m/s (0 for diff drives); a copy."""
-        return self._scatter(self._car_state[1])
+        return self._scatter(self._speed)
 
     @property
     def steer(self) -> FloatArray:
         """``(n,)`` each car's steering angle, rad (0 for diff drives); a copy."""
-        return self._scatter(self._car_state[0])
+        return self._scatter(self._steer)
 
     @property
     def steer_target(self) -> FloatArray:
@@ -360,11 +366,10 @@ class Fleet:
 
     def reset(self) -> None:
         """Put every robot at rest, wheels straight."""
-        # The actuator state of each kind, packed: the diff drives' wheels as (2, diff) rows
-        # (left, right); the cars' (steer, speed) as (2, car) rows beside their steering targets.
-        # One numpy call then moves a pair at once (the step is ~40 calls on tiny arrays).
-        self._wheels = np.zeros((2, self._diff.size))
-        self._car_state = np.zeros((2, self._car.size))
+        # The actuator state of each kind, packed (only the diff drives' wheels, only the cars'
+        # steering and speed): a step is then ~50 numpy calls on small arrays, no gathers.
+        self._left, self._right = np.zeros(self._diff.size), np.zeros(self._diff.size)
+        self._steer, self._speed = np.zeros(self._car.size), np.zeros(self._car.size)
         self._steer_target = np.zeros(self._car.size)
 
     def step(self, cmd_v: ArrayLike, cmd_omega: ArrayLike, dt: float) -> tuple[FloatArray, FloatArray]:
@@ -399,28 +404,30 @@ class Fleet:
         return out_v, out_omega
 
     def _step_diff(self, v: FloatArray, omega: FloatArray, dt: float) -> tuple[FloatArray, FloatArray]:
-        """:func:`diff_drive_limit` on the packed wheels, both at once."""
+        """:func:`diff_drive_limit` on the packed wheels."""
         p = self._diff_params
-        target = v + omega * p["half_track"]  # (2, k): v ∓ ω·track/2, left then right
-        scale = p["max_wheel_speed"] / np.maximum(np.abs(target).max(axis=0), p["max_wheel_speed"])
-        delta = target * scale - self._wheels
+        half = omega * p["half_track"]
+        left, right = v - half, v + half
+        limit = p["max_wheel_speed"]
+        scale = limit / np.maximum(np.maximum(np.abs(left), np.abs(right)), limit)
+        delta_left, delta_right = left * scale - self._left, right * scale - self._right
         max_delta = p["max_wheel_accel"] * dt
-        shrink = max_delta / np.maximum(np.abs(delta).max(axis=0), max_delta)
-        self._wheels += delta * shrink
-        left, right = self._wheels
-        return 0.5 * (left + right), (right - left) / p["track_width"]
+        shrink = max_delta / np.maximum(np.maximum(np.abs(delta_left), np.abs(delta_right)), max_delta)
+        self._left += delta_left * shrink
+        self._right += delta_right * shrink
+        return 0.5 * (self._left + self._right), (self._right - self._left) / p["track_width"]
 
     def _step_car(self, v: FloatArray, omega: FloatArray, dt: float) -> tuple[FloatArray, FloatArray]:
-        """The bicycle model: steering and speed rate-limited together, as (2, k) rows."""
+        """The bicycle model on the packed cars: steer toward the twist's angle, change speed."""
         p = self._car_params
         moving = np.abs(v) > STEER_HOLD_SPEED
         safe_v = np.where(moving, v, 1.0)  # no division by ~0 where the target is held
-        wanted = np.where(moving, ackermann_steer(safe_v, omega, p["wheelbase"]), self._steer_target)
+        wanted = np.where(moving, np.arctan(p["wheelbase"] * omega / safe_v), self._steer_target)
         self._steer_target = _clip(wanted, p["min_steer"], p["max_steer"])
-        goal = np.stack([self._steer_target, _clip(v, p["min_speed"], p["max_speed"])])
-        self._car_state = rate_limit(self._car_state, goal, p["rates"] * dt)
-        steer, speed = self._car_state
-        return speed, ackermann_yaw_rate(speed, steer, p["wheelbase"])
+        self._steer = _toward(self._steer, self._steer_target, p["max_steer_rate"] * dt)
+        goal = _clip(v, p["min_speed"], p["max_speed"])
+        self._speed = _toward(self._speed, goal, p["max_accel"] * dt)
+        return self._speed, self._speed * np.tan(self._steer) / p["wheelbase"]
 
     def _command(self, name: str, value: ArrayLike) -> FloatArray:
         arr = np.asarray(value, dtype=np.float64)

@@ -411,6 +411,7 @@ class SwarmEnv(ParallelEnv):
         self._slot_velocity = np.zeros((self.n, 2))
         self._path = np.zeros((self.n, k, 2))
         self._has_slot = np.zeros(self.n, dtype=bool)
+        self._no_slot = np.arange(self.n)
         self._seen: dict[tuple[int, int], tuple[FollowerFlock, int, NDArray[np.intp]]] = {}
         self.agents = self.possible_agents[:]
         situation = self._now = self._situation()
@@ -456,7 +457,9 @@ class SwarmEnv(ParallelEnv):
         # v_forward / max_speed, as observed: a leader's progress
         progress = np.where(situation.is_leader, np.maximum(observed[:, 0], 0.0), 0.0)
         effort = np.where(drive, 0.5 * (action * action).sum(axis=1), 0.0)
-        terms = np.stack([error, progress, collisions, effort]) * self._weights[:, None]
+        terms = np.empty((4, self.n))
+        terms[0], terms[1], terms[2], terms[3] = error, progress, collisions, effort
+        terms *= self._weights[:, None]
         terms = np.where(held, terms, 0.0) + 0.0  # + 0.0 turns the −0.0 of a zero penalty into 0.0
         ended = self._ended(situation, error)
         truncated = not ended and self._steps >= self.max_steps
@@ -490,7 +493,7 @@ class SwarmEnv(ParallelEnv):
             values = np.asarray(list(actions.values()), dtype=np.float64)
         except (TypeError, ValueError):
             values = np.zeros(0)
-        if values.shape != (len(names), 2) or not np.all(np.isfinite(values)):
+        if values.shape != (len(names), 2) or not np.isfinite(values).all():
             bad = next(
                 (n for n in names if np.shape(actions[n]) != (2,) or not np.all(np.isfinite(actions[n]))),
                 names[0],
@@ -517,17 +520,21 @@ class SwarmEnv(ParallelEnv):
         role = ~is_leader if controlled == "followers" else is_leader if controlled == "leader" else alive
         self._role = role & alive & self._candidate
         self._update_slots()
-        xy = world.pose[:, :2]
-        has = self._has_slot[:, None]
+        pose = world.pose.copy()
+        slot, slot_velocity, path = self._slot.copy(), self._slot_velocity.copy(), self._path.copy()
+        none = self._no_slot  # a robot with no slot sees its own position there, standing still
+        if none.size:
+            xy = pose[none, :2]
+            slot[none], slot_velocity[none], path[none] = xy, 0.0, xy[:, None, :]
         return Situation(
-            pose=world.pose.copy(),
+            pose=pose,
             velocity=world.velocity.copy(),
             is_leader=is_leader,
             is_controlled=self._role.copy(),
             is_alive=alive,
-            slot=np.where(has, self._slot, xy),
-            slot_velocity=np.where(has, self._slot_velocity, 0.0),
-            path=np.where(has[:, :, None], self._path, xy[:, None, :]),
+            slot=slot,
+            slot_velocity=slot_velocity,
+            path=path,
         )
 
     def _brains(self) -> list[tuple[FollowerFlock, NDArray[np.intp], NDArray[np.intp], bool]]:
@@ -584,6 +591,7 @@ class SwarmEnv(ParallelEnv):
             self._has_slot[:] = False
             for _, _, robots in seen.values():
                 self._has_slot[robots] = True
+            self._no_slot = np.flatnonzero(~self._has_slot)
         self._seen = seen
 
     def _formation_error(self, s: Situation) -> NDArray[np.float64]:

@@ -156,10 +156,11 @@ def nearest(position: FloatArray, k: int) -> NDArray[np.intp]:
     if n >= TREE_FROM:
         _, idx = cKDTree(position).query(position, k=list(range(2, k + 2)))  # the 1st nearest is itself
         return idx.astype(np.intp)
-    d = position[:, None, :] - position[None, :, :]
-    dist2 = (d * d).sum(axis=-1)
+    x, y = position[:, 0], position[:, 1]
+    dx, dy = x[:, None] - x, y[:, None] - y
+    dist2 = dx * dx + dy * dy
     dist2.flat[:: n + 1] = np.inf
-    return np.argsort(dist2, axis=1, kind="stable")[:, :k]
+    return dist2.argsort(axis=1, kind="stable")[:, :k]  # the method: np.argsort's dispatch costs as much
 
 
 @dataclass(frozen=True)
@@ -263,21 +264,21 @@ class Observer:
 
     def __call__(self, s: Situation) -> NDArray[np.float32]:
         """The observations of ``s``, one row per robot, float32."""
-        n, w, v = self.n, self.window, self.vectors
-        xy = _complex(s.pose[:, :2])
-        theta = s.pose[:, 2]
-        turn = np.exp(-1j * theta)  # multiplying by it turns a world vector into the robot's frame
-        z = np.zeros((n, v), dtype=np.complex128)
-        z[:, 0] = _complex(s.velocity[:, :2])
-        z[:, 1] = _complex(s.slot) - xy
-        z[:, 2] = _complex(s.slot_velocity)
-        z[:, 3 : 3 + w] = _complex(s.path) - xy[:, None]
-        if self.near:
-            idx = nearest(s.pose[:, :2], self.neighbours)
-            z[:, 3 + w : 3 + w + self.near] = xy[idx] - xy[:, None]
+        w, v, near = self.window, self.vectors, self.near
+        pose = s.pose
+        here = pose[:, None, :2]
+        vectors = np.zeros((self.n, v, 2))  # (x, y) pairs, viewed below as one complex number each
+        vectors[:, 0] = s.velocity[:, :2]
+        vectors[:, 1] = s.slot - pose[:, :2]
+        vectors[:, 2] = s.slot_velocity
+        vectors[:, 3 : 3 + w] = s.path - here
+        if near:
+            vectors[:, 3 + w : 3 + w + near] = pose[nearest(pose[:, :2], near), :2] - here
+        turn = np.exp(-1j * pose[:, 2])  # multiplying by it turns a world vector into the robot's frame
+        z = vectors.view(np.complex128)[..., 0]
         z *= turn[:, None] * self.factor
         out = self.constant.copy()
-        out[:, : 2 * v] = z.view(np.float64)
+        out[:, : 2 * v] = vectors.reshape(self.n, 2 * v)
         out[:, 2 * v] = s.velocity[:, 2] * self.inverse_yaw
         out[:, 2 * v + 1] = turn.real
         out[:, 2 * v + 2] = -turn.imag
@@ -285,8 +286,3 @@ class Observer:
         out[:, 2 * v + 4] = s.is_controlled
         out[:, 2 * v + 5] = s.is_alive
         return np.minimum(np.maximum(out, -1.0, out=out), 1.0, out=out).astype(np.float32)
-
-
-def _complex(xy: FloatArray) -> NDArray[np.complex128]:
-    """Points ``(..., 2)`` as complex numbers ``(...)``, ``x + iy`` (a view where the memory allows)."""
-    return np.ascontiguousarray(xy).view(np.complex128)[..., 0]

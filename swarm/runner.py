@@ -225,28 +225,7 @@ class Run:
         t_move = world.t - self.scenario.leader.warmup
         if lead is not None and t_move >= 0 and not self.motion.done:
             cmd_v[lead], cmd_w[lead] = self.motion.command(t_move, world.pose[lead])
-        # Every follower's slot, then one pursuit for all of them (a robot with no slot stands still).
-        tracks = np.zeros(self.n, dtype=bool)
-        slot, slot_velocity = np.zeros((self.n, 2)), np.zeros((self.n, 2))
-        for agent in self.agents.values():
-            if alive[agent.robot] and agent.robot != lead:
-                follower = agent.tracking()
-                if follower is not None:
-                    tracks[agent.robot] = True
-                    slot[agent.robot], slot_velocity[agent.robot] = (
-                        follower.slot[0],
-                        follower.slot_velocity[0],
-                    )
-        if self.flock is not None:
-            self.flock.receive()
-            if self.flock.slots:
-                tracks[self._hosted] = True
-                slot[self._hosted], slot_velocity[self._hosted] = self.flock.slot, self.flock.slot_velocity
-        if driven is not None:
-            tracks &= ~driven  # no pursuit for a robot whose wheels the policy drives
-        if t_move >= 0 and tracks.any():  # everyone calibrates at rest during the warm-up
-            v, w = pursuit_commands(world.pose, slot, slot_velocity, self._gains)
-            cmd_v, cmd_w = np.where(tracks, v, cmd_v), np.where(tracks, w, cmd_w)
+        self._track(cmd_v, cmd_w, alive, lead, driven, moving=t_move >= 0)
         if driven is not None:
             cmd_v = np.where(driven, drive[0], cmd_v)
             cmd_w = np.where(driven, drive[1], cmd_w)
@@ -273,6 +252,50 @@ class Run:
                 if agent.robot == lead:
                     self.message = message
         self.network.settle()
+
+    def _track(
+        self,
+        cmd_v: NDArray[np.float64],
+        cmd_w: NDArray[np.float64],
+        alive: NDArray[np.bool_],
+        lead: int | None,
+        driven: NDArray[np.bool_] | None,
+        moving: bool,
+    ) -> None:
+        """Every follower reads the bus; one pursuit call commands those that track a slot, in place.
+
+        A robot with no slot yet stands still, and so does everyone during the
+        warm-up (``moving`` false: the IMUs calibrate at rest). A robot the
+        policy drives (``driven``) still receives but gets no pursuit.
+        """
+        followers = [
+            (agent.robot, follower)
+            for agent in self.agents.values()
+            if alive[agent.robot] and agent.robot != lead and (follower := agent.tracking()) is not None
+        ]
+        flock = self.flock
+        if flock is not None:
+            flock.receive()
+        hosted = flock is not None and bool(flock.slots)
+        if hosted and driven is not None and driven[self._hosted].all():
+            hosted = False  # the policy drives every hosted follower
+        if not (moving and (followers or hosted)):
+            return
+        tracks = np.zeros(self.n, dtype=bool)
+        slot, slot_velocity = np.zeros((self.n, 2)), np.zeros((self.n, 2))
+        for robot, follower in followers:
+            tracks[robot] = True
+            slot[robot], slot_velocity[robot] = follower.slot[0], follower.slot_velocity[0]
+        if hosted:
+            tracks[self._hosted] = True
+            slot[self._hosted], slot_velocity[self._hosted] = flock.slot, flock.slot_velocity
+        if driven is not None:
+            tracks &= ~driven
+            if not tracks.any():
+                return
+        v, w = pursuit_commands(self.world.pose, slot, slot_velocity, self._gains)
+        np.copyto(cmd_v, v, where=tracks)
+        np.copyto(cmd_w, w, where=tracks)
 
     def metrics(self, status: str) -> dict:
         """Every error of the run so far, as written to ``metrics.json``."""

@@ -291,16 +291,16 @@ class World:
         """
         n, dt = self.n, self.dt
         rows = self._rows  # the state the last step read: nothing moved the bodies since
-        heading = rows[:n, 0] + rows[:n, 5] * (dt / self.substeps) + 0.5 * omega * dt
         half = 0.5 * omega * dt
-        chord = np.ones(n)  # sinc(half), without np.sinc's cost
-        np.divide(np.sin(half), half, out=chord, where=half != 0.0)
+        heading = rows[:n, 0] + rows[:n, 5] * (dt / self.substeps) + half
+        chord = np.divide(np.sin(half), half, out=np.ones(n), where=half != 0.0)  # sinc, not np.sinc's cost
         speed = v * chord
         out = self._write_rows
         out[:] = rows[:, 3:6]  # every other body keeps its velocity exactly
-        out[n : 2 * n, 0] = speed * np.cos(heading)
-        out[n : 2 * n, 1] = speed * np.sin(heading)
-        out[n : 2 * n, 2] = omega
+        control = out[n : 2 * n]
+        control[:, 0] = speed * np.cos(heading)
+        control[:, 1] = speed * np.sin(heading)
+        control[:, 2] = omega
         batch.set_space_bodies(self.space, _WRITE, self._write_buffer)
         h = dt / self.substeps
         for k in range(self.substeps):
