@@ -500,7 +500,7 @@ class SwarmEnv(ParallelEnv):
             )
             raise ValueError(f"the action of {bad!r} must be two finite numbers, got {actions[bad]!r}")
         rows = self._robot if everyone else self._robot[[self._index[name] for name in names]]
-        action[rows] = np.minimum(np.maximum(values, -1.0), 1.0)  # the box's bounds, as the fleet sees them
+        action[rows] = np.minimum(np.maximum(values, -1.0, out=values), 1.0, out=values)  # the box's bounds
         given[rows] = True
         return action, given
 
@@ -598,8 +598,9 @@ class SwarmEnv(ParallelEnv):
         """Metres from the slot for each live follower with one; a leader's is their mean; 0 otherwise."""
         follower = self._has_slot & ~s.is_leader & s.is_alive
         d = s.slot - s.pose[:, :2]
-        error = np.sqrt((d * d).sum(axis=1)) * follower
-        count = follower.sum()
+        d *= d
+        error = np.sqrt(d[:, 0] + d[:, 1]) * follower
+        count = np.count_nonzero(follower)
         if count:
             error[s.is_leader] = error.sum() / count
         return error

@@ -21,6 +21,7 @@ wheelbase, 0.6 rad steering), both asked for full speed and full left turn:
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -163,9 +164,11 @@ def nearest(position: FloatArray, k: int) -> NDArray[np.intp]:
     return dist2.argsort(axis=1, kind="stable")[:, :k]  # the method: np.argsort's dispatch costs as much
 
 
-@dataclass(frozen=True)
-class Situation:
+class Situation(NamedTuple):
     """What the observations are made of, one row per robot, world frame.
+
+    A named tuple, not a frozen dataclass: it is built every step, and a frozen
+    dataclass's ``__init__`` costs several microseconds.
 
     Attributes:
         pose: ``(n, 3)`` ``x, y, θ``.

@@ -338,32 +338,34 @@ class ImuArray:
         due = np.flatnonzero(t >= self.next_sample_time - _EPS)
         if due.size == 0:
             return None
-        dt = t - self._t_ref[due]
-        ax, ay = ((v[due] - self._v_ref[due]) / dt[:, None]).T  # world frame
-        c, s = np.cos(h[due]), np.sin(h[due])
+        # Usually every robot samples together: a slice then reads views instead of gathering copies.
+        sel = slice(None) if due.size == self.n else due
+        dt = t - self._t_ref[sel]
+        ax, ay = ((v[sel] - self._v_ref[sel]) / dt[:, None]).T  # world frame
+        c, s = np.cos(h[sel]), np.sin(h[sel])
         true_accel = np.stack([c * ax + s * ay, c * ay - s * ax], axis=1)  # rotated by −heading
-        dh = h[due] - self._h_ref[due]
-        integral = 0.5 * (w[due] + self._w_ref[due]) * dt
+        dh = h[sel] - self._h_ref[sel]
+        integral = 0.5 * (w[sel] + self._w_ref[sel]) * dt
         dh -= 2.0 * np.pi * np.round((dh - integral) / (2.0 * np.pi))
         true_gyro = dh / dt
 
         z = self._rng.standard_normal((due.size, 6))
         root = np.sqrt(dt)
-        self._accel_bias[due] += z[:, 3:5] * (self._accel_walk[due] * root)[:, None]
-        self._gyro_bias[due] += z[:, 5] * self._gyro_walk[due] * root
-        accel = true_accel + self._accel_bias[due] + z[:, 0:2] * self._accel_sigma[due, None]
-        gyro = true_gyro + self._gyro_bias[due] + z[:, 2] * self._gyro_sigma[due]
-        accel = self._read(accel, self._accel_range[due, None], self._accel_bits[due, None], due)
-        gyro = self._read(gyro, self._gyro_range[due], self._gyro_bits[due], due)
-        gyro = np.where(self._gyro_on[due], gyro, np.nan)
+        self._accel_bias[sel] += z[:, 3:5] * (self._accel_walk[sel] * root)[:, None]
+        self._gyro_bias[sel] += z[:, 5] * self._gyro_walk[sel] * root
+        accel = true_accel + self._accel_bias[sel] + z[:, 0:2] * self._accel_sigma[sel, None]
+        gyro = true_gyro + self._gyro_bias[sel] + z[:, 2] * self._gyro_sigma[sel]
+        accel = self._read(accel, self._accel_range[sel, None], self._accel_bits[sel, None], sel)
+        gyro = self._read(gyro, self._gyro_range[sel], self._gyro_bits[sel], sel)
+        gyro = np.where(self._gyro_on[sel], gyro, np.nan)
 
-        self._t_ref[due] = t
-        self._v_ref[due], self._h_ref[due], self._w_ref[due] = v[due], h[due], w[due]
-        self._next[due] = np.floor((t - self.t0 + _EPS) / self._period[due]).astype(np.int64) + 1
+        self._t_ref[sel] = t
+        self._v_ref[sel], self._h_ref[sel], self._w_ref[sel] = v[sel], h[sel], w[sel]
+        self._next[sel] = np.floor((t - self.t0 + _EPS) / self._period[sel]).astype(np.int64) + 1
         self._soonest = float(self.next_sample_time.min())
         return ImuSamples(due.astype(np.int64), np.full(due.size, t), accel, gyro, true_accel, true_gyro)
 
-    def _read(self, x: NDArray, full: NDArray, bits: NDArray, due: NDArray) -> NDArray[np.float64]:
+    def _read(self, x: NDArray, full: NDArray, bits: NDArray, due: NDArray | slice) -> NDArray[np.float64]:
         """Saturate, and quantise the robots whose configuration says so."""
         quantise = self._quantise[due].reshape((-1,) + (1,) * (x.ndim - 1))
         return np.where(quantise, digitise(x, full, bits), np.clip(x, -full, full))

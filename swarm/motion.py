@@ -156,9 +156,10 @@ class RouteFollower:
         dx, dy, ln = self._dx[first:last], self._dy[first:last], self._len[first:last]
         rx, ry = x - self._ax[first:last], y - self._ay[first:last]
         u = (rx * dx + ry * dy) / self._len2[first:last]
-        floor = np.minimum(np.maximum((since - self._start[first:last]) / ln, 0.0), 1.0)
-        u = np.minimum(np.maximum(u, floor), 1.0)
-        best = int(np.argmin(np.hypot(u * dx - rx, u * dy - ry)))
+        u = np.minimum(np.maximum(u, 0.0), 1.0)
+        # Only the first segment can hold ``since`` inside it: none of the route behind that counts.
+        u[0] = max(u[0], min(max((since - self._starts[first]) / ln[0], 0.0), 1.0))
+        best = int(np.hypot(u * dx - rx, u * dy - ry).argmin())
         return float(self._start[first + best] + u[best] * ln[best])
 
     def _point_at(self, s: float) -> tuple[float, float]:
