@@ -629,9 +629,10 @@ class Elector:
         if values is None or (scored and not math.isfinite(values[0])):
             self.inbox.dropped["bad_payload"] += 1
             return None
-        ids = struct.unpack_from(f">{count}H", payload, size + COUNT.size)
-        if not self._roster.issuperset(ids):
-            self._grow_roster(ids)
+        if payload[size:] != self._roster_tail:  # the same roster as this one's: nothing to learn
+            ids = struct.unpack_from(f">{count}H", payload, size + COUNT.size)
+            if not self._roster.issuperset(ids):
+                self._grow_roster(ids)
         return (*values, count)
 
     def _reject(self, kind: str, candidate: int, term: int, why: str) -> None:
