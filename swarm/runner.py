@@ -283,12 +283,17 @@ class Run:
             return
         tracks = np.zeros(self.n, dtype=bool)
         slot, slot_velocity = np.zeros((self.n, 2)), np.zeros((self.n, 2))
-        by_flock: dict[int, tuple[FollowerFlock, list[int], list[int]]] = {}
-        for robot, follower in followers:  # a hosted seat is a row of its flock: one gather per flock
-            _, robots, rows = by_flock.setdefault(id(follower.flock), (follower.flock, [], []))
+        seats: dict[int, tuple[FollowerFlock, list[int], list[int]]] = {}
+        for robot, follower in followers:
+            if follower.flock is follower:  # a brain of its own, a flock of one
+                tracks[robot] = True
+                slot[robot], slot_velocity[robot] = follower.slot[0], follower.slot_velocity[0]
+                continue
+            # A hosted seat, a row of a shared flock: each flock's rows are gathered at once below.
+            _, robots, rows = seats.setdefault(id(follower.flock), (follower.flock, [], []))
             robots.append(robot)
             rows.append(follower.row)
-        for flock_of, robots, rows in by_flock.values():
+        for flock_of, robots, rows in seats.values():
             tracks[robots] = True
             slot[robots], slot_velocity[robots] = flock_of.slot[rows], flock_of.slot_velocity[rows]
         if hosted:
