@@ -316,7 +316,6 @@ class Fleet:
         # Each kind's parameters gathered once, shaped to broadcast over its packed state.
         d, c = self._diff, self._car
         self._diff_params = {
-            "half_track": 0.5 * self.track_width[d],
             "track_width": self.track_width[d],
             "max_wheel_speed": self.max_wheel_speed[d],
             "max_wheel_accel": self.max_wheel_accel[d],
@@ -366,8 +365,8 @@ class Fleet:
 
     def reset(self) -> None:
         """Put every robot at rest, wheels straight."""
-        # The actuator state of each kind, packed (only the diff drives' wheels, only the cars'
-        # steering and speed): a step is then ~50 numpy calls on small arrays, no gathers.
+        # The actuator state of each kind packed apart (the diff drives' wheels, the cars' steering
+        # and speed): a step gathers the commands once per kind, not every state array twice.
         self._left, self._right = np.zeros(self._diff.size), np.zeros(self._diff.size)
         self._steer, self._speed = np.zeros(self._car.size), np.zeros(self._car.size)
         self._steer_target = np.zeros(self._car.size)
@@ -404,30 +403,28 @@ class Fleet:
         return out_v, out_omega
 
     def _step_diff(self, v: FloatArray, omega: FloatArray, dt: float) -> tuple[FloatArray, FloatArray]:
-        """:func:`diff_drive_limit` on the packed wheels."""
+        """:func:`diff_drive_limit` on the diff drives' packed wheels."""
         p = self._diff_params
-        half = omega * p["half_track"]
-        left, right = v - half, v + half
-        limit = p["max_wheel_speed"]
-        scale = limit / np.maximum(np.maximum(np.abs(left), np.abs(right)), limit)
-        delta_left, delta_right = left * scale - self._left, right * scale - self._right
-        max_delta = p["max_wheel_accel"] * dt
-        shrink = max_delta / np.maximum(np.maximum(np.abs(delta_left), np.abs(delta_right)), max_delta)
-        self._left += delta_left * shrink
-        self._right += delta_right * shrink
-        return 0.5 * (self._left + self._right), (self._right - self._left) / p["track_width"]
+        self._left, self._right = _limit_wheels(
+            self._left,
+            self._right,
+            *diff_drive_wheels(v, omega, p["track_width"]),
+            p["max_wheel_speed"],
+            p["max_wheel_accel"] * dt,
+        )
+        return diff_drive_twist(self._left, self._right, p["track_width"])
 
     def _step_car(self, v: FloatArray, omega: FloatArray, dt: float) -> tuple[FloatArray, FloatArray]:
-        """The bicycle model on the packed cars: steer toward the twist's angle, change speed."""
+        """The bicycle model on the cars' packed state: steer toward the twist's angle, change speed."""
         p = self._car_params
         moving = np.abs(v) > STEER_HOLD_SPEED
         safe_v = np.where(moving, v, 1.0)  # no division by ~0 where the target is held
-        wanted = np.where(moving, np.arctan(p["wheelbase"] * omega / safe_v), self._steer_target)
+        wanted = np.where(moving, ackermann_steer(safe_v, omega, p["wheelbase"]), self._steer_target)
         self._steer_target = _clip(wanted, p["min_steer"], p["max_steer"])
         self._steer = _toward(self._steer, self._steer_target, p["max_steer_rate"] * dt)
         goal = _clip(v, p["min_speed"], p["max_speed"])
         self._speed = _toward(self._speed, goal, p["max_accel"] * dt)
-        return self._speed, self._speed * np.tan(self._steer) / p["wheelbase"]
+        return self._speed, ackermann_yaw_rate(self._speed, self._steer, p["wheelbase"])
 
     def _command(self, name: str, value: ArrayLike) -> FloatArray:
         arr = np.asarray(value, dtype=np.float64)
