@@ -178,6 +178,27 @@ def test_mixed_rates_give_each_robot_its_own_number_of_samples():
     assert run(0, configs, n=5)[0].robot.tolist() == [1, 3, 4]
 
 
+def test_a_robot_reads_the_same_whether_it_samples_alone_or_with_the_others():
+    """Every robot due at once (read through views) and a few due (gathered) are the same sums."""
+    slow, fast = ImuConfig.noiseless(), ImuConfig.noiseless(rate_hz=50.0)
+
+    def velocity(t):
+        return np.array([[np.sin(k + 3.0 * t), np.cos(k - 2.0 * t)] for k in range(3)])
+
+    def heading(t):
+        return np.array([0.7 * t, -0.4 * t + 1.0, 1.3 * t])
+
+    together = drive(ImuArray(slow, 3, np.random.default_rng(0)), 2.0, velocity, heading)
+    mixed = drive(ImuArray([slow, fast, slow], 3, np.random.default_rng(0)), 2.0, velocity, heading)
+    assert all(s.robot.tolist() == [0, 1, 2] for s in together)
+    assert any(s.robot.tolist() == [1] for s in mixed)  # some ticks only the fast robot samples
+    for robot in (0, 2):
+        alone = [(s.t[s.robot == robot], s.accel[s.robot == robot]) for s in mixed if robot in s.robot]
+        assert len(alone) == len(together)
+        for (t, accel), s in zip(alone, together, strict=True):
+            assert np.array_equal(t, s.t[[robot]]) and np.array_equal(accel, s.accel[[robot]])
+
+
 def test_gyro_reads_the_mean_rate_even_from_a_wrapped_heading():
     config = ImuConfig.noiseless(quantise=False)
     omega = 3.0
