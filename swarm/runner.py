@@ -277,16 +277,20 @@ class Run:
         if flock is not None:
             flock.receive()
         hosted = flock is not None and bool(flock.slots)
-        if hosted and driven is not None and driven[self._hosted].all():
-            hosted = False  # the policy drives every hosted follower
-        if not (moving and (followers or hosted)):
+        if not moving:
             return
         tracks = np.zeros(self.n, dtype=bool)
+        tracks[[robot for robot, _ in followers]] = True
+        if hosted:
+            tracks[self._hosted] = True
+        if driven is not None:
+            tracks &= ~driven
+        if not tracks.any():
+            return
         slot, slot_velocity = np.zeros((self.n, 2)), np.zeros((self.n, 2))
         seats: dict[int, tuple[FollowerFlock, list[int], list[int]]] = {}
         for robot, follower in followers:
             if follower.flock is follower:  # a brain of its own, a flock of one
-                tracks[robot] = True
                 slot[robot], slot_velocity[robot] = follower.slot[0], follower.slot_velocity[0]
                 continue
             # A hosted seat, a row of a shared flock: each flock's rows are gathered at once below.
@@ -294,15 +298,9 @@ class Run:
             robots.append(robot)
             rows.append(follower.row)
         for flock_of, robots, rows in seats.values():
-            tracks[robots] = True
             slot[robots], slot_velocity[robots] = flock_of.slot[rows], flock_of.slot_velocity[rows]
         if hosted:
-            tracks[self._hosted] = True
             slot[self._hosted], slot_velocity[self._hosted] = flock.slot, flock.slot_velocity
-        if driven is not None:
-            tracks &= ~driven
-            if not tracks.any():
-                return
         v, w = pursuit_commands(self.world.pose, slot, slot_velocity, self._gains)
         np.copyto(cmd_v, v, where=tracks)
         np.copyto(cmd_w, w, where=tracks)
