@@ -220,7 +220,8 @@ class Run:
         self.events = self.leadership.tick(world.t) if self.leadership else []
         alive = self.leadership.alive if self.leadership else self._everyone
         lead = self.current_leader
-        driven = None if drive is None else np.asarray(drive[2], dtype=bool) & alive  # a crashed robot stays put
+        # The robots a policy drives; a crashed one stays put.
+        driven = None if drive is None else np.asarray(drive[2], dtype=bool) & alive
         cmd_v, cmd_w = np.zeros(self.n), np.zeros(self.n)
         t_move = world.t - self.scenario.leader.warmup
         if lead is not None and t_move >= 0 and not self.motion.done:

@@ -16,6 +16,7 @@ import tomllib
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
+from typing import Any
 
 from agents.eightstar import StarCodec
 from agents.election import ElectionConfig
@@ -326,10 +327,21 @@ class Scenario:
         return [spec for spec in self.robots for _ in range(spec.count)]
 
 
-def shipped() -> dict[str, Path]:
-    """The scenarios that ship with the package, by name."""
-    folder = resources.files("scenarios")
-    return {Path(p.name).stem: Path(str(p)) for p in folder.iterdir() if p.name.endswith(".toml")}
+def shipped(folder: str = "") -> dict[str, Path]:
+    """The TOML files shipped in ``scenarios/<folder>``, by name (by default the scenarios)."""
+    files = resources.files("scenarios")
+    if folder:
+        files = files / folder
+    return {Path(p.name).stem: Path(str(p)) for p in files.iterdir() if p.name.endswith(".toml")}
+
+
+def parse_value(text: str) -> Any:
+    """A command-line value: TOML, or the bare text as a string (``--set imu.preset=noiseless``)."""
+    text = text.strip()
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
 
 
 def _override(data: dict, assignment: str, path: Path) -> None:
@@ -337,10 +349,7 @@ def _override(data: dict, assignment: str, path: Path) -> None:
     key, sep, text = assignment.partition("=")
     if not sep or not key.strip():
         raise ScenarioError(f"{path}: override {assignment!r} is not KEY=VALUE")
-    try:
-        value = tomllib.loads(f"v = {text.strip()}")["v"]
-    except tomllib.TOMLDecodeError:
-        value = text.strip()
+    value = parse_value(text)
     *parents, leaf = key.strip().split(".")
     table = data
     for i, part in enumerate(parents):

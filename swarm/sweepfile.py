@@ -37,7 +37,6 @@ import json
 import math
 import tomllib
 from dataclasses import dataclass, field, replace
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -134,8 +133,7 @@ class Task:
 
 def shipped_sweeps() -> dict[str, Path]:
     """The sweeps that ship with the package (``scenarios/sweeps/*.toml``), by name."""
-    folder = resources.files("scenarios") / "sweeps"
-    return {Path(p.name).stem: Path(str(p)) for p in folder.iterdir() if p.name.endswith(".toml")}
+    return scenario.shipped("sweeps")
 
 
 def is_sweep_file(name_or_path: str | Path) -> bool:
@@ -222,7 +220,7 @@ def parse_set(assignment: str) -> tuple[str, tuple[Any, ...]]:
             parts.append(text[start:i])
             start = i + 1
     parts.append(text[start:])
-    return key.strip(), tuple(_value(part.strip()) for part in parts)
+    return key.strip(), tuple(scenario.parse_value(part) for part in parts)
 
 
 def adhoc(scenario_name: str) -> Sweep:
@@ -302,14 +300,6 @@ def toml_value(value: Any) -> str:
     if isinstance(value, dict):
         return "{" + ", ".join(f"{json.dumps(k)} = {toml_value(v)}" for k, v in value.items()) + "}"
     raise ScenarioError(f"cannot write {value!r} as TOML")
-
-
-def _value(text: str) -> Any:
-    """A command-line value: TOML, or the bare text as a string (the rule of ``swarm run --set``)."""
-    try:
-        return tomllib.loads(f"v = {text}")["v"]
-    except tomllib.TOMLDecodeError:
-        return text
 
 
 def _dotted(table: dict, prefix: str = "") -> dict[str, Any]:
