@@ -218,10 +218,12 @@ def rate_limit(current: ArrayLike, target: ArrayLike, max_delta: ArrayLike) -> F
 
 
 def _toward(current: FloatArray, target: FloatArray, max_delta: FloatArray) -> FloatArray:
-    """:func:`rate_limit` on float arrays, without converting them again."""
-    step = target - current
-    # Land on the target exactly when it is in reach: current + (target − current) can round past it.
-    return np.where(np.abs(step) <= max_delta, target, current + _clip(step, -max_delta, max_delta))
+    """:func:`rate_limit` on float arrays, without converting them again.
+
+    The target clipped into ``current ± max_delta``: the target itself when it is in
+    reach (``current + (target − current)`` could round past it), else the nearer end.
+    """
+    return np.minimum(np.maximum(target, current - max_delta), current + max_delta)
 
 
 def _clip(x: FloatArray, low: ArrayLike, high: ArrayLike) -> FloatArray:
@@ -329,6 +331,8 @@ class Fleet:
             "max_steer_rate": self.max_steer_rate[c],
             "max_accel": self.max_accel[c],
         }
+        self._dt = math.nan  # the step the rate limits below were scaled for (none yet)
+        self._max_delta: dict[str, FloatArray] = {}
         self.reset()
 
     @property
@@ -390,19 +394,26 @@ class Fleet:
         Raises:
             ValueError: on a bad shape, a non-finite command or ``dt ≤ 0``.
         """
-        if not (math.isfinite(dt) and dt > 0):
-            raise ValueError(f"dt must be positive and finite, got {dt}")
+        if dt != self._dt:
+            if not (math.isfinite(dt) and dt > 0):
+                raise ValueError(f"dt must be positive and finite, got {dt}")
+            self._dt = dt
+            self._max_delta = {  # the rate limits as changes per step
+                "wheel": self._diff_params["max_wheel_accel"] * dt,
+                "steer": self._car_params["max_steer_rate"] * dt,
+                "speed": self._car_params["max_accel"] * dt,
+            }
         v = self._command("cmd_v", cmd_v)
         omega = self._command("cmd_omega", cmd_omega)
         out_v = np.empty(self.n)
         out_omega = np.empty(self.n)
         if self._diff.size:
-            out_v[self._diff], out_omega[self._diff] = self._step_diff(v[self._diff], omega[self._diff], dt)
+            out_v[self._diff], out_omega[self._diff] = self._step_diff(v[self._diff], omega[self._diff])
         if self._car.size:
-            out_v[self._car], out_omega[self._car] = self._step_car(v[self._car], omega[self._car], dt)
+            out_v[self._car], out_omega[self._car] = self._step_car(v[self._car], omega[self._car])
         return out_v, out_omega
 
-    def _step_diff(self, v: FloatArray, omega: FloatArray, dt: float) -> tuple[FloatArray, FloatArray]:
+    def _step_diff(self, v: FloatArray, omega: FloatArray) -> tuple[FloatArray, FloatArray]:
         """:func:`diff_drive_limit` on the diff drives' packed wheels."""
         p = self._diff_params
         self._left, self._right = _limit_wheels(
@@ -410,20 +421,23 @@ class Fleet:
             self._right,
             *diff_drive_wheels(v, omega, p["track_width"]),
             p["max_wheel_speed"],
-            p["max_wheel_accel"] * dt,
+            self._max_delta["wheel"],
         )
         return diff_drive_twist(self._left, self._right, p["track_width"])
 
-    def _step_car(self, v: FloatArray, omega: FloatArray, dt: float) -> tuple[FloatArray, FloatArray]:
+    def _step_car(self, v: FloatArray, omega: FloatArray) -> tuple[FloatArray, FloatArray]:
         """The bicycle model on the cars' packed state: steer toward the twist's angle, change speed."""
         p = self._car_params
         moving = np.abs(v) > STEER_HOLD_SPEED
-        safe_v = np.where(moving, v, 1.0)  # no division by ~0 where the target is held
-        wanted = np.where(moving, ackermann_steer(safe_v, omega, p["wheelbase"]), self._steer_target)
+        if np.count_nonzero(moving) == moving.size:  # the usual case: no target to hold
+            wanted = ackermann_steer(v, omega, p["wheelbase"])
+        else:
+            safe_v = np.where(moving, v, 1.0)  # no division by ~0 where the target is held
+            wanted = np.where(moving, ackermann_steer(safe_v, omega, p["wheelbase"]), self._steer_target)
         self._steer_target = _clip(wanted, p["min_steer"], p["max_steer"])
-        self._steer = _toward(self._steer, self._steer_target, p["max_steer_rate"] * dt)
+        self._steer = _toward(self._steer, self._steer_target, self._max_delta["steer"])
         goal = _clip(v, p["min_speed"], p["max_speed"])
-        self._speed = _toward(self._speed, goal, p["max_accel"] * dt)
+        self._speed = _toward(self._speed, goal, self._max_delta["speed"])
         return self._speed, ackermann_yaw_rate(self._speed, self._steer, p["wheelbase"])
 
     def _command(self, name: str, value: ArrayLike) -> FloatArray:
@@ -432,6 +446,6 @@ class Fleet:
             arr = np.full(self.n, arr)
         elif arr.shape != (self.n,):
             raise ValueError(f"{name} must have shape ({self.n},) or be a scalar, got {arr.shape}")
-        if not np.isfinite(arr).all():
+        if np.count_nonzero(np.isfinite(arr)) != arr.size:  # not .all(): twice the cost on small arrays
             raise ValueError(f"{name} must be finite")
         return arr

@@ -228,8 +228,8 @@ class Run:
             cmd_v[lead], cmd_w[lead] = self.motion.command(t_move, world.pose[lead])
         self._track(cmd_v, cmd_w, alive, lead, driven, moving=t_move >= 0)
         if driven is not None:
-            cmd_v = np.where(driven, drive[0], cmd_v)
-            cmd_w = np.where(driven, drive[1], cmd_w)
+            np.copyto(cmd_v, drive[0], where=driven)
+            np.copyto(cmd_w, drive[1], where=driven)
         self.commands = (cmd_v, cmd_w)
         world.step(cmd_v, cmd_w)
         samples = self.imu.update(world.t, world.velocity[:, :2], world.pose[:, 2], world.velocity[:, 2])
@@ -281,12 +281,13 @@ class Run:
         if not moving:
             return
         tracks = np.zeros(self.n, dtype=bool)
-        tracks[[robot for robot, _ in followers]] = True
+        if followers:
+            tracks[[robot for robot, _ in followers]] = True
         if hosted:
             tracks[self._hosted] = True
         if driven is not None:
             tracks &= ~driven
-        if not tracks.any():
+        if not np.count_nonzero(tracks):  # not .any(): a third of its cost on small arrays
             return
         slot, slot_velocity = np.zeros((self.n, 2)), np.zeros((self.n, 2))
         seats: dict[int, tuple[FollowerFlock, list[int], list[int]]] = {}
