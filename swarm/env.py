@@ -400,6 +400,9 @@ class SwarmEnv(ParallelEnv):
         self.run = run = Run(
             self.scenario, Path(tempfile.gettempdir()) / "swarm-env", seed=episode, duration=duration
         )
+        if run.flock is not None:  # the run's hosted followers: one brain, the same for the whole run
+            robots = np.asarray(run.flock.robots, dtype=np.intp)
+            self._hosted = (run.flock, np.arange(robots.size, dtype=np.intp), robots, True)
         for _ in range(self.warmup_ticks):
             run.step()
         run.world.drain_collisions()
@@ -454,13 +457,13 @@ class SwarmEnv(ParallelEnv):
         observed = self._observe(situation)
         held = held & situation.is_alive
         error = self._formation_error(situation)
-        # v_forward / max_speed, as observed: a leader's progress
-        progress = np.where(situation.is_leader, np.maximum(observed[:, 0], 0.0), 0.0)
-        effort = np.where(drive, 0.5 * (action * action).sum(axis=1), 0.0)
+        # v_forward / max_speed, as observed: a leader's progress (masks multiply: both terms are ≥ 0)
+        progress = np.maximum(observed[:, 0], 0.0) * situation.is_leader
+        effort = 0.5 * (action * action).sum(axis=1) * drive
         terms = np.empty((4, self.n))
         terms[0], terms[1], terms[2], terms[3] = error, progress, collisions, effort
-        terms *= self._weights[:, None]
-        terms = np.where(held, terms, 0.0) + 0.0  # + 0.0 turns the −0.0 of a zero penalty into 0.0
+        terms *= self._weights[:, None] * held
+        terms += 0.0  # turns the −0.0 of a zero penalty into 0.0
         ended = self._ended(situation, error)
         truncated = not ended and self._steps >= self.max_steps
         infos = self._infos(situation, held, error, collisions, effort, progress, terms, ended)
@@ -476,7 +479,7 @@ class SwarmEnv(ParallelEnv):
 
     def _actions(self, actions: Mapping[str, Any]) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
         """The actions as an ``(n, 2)`` array by robot, and which robots were given one."""
-        if not isinstance(actions, Mapping):
+        if type(actions) is not dict and not isinstance(actions, Mapping):  # a dict: no ABC check's cost
             raise TypeError(
                 f"actions must be a mapping of agent names to actions, got {type(actions).__name__}"
             )
@@ -493,7 +496,7 @@ class SwarmEnv(ParallelEnv):
             values = np.asarray(list(actions.values()), dtype=np.float64)
         except (TypeError, ValueError):
             values = np.zeros(0)
-        if values.shape != (len(names), 2) or not np.isfinite(values).all():
+        if values.shape != (len(names), 2) or np.count_nonzero(np.isfinite(values)) != values.size:
             bad = next(
                 (n for n in names if np.shape(actions[n]) != (2,) or not np.all(np.isfinite(actions[n]))),
                 names[0],
@@ -514,8 +517,9 @@ class SwarmEnv(ParallelEnv):
         world = run.world
         alive = run.leadership.alive.copy() if run.leadership is not None else self._everyone
         is_leader = np.zeros(self.n, dtype=bool)
-        if run.current_leader is not None:
-            is_leader[run.current_leader] = True
+        self._lead = lead = run.current_leader
+        if lead is not None:
+            is_leader[lead] = True
         controlled = self.options.controlled
         role = ~is_leader if controlled == "followers" else is_leader if controlled == "leader" else alive
         self._role = role & alive & self._candidate
@@ -527,14 +531,7 @@ class SwarmEnv(ParallelEnv):
             xy = pose[none, :2]
             slot[none], slot_velocity[none], path[none] = xy, 0.0, xy[:, None, :]
         return Situation(
-            pose=pose,
-            velocity=world.velocity.copy(),
-            is_leader=is_leader,
-            is_controlled=self._role.copy(),
-            is_alive=alive,
-            slot=slot,
-            slot_velocity=slot_velocity,
-            path=path,
+            pose, world.velocity.copy(), is_leader, self._role.copy(), alive, slot, slot_velocity, path
         )
 
     def _brains(self) -> list[tuple[FollowerFlock, NDArray[np.intp], NDArray[np.intp], bool]]:
@@ -556,8 +553,7 @@ class SwarmEnv(ParallelEnv):
                 (flock, rows, np.array([agent.robot], dtype=np.intp), not agent.estimator.calibrating)
             )
         if run.flock is not None:
-            everyone = np.arange(len(run.flock.robots), dtype=np.intp)
-            brains.append((run.flock, everyone, np.asarray(run.flock.robots, dtype=np.intp), True))
+            brains.append(self._hosted)
         return brains
 
     def _update_slots(self) -> None:
@@ -601,8 +597,8 @@ class SwarmEnv(ParallelEnv):
         d *= d
         error = np.sqrt(d[:, 0] + d[:, 1]) * follower
         count = np.count_nonzero(follower)
-        if count:
-            error[s.is_leader] = error.sum() / count
+        if count and self._lead is not None:
+            error[self._lead] = error.sum() / count
         return error
 
     def _ended(self, s: Situation, error: NDArray[np.float64]) -> str:

@@ -20,6 +20,7 @@ wheelbase, 0.6 rad steering), both asked for full speed and full left turn:
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -30,6 +31,7 @@ from scipy.spatial import cKDTree
 from agents.kinematics import STEER_HOLD_SPEED, AckermannLimits, Fleet
 
 FloatArray = NDArray[np.float64]
+ComplexArray = NDArray[np.complex128]
 
 
 def observation_fields(window: int, neighbours: int) -> tuple[str, ...]:
@@ -139,29 +141,47 @@ TREE_FROM = 48
 """Robots from which :func:`nearest` builds a k-d tree rather than sorting a distance matrix."""
 
 
-def nearest(position: FloatArray, k: int) -> NDArray[np.intp]:
-    """The ``k`` nearest other robots of each robot, nearest first, ``(n, min(k, n - 1))`` indices.
+def nearest(position: ComplexArray, k: int) -> tuple[NDArray[np.intp], ComplexArray]:
+    """The ``k`` nearest other robots of each robot, nearest first, and where they are from it.
 
-    A small swarm sorts its ``(n, n)`` distance matrix (a few numpy calls); from
+    ``position`` is ``(n,)`` complex, ``x + iy``. Returns ``(indices, offsets)``,
+    both ``(n, min(k, n - 1))``: ``offsets[i, j]`` is the ``j``-th nearest robot's
+    position minus robot ``i``'s. A small swarm sorts its ``(n, n)`` matrix of
+    offsets by length (a few numpy calls, and the offsets come with it); from
     :data:`TREE_FROM` robots a k-d tree is built and queried for all at once,
-    ``O(n log n)`` where the matrix is ``O(n²)`` (four times faster at 100 robots).
-    Ties go to the lower index.
+    ``O(n log n)`` where the matrix is ``O(n²)`` (four times faster at 100
+    robots). Ties go to the lower index.
 
-    >>> nearest(np.array([[0.0, 0.0], [1.0, 0.0], [3.0, 0.0]]), 5).tolist()
-    [[1, 2], [0, 2], [1, 0]]
+    >>> idx, offsets = nearest(np.array([0.0, 1.0, 3.0 + 0j]), 5)
+    >>> idx.tolist(), offsets.real.tolist()
+    ([[1, 2], [0, 2], [1, 0]], [[1.0, 3.0], [-1.0, 2.0], [-2.0, -3.0]])
     """
     n = len(position)
     k = min(k, n - 1)
     if k <= 0:
-        return np.zeros((n, 0), dtype=np.intp)
+        return np.zeros((n, 0), dtype=np.intp), np.zeros((n, 0), dtype=np.complex128)
     if n >= TREE_FROM:
-        _, idx = cKDTree(position).query(position, k=list(range(2, k + 2)))  # the 1st nearest is itself
-        return idx.astype(np.intp)
-    x, y = position[:, 0], position[:, 1]
-    dx, dy = x[:, None] - x, y[:, None] - y
-    dist2 = dx * dx + dy * dy
-    dist2.flat[:: n + 1] = np.inf
-    return dist2.argsort(axis=1, kind="stable")[:, :k]  # the method: np.argsort's dispatch costs as much
+        points = position.view(np.float64).reshape(n, 2)
+        _, idx = cKDTree(points).query(points, k=list(range(2, k + 2)))  # the 1st nearest is itself
+        idx = idx.astype(np.intp)
+        return idx, position[idx] - position[:, None]
+    offsets = position - position[:, None]  # [i, j]: robot j seen from robot i
+    rows, itself = _square(n)
+    idx = (np.abs(offsets) + itself).argsort(axis=1, kind="stable")[:, :k]  # np.argsort's dispatch costs more
+    return idx, offsets[rows, idx]
+
+
+@functools.cache
+def _square(n: int) -> tuple[NDArray[np.intp], FloatArray]:
+    """For an ``(n, n)`` matrix: the row indices as a column, and ``inf`` on the diagonal (0 elsewhere).
+
+    Read-only: cached, and shared by every call.
+    """
+    rows = np.arange(n, dtype=np.intp)[:, None]
+    itself = np.where(np.eye(n, dtype=bool), np.inf, 0.0)
+    rows.setflags(write=False)
+    itself.setflags(write=False)
+    return rows, itself
 
 
 class Situation(NamedTuple):
@@ -261,7 +281,8 @@ class Observer:
         self.factor[:, 0] = self.factor[:, 2] = 1.0 / scale.v_max
         self.inverse_yaw = 1.0 / scale.yaw_max
         self.size = len(observation_fields(window, neighbours))
-        self.constant = np.zeros((n, self.size))
+        # float32 from the start: clipping commutes with rounding to float32, so nothing is lost.
+        self.constant = np.zeros((n, self.size), dtype=np.float32)
         self.constant[:, 2 * self.vectors + 6] = scale.is_ackermann
         self.constant[:, 2 * self.vectors + 7 : 2 * self.vectors + 7 + self.near] = 1.0
 
@@ -269,23 +290,27 @@ class Observer:
         """The observations of ``s``, one row per robot, float32."""
         w, v, near = self.window, self.vectors, self.near
         pose = s.pose
-        here = pose[:, None, :2]
-        vectors = np.zeros((self.n, v, 2))  # (x, y) pairs, viewed below as one complex number each
-        vectors[:, 0] = s.velocity[:, :2]
-        vectors[:, 1] = s.slot - pose[:, :2]
-        vectors[:, 2] = s.slot_velocity
-        vectors[:, 3 : 3 + w] = s.path - here
+        here = _complex(pose)
+        vectors = np.zeros((self.n, v), dtype=np.complex128)  # x + iy, in the world frame for now
+        vectors[:, 0] = _complex(s.velocity)
+        vectors[:, 1] = _complex(s.slot) - here
+        vectors[:, 2] = _complex(s.slot_velocity)
+        vectors[:, 3 : 3 + w] = s.path.view(np.complex128)[..., 0] - here[:, None]
         if near:
-            vectors[:, 3 + w : 3 + w + near] = pose[nearest(pose[:, :2], near), :2] - here
+            vectors[:, 3 + w : 3 + w + near] = nearest(here, near)[1]
         turn = np.exp(-1j * pose[:, 2])  # multiplying by it turns a world vector into the robot's frame
-        z = vectors.view(np.complex128)[..., 0]
-        z *= turn[:, None] * self.factor
+        vectors *= turn[:, None] * self.factor
         out = self.constant.copy()
-        out[:, : 2 * v] = vectors.reshape(self.n, 2 * v)
+        out[:, : 2 * v] = vectors.view(np.float64)
         out[:, 2 * v] = s.velocity[:, 2] * self.inverse_yaw
         out[:, 2 * v + 1] = turn.real
         out[:, 2 * v + 2] = -turn.imag
         out[:, 2 * v + 3] = s.is_leader
         out[:, 2 * v + 4] = s.is_controlled
         out[:, 2 * v + 5] = s.is_alive
-        return np.minimum(np.maximum(out, -1.0, out=out), 1.0, out=out).astype(np.float32)
+        return np.minimum(np.maximum(out, -1.0, out=out), 1.0, out=out)
+
+
+def _complex(xy: FloatArray) -> ComplexArray:
+    """The first two columns of ``(n, ≥ 2)`` rows as ``(n,)`` complex ``x + iy``: a view, no copy."""
+    return xy[:, :2].view(np.complex128)[:, 0]

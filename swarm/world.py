@@ -293,8 +293,7 @@ class World:
         rows = self._rows  # the state the last step read: nothing moved the bodies since
         half = 0.5 * omega * dt
         heading = rows[:n, 0] + rows[:n, 5] * (dt / self.substeps) + half
-        chord = np.divide(np.sin(half), half, out=np.ones(n), where=half != 0.0)  # sinc, not np.sinc's cost
-        speed = v * chord
+        speed = v * _sinc(half)
         out = self._write_rows
         out[:] = rows[:, 3:6]  # every other body keeps its velocity exactly
         control = out[n : 2 * n]
@@ -421,6 +420,14 @@ class World:
                 else:
                     what = "an obstacle"
                 raise ValueError(f"robot {i} starts overlapping {what}")
+
+
+def _sinc(x: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``sin(x)/x``, 1 at 0: a third of ``np.sinc``'s cost, and half of a masked division's."""
+    zero = x == 0.0
+    if not np.count_nonzero(zero):
+        return np.sin(x) / x
+    return np.divide(np.sin(x), x, out=np.ones(x.shape), where=~zero)
 
 
 def _fields(layout: batch.Layout) -> list[tuple[batch.BodyFields, int]]:
