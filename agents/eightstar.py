@@ -188,12 +188,14 @@ class StarCodec:
         """
         basis = self.basis
         proj = u[..., 0, None] * basis[:, 0] + u[..., 1, None] * basis[:, 1]
-        direction = np.argmax(proj, axis=-1)
-        mx = np.take_along_axis(proj, direction[..., None], axis=-1)[..., 0]
-        if self.levels is None:
+        direction = proj.argmax(axis=-1)
+        mx = proj.max(axis=-1)  # the projection argmax picks (cheaper than gathering it)
+        levels = self.levels
+        if levels is None:
             return Symbols(direction.astype(np.int64), mx)
-        level = np.clip(np.rint(mx / self.step), 0, self.levels).astype(np.int64)
-        return Symbols(direction.astype(np.int64), level * self.step, level)
+        step = self.step
+        level = np.minimum(np.maximum(np.rint(mx / step), 0), levels).astype(np.int64)
+        return Symbols(direction.astype(np.int64), level * step, level)
 
     def decode(self, symbols: Symbols) -> NDArray[np.float64]:
         """Return the decoded samples ``mx·e_r`` as an ``(m, 2)`` array."""

@@ -216,8 +216,12 @@ def digitise(x: ArrayLike, full_scale: ArrayLike, bits: ArrayLike) -> NDArray[np
     """
     full = np.asarray(full_scale, dtype=np.float64)
     half = 2.0 ** (np.asarray(bits, dtype=np.float64) - 1.0)
-    lsb = full / half
-    return np.clip(np.rint(np.asarray(x, dtype=np.float64) / lsb), -half, half - 1.0) * lsb
+    return _digitise(np.asarray(x, dtype=np.float64), full / half, -half, half - 1.0)
+
+
+def _digitise(x: NDArray[np.float64], lsb: ArrayLike, low: ArrayLike, high: ArrayLike) -> NDArray[np.float64]:
+    """:func:`digitise` with its codes' step ``lsb`` and range ``[low, high]`` worked out beforehand."""
+    return np.minimum(np.maximum(np.rint(x / lsb), low), high) * lsb
 
 
 class ImuArray:
@@ -274,10 +278,21 @@ class ImuArray:
         self._accel_sigma, self._gyro_sigma = column("accel_noise_sigma"), column("gyro_noise_sigma")
         self._accel_walk, self._gyro_walk = column("accel_bias_walk"), column("gyro_bias_walk")
         self._gyro_on, self._quantise = column("gyro_enabled"), column("quantise")
+        # What every update needs of the configurations, worked out once (the same as digitise's).
+        self._all_gyros_on = bool(self._gyro_on.all())
+        self._all_quantise, self._no_quantise = bool(self._quantise.all()), not self._quantise.any()
+        self._codes = {}
+        for name, full, bits in (
+            ("accel", self._accel_range, self._accel_bits),
+            ("gyro", self._gyro_range, self._gyro_bits),
+        ):
+            half = 2.0 ** (bits.astype(np.float64) - 1.0)
+            self._codes[name] = (full, full / half, -half, half - 1.0)
         z = rng.standard_normal((n, 3))
         self._accel_bias = z[:, :2] * column("accel_bias_sigma")[:, None]
         self._gyro_bias = z[:, 2] * column("gyro_bias_sigma")
         self._next = np.ones(n, dtype=np.int64)  # index k of each robot's next sample time t0 + kT
+        self._next_time = self.t0 + self._next * self._period  # kept with _next
         self._t_ref: NDArray[np.float64] | None = None  # per robot: time of the last sample
         self._v_ref = np.zeros((n, 2))
         self._h_ref = np.zeros(n)
@@ -296,8 +311,8 @@ class ImuArray:
 
     @property
     def next_sample_time(self) -> NDArray[np.float64]:
-        """``(n,)`` when each robot samples next."""
-        return self.t0 + self._next * self._period
+        """``(n,)`` when each robot samples next; a copy."""
+        return self._next_time.copy()
 
     def update(
         self, t: float, velocity_world: ArrayLike, heading: ArrayLike, omega: ArrayLike
@@ -333,9 +348,10 @@ class ImuArray:
             self._v_ref, self._h_ref, self._w_ref = v.copy(), h.copy(), w.copy()
             after = np.floor((t - self.t0 + _EPS) / self._period).astype(np.int64) + 1
             self._next = np.maximum(after, 1)
-            self._soonest = float(self.next_sample_time.min())
+            self._next_time = self.t0 + self._next * self._period
+            self._soonest = float(self._next_time.min())
             return None
-        due = np.flatnonzero(t >= self.next_sample_time - _EPS)
+        due = np.flatnonzero(t >= self._next_time - _EPS)
         if due.size == 0:
             return None
         # Usually every robot samples together: a slice then reads views instead of gathering copies.
@@ -343,10 +359,11 @@ class ImuArray:
         dt = t - self._t_ref[sel]
         ax, ay = ((v[sel] - self._v_ref[sel]) / dt[:, None]).T  # world frame
         c, s = np.cos(h[sel]), np.sin(h[sel])
-        true_accel = np.stack([c * ax + s * ay, c * ay - s * ax], axis=1)  # rotated by −heading
+        true_accel = np.empty((due.size, 2))  # rotated by −heading
+        true_accel[:, 0], true_accel[:, 1] = c * ax + s * ay, c * ay - s * ax
         dh = h[sel] - self._h_ref[sel]
         integral = 0.5 * (w[sel] + self._w_ref[sel]) * dt
-        dh -= 2.0 * np.pi * np.round((dh - integral) / (2.0 * np.pi))
+        dh -= 2.0 * np.pi * np.rint((dh - integral) / (2.0 * np.pi))
         true_gyro = dh / dt
 
         z = self._rng.standard_normal((due.size, 6))
@@ -355,20 +372,29 @@ class ImuArray:
         self._gyro_bias[sel] += z[:, 5] * self._gyro_walk[sel] * root
         accel = true_accel + self._accel_bias[sel] + z[:, 0:2] * self._accel_sigma[sel, None]
         gyro = true_gyro + self._gyro_bias[sel] + z[:, 2] * self._gyro_sigma[sel]
-        accel = self._read(accel, self._accel_range[sel, None], self._accel_bits[sel, None], sel)
-        gyro = self._read(gyro, self._gyro_range[sel], self._gyro_bits[sel], sel)
-        gyro = np.where(self._gyro_on[sel], gyro, np.nan)
+        accel = self._read(accel, "accel", sel)
+        gyro = self._read(gyro, "gyro", sel)
+        if not self._all_gyros_on:
+            gyro = np.where(self._gyro_on[sel], gyro, np.nan)
 
         self._t_ref[sel] = t
         self._v_ref[sel], self._h_ref[sel], self._w_ref[sel] = v[sel], h[sel], w[sel]
         self._next[sel] = np.floor((t - self.t0 + _EPS) / self._period[sel]).astype(np.int64) + 1
-        self._soonest = float(self.next_sample_time.min())
+        self._next_time[sel] = self.t0 + self._next[sel] * self._period[sel]
+        self._soonest = float(self._next_time.min())
         return ImuSamples(due.astype(np.int64), np.full(due.size, t), accel, gyro, true_accel, true_gyro)
 
-    def _read(self, x: NDArray, full: NDArray, bits: NDArray, due: NDArray | slice) -> NDArray[np.float64]:
-        """Saturate, and quantise the robots whose configuration says so."""
-        quantise = self._quantise[due].reshape((-1,) + (1,) * (x.ndim - 1))
-        return np.where(quantise, digitise(x, full, bits), np.clip(x, -full, full))
+    def _read(self, x: NDArray, sensor: str, due: NDArray | slice) -> NDArray[np.float64]:
+        """Saturate, and quantise (:func:`digitise`) the robots whose configuration says so."""
+        per_robot = (slice(None),) + (None,) * (x.ndim - 1)  # each robot's constants over its axes
+        full, lsb, low, high = (part[due][per_robot] for part in self._codes[sensor])
+        if self._no_quantise:
+            return np.minimum(np.maximum(x, -full), full)
+        quantised = _digitise(x, lsb, low, high)
+        if self._all_quantise:
+            return quantised
+        quantise = self._quantise[due][per_robot]
+        return np.where(quantise, quantised, np.minimum(np.maximum(x, -full), full))
 
 
 def _require(value: object, name: str, positive: bool) -> None:
@@ -382,6 +408,6 @@ def _array(x: ArrayLike, shape: tuple[int, ...], name: str) -> NDArray[np.float6
     a = np.asarray(x, dtype=np.float64)
     if a.shape != shape:
         raise ValueError(f"{name} must have shape {shape}, got {a.shape}")
-    if not np.all(np.isfinite(a)):
+    if np.count_nonzero(np.isfinite(a)) != a.size:  # not np.all: a fifth of its cost on small arrays
         raise ValueError(f"{name} must be finite")
     return a

@@ -111,7 +111,10 @@ class RouteFollower:
         self._dx, self._dy = self._seg[:, 0].copy(), self._seg[:, 1].copy()
         self._len2 = self._len * self._len
         self._end = (float(pts[-1, 0]), float(pts[-1, 1]))
-        self._starts = self._start.tolist()  # bisect on a list: np.searchsorted of a scalar costs 10 µs
+        # Python floats for the scalar work of each tick (bisect on a list: np.searchsorted of a scalar
+        # costs 10 µs, and arithmetic on numpy scalars several times Python's).
+        self._starts, self._lens = self._start.tolist(), self._len.tolist()
+        self._points = np.column_stack([pts[:-1], self._seg]).tolist()  # per segment: ax, ay, dx, dy
         self.progress = 0.0
         self._v = 0.0
         self._t: float | None = None
@@ -130,7 +133,7 @@ class RouteFollower:
         if self._done:
             return 0.0, 0.0
         self.progress = self._closest(x, y, self.progress)
-        to_end = float(np.hypot(self._end[0] - x, self._end[1] - y))
+        to_end = math.hypot(self._end[0] - x, self._end[1] - y)
         left = self.length - self.progress
         if to_end <= self.tolerance and left <= self.lookahead + self.tolerance:
             self._done, self._v = True, 0.0
@@ -153,19 +156,20 @@ class RouteFollower:
         # The segments that reach ``since`` and start by ``window``: a run of consecutive ones.
         first = max(bisect.bisect_right(self._starts, since) - 1, 0)
         last = bisect.bisect_right(self._starts, window)
-        dx, dy, ln = self._dx[first:last], self._dy[first:last], self._len[first:last]
+        dx, dy = self._dx[first:last], self._dy[first:last]
         rx, ry = x - self._ax[first:last], y - self._ay[first:last]
         u = (rx * dx + ry * dy) / self._len2[first:last]
         u = np.minimum(np.maximum(u, 0.0), 1.0)
         # Only the first segment can hold ``since`` inside it: none of the route behind that counts.
-        u[0] = max(u[0], min(max((since - self._starts[first]) / ln[0], 0.0), 1.0))
+        u[0] = max(float(u[0]), min(max((since - self._starts[first]) / self._lens[first], 0.0), 1.0))
         best = int(np.hypot(u * dx - rx, u * dy - ry).argmin())
-        return float(self._start[first + best] + u[best] * ln[best])
+        return self._starts[first + best] + float(u[best]) * self._lens[first + best]
 
     def _point_at(self, s: float) -> tuple[float, float]:
         i = min(max(bisect.bisect_right(self._starts, s) - 1, 0), len(self._starts) - 1)
-        f = (s - self._starts[i]) / float(self._len[i])
-        return float(self._ax[i]) + f * float(self._dx[i]), float(self._ay[i]) + f * float(self._dy[i])
+        f = (s - self._starts[i]) / self._lens[i]
+        ax, ay, dx, dy = self._points[i]
+        return ax + f * dx, ay + f * dy
 
 
 def pattern_route(
@@ -461,11 +465,14 @@ def _step(last: float | None, t: float) -> float:
 
 
 def _pose(pose: ArrayLike) -> tuple[float, float, float]:
-    values = pose.tolist() if isinstance(pose, np.ndarray) else pose  # floats, cheaper than numpy scalars
-    try:
-        x, y, theta = (float(v) for v in values)
-    except (TypeError, ValueError):
-        raise ValueError(f"pose must be a finite (x, y, theta), got {pose!r}") from None
+    if isinstance(pose, np.ndarray) and pose.dtype == np.float64 and pose.shape == (3,):
+        x, y, theta = pose.tolist()  # the usual case, already floats (cheaper than numpy scalars)
+    else:
+        values = pose.tolist() if isinstance(pose, np.ndarray) else pose
+        try:
+            x, y, theta = (float(v) for v in values)
+        except (TypeError, ValueError):
+            raise ValueError(f"pose must be a finite (x, y, theta), got {pose!r}") from None
     if not math.isfinite(x + y + theta):
         raise ValueError(f"pose must be a finite (x, y, theta), got {pose!r}")
     return x, y, theta
