@@ -140,6 +140,11 @@ from swarm.scenario import Scenario, load, robot_limits
 CONTROLLED = ("followers", "leader", "all")
 RENDER_MODES = ("human", "rgb_array")
 
+# Constants of every step as 0-d arrays: numpy 2 promotes a Python float operand by value (NEP 50),
+# about half a microsecond a call, a third of an operation on arrays of a few robots.
+_LOW, _ZERO, _HALF, _HIGH = np.array(-1.0), np.array(0.0), np.array(0.5), np.array(1.0)
+_ZERO32 = np.array(0.0, dtype=np.float32)
+
 BASE_SET = ('comms.transport="local"', "output.log=false", "output.plot=false", "output.gif=false")
 """Set before the caller's ``set``: the in-process bus (``set`` may ask for Zenoh), and no files."""
 
@@ -416,6 +421,7 @@ class SwarmEnv(ParallelEnv):
         self._has_slot = np.zeros(self.n, dtype=bool)
         self._no_slot = np.arange(self.n)
         self._seen: dict[tuple[int, int], tuple[FollowerFlock, int, NDArray[np.intp]]] = {}
+        self._roles: dict[tuple[int | None, bytes], tuple[NDArray[np.bool_], ...]] = {}
         self.agents = self.possible_agents[:]
         situation = self._now = self._situation()
         zero = np.zeros(self.n)
@@ -458,12 +464,12 @@ class SwarmEnv(ParallelEnv):
         held = held & situation.is_alive
         error = self._formation_error(situation)
         # v_forward / max_speed, as observed: a leader's progress (masks multiply: both terms are ≥ 0)
-        progress = np.maximum(observed[:, 0], 0.0) * situation.is_leader
-        effort = 0.5 * (action * action).sum(axis=1) * drive
+        progress = np.maximum(observed[:, 0], _ZERO32) * situation.is_leader
+        effort = (action * action).sum(axis=1) * (_HALF * drive)
         terms = np.empty((4, self.n))
         terms[0], terms[1], terms[2], terms[3] = error, progress, collisions, effort
         terms *= self._weights[:, None] * held
-        terms += 0.0  # turns the −0.0 of a zero penalty into 0.0
+        terms += _ZERO  # turns the −0.0 of a zero penalty into 0.0
         ended = self._ended(situation, error)
         truncated = not ended and self._steps >= self.max_steps
         infos = self._infos(situation, held, error, collisions, effort, progress, terms, ended)
@@ -503,7 +509,7 @@ class SwarmEnv(ParallelEnv):
             )
             raise ValueError(f"the action of {bad!r} must be two finite numbers, got {actions[bad]!r}")
         rows = self._robot if everyone else self._robot[[self._index[name] for name in names]]
-        action[rows] = np.minimum(np.maximum(values, -1.0, out=values), 1.0, out=values)  # the box's bounds
+        action[rows] = np.minimum(np.maximum(values, _LOW, out=values), _HIGH, out=values)  # the box's bounds
         given[rows] = True
         return action, given
 
@@ -515,14 +521,15 @@ class SwarmEnv(ParallelEnv):
         """The robots' state, roles, slots and windows now (a :class:`swarm.envspaces.Situation`)."""
         run = self.run
         world = run.world
-        alive = run.leadership.alive.copy() if run.leadership is not None else self._everyone
-        is_leader = np.zeros(self.n, dtype=bool)
+        alive = run.leadership.alive if run.leadership is not None else self._everyone
         self._lead = lead = run.current_leader
-        if lead is not None:
-            is_leader[lead] = True
-        controlled = self.options.controlled
-        role = ~is_leader if controlled == "followers" else is_leader if controlled == "leader" else alive
-        self._role = role & alive & self._candidate
+        key = (lead, alive.tobytes())
+        roles = self._roles.get(key)
+        if roles is None:  # a new leader or a crash: work the roles out (and keep them: they recur)
+            if len(self._roles) >= 64:
+                self._roles.clear()
+            roles = self._roles[key] = self._roles_of(lead, alive.copy())
+        alive, is_leader, self._role = roles
         self._update_slots()
         pose = world.pose.copy()
         slot, slot_velocity, path = self._slot.copy(), self._slot_velocity.copy(), self._path.copy()
@@ -530,9 +537,21 @@ class SwarmEnv(ParallelEnv):
         if none.size:
             xy = pose[none, :2]
             slot[none], slot_velocity[none], path[none] = xy, 0.0, xy[:, None, :]
-        return Situation(
-            pose, world.velocity.copy(), is_leader, self._role.copy(), alive, slot, slot_velocity, path
-        )
+        return Situation(pose, world.velocity.copy(), is_leader, self._role, alive, slot, slot_velocity, path)
+
+    def _roles_of(
+        self, lead: int | None, alive: NDArray[np.bool_]
+    ) -> tuple[NDArray[np.bool_], NDArray[np.bool_], NDArray[np.bool_]]:
+        """``(alive, is_leader, controlled)`` for this leader and these live robots; shared, read-only."""
+        is_leader = np.zeros(self.n, dtype=bool)
+        if lead is not None:
+            is_leader[lead] = True
+        controlled = self.options.controlled
+        role = ~is_leader if controlled == "followers" else is_leader if controlled == "leader" else alive
+        roles = (alive, is_leader, role & alive & self._candidate)
+        for flags in roles:
+            flags.setflags(write=False)
+        return roles
 
     def _brains(self) -> list[tuple[FollowerFlock, NDArray[np.intp], NDArray[np.intp], bool]]:
         """Every follower brain of the run: ``(flock, its rows, their robots, may drive yet)``.

@@ -33,6 +33,12 @@ from agents.kinematics import STEER_HOLD_SPEED, AckermannLimits, Fleet
 FloatArray = NDArray[np.float64]
 ComplexArray = NDArray[np.complex128]
 
+# The bounds every step clips to, as 0-d arrays: numpy 2 promotes a Python float operand by value
+# (NEP 50), which costs about half a microsecond a call, a third of an operation on a small array.
+_LOW, _HIGH = np.array(-1.0), np.array(1.0)
+_LOW32, _HIGH32 = np.array(-1.0, dtype=np.float32), np.array(1.0, dtype=np.float32)
+_MINUS_I = np.array(-1j)
+
 
 def observation_fields(window: int, neighbours: int) -> tuple[str, ...]:
     """The fields of an observation, in order: first every vector, then every scalar.
@@ -116,7 +122,7 @@ def to_twist(actions: FloatArray, scale: ActionScale) -> tuple[FloatArray, Float
     into the yaw rate ``v·tan(δ)/L`` that :class:`agents.kinematics.Fleet` steers
     back to exactly that angle. Values outside ``[-1, 1]`` are clipped.
     """
-    a = np.minimum(np.maximum(actions, -1.0), 1.0)
+    a = np.minimum(np.maximum(actions, _LOW), _HIGH)
     speed, turn = a[:, 0], a[:, 1]
     v = speed * np.where(speed >= 0.0, scale.v_max, scale.v_reverse)
     car_omega = v * np.tan(turn * scale.max_steer) / scale.wheelbase
@@ -298,7 +304,7 @@ class Observer:
         vectors[:, 3 : 3 + w] = s.path.view(np.complex128)[..., 0] - here[:, None]
         if near:
             vectors[:, 3 + w : 3 + w + near] = nearest(here, near)[1]
-        turn = np.exp(-1j * pose[:, 2])  # multiplying by it turns a world vector into the robot's frame
+        turn = np.exp(_MINUS_I * pose[:, 2])  # multiplying by it turns a world vector into the robot's frame
         vectors *= turn[:, None] * self.factor
         out = self.constant.copy()
         out[:, : 2 * v] = vectors.view(np.float64)
@@ -308,7 +314,7 @@ class Observer:
         out[:, 2 * v + 3] = s.is_leader
         out[:, 2 * v + 4] = s.is_controlled
         out[:, 2 * v + 5] = s.is_alive
-        return np.minimum(np.maximum(out, -1.0, out=out), 1.0, out=out)
+        return np.minimum(np.maximum(out, _LOW32, out=out), _HIGH32, out=out)
 
 
 def _complex(xy: FloatArray) -> ComplexArray:
