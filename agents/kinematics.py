@@ -43,6 +43,10 @@ STEER_HOLD_SPEED = 1e-3
 """m/s; below this commanded speed a car cannot infer a steering angle from the twist
 (``atan(L·ω/v)`` is undefined at ``v = 0``), so it holds its previous steering target."""
 
+# Constants of every step as 0-d arrays: numpy 2 promotes a Python float operand by value (NEP 50),
+# about half a microsecond a call, a third of an operation on arrays of a few robots.
+_HALF, _HOLD = np.array(0.5), np.array(STEER_HOLD_SPEED)
+
 
 def _check(name: str, value: float, *, positive: bool = True) -> None:
     if not math.isfinite(value):
@@ -138,7 +142,7 @@ def diff_drive_wheels(
     >>> float(left), float(right)
     (0.5, 1.0)
     """
-    half = 0.5 * np.asarray(omega, dtype=np.float64) * np.asarray(track_width, dtype=np.float64)
+    half = _HALF * np.asarray(omega, dtype=np.float64) * np.asarray(track_width, dtype=np.float64)
     v = np.asarray(v, dtype=np.float64)
     return v - half, v + half
 
@@ -154,7 +158,7 @@ def diff_drive_twist(
     """
     left = np.asarray(left, dtype=np.float64)
     right = np.asarray(right, dtype=np.float64)
-    return 0.5 * (left + right), (right - left) / np.asarray(track_width, dtype=np.float64)
+    return _HALF * (left + right), (right - left) / np.asarray(track_width, dtype=np.float64)
 
 
 def unicycle_step(pose: ArrayLike, v: ArrayLike, omega: ArrayLike, dt: float) -> FloatArray:
@@ -428,7 +432,7 @@ class Fleet:
     def _step_car(self, v: FloatArray, omega: FloatArray) -> tuple[FloatArray, FloatArray]:
         """The bicycle model on the cars' packed state: steer toward the twist's angle, change speed."""
         p = self._car_params
-        moving = np.abs(v) > STEER_HOLD_SPEED
+        moving = np.abs(v) > _HOLD
         if np.count_nonzero(moving) == moving.size:  # the usual case: no target to hold
             wanted = ackermann_steer(v, omega, p["wheelbase"])
         else:

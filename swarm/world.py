@@ -207,6 +207,8 @@ class World:
         self.fleet.reset()
         self.dt = float(dt)
         self.substeps = substeps
+        # As 0-d arrays, for advance(): numpy 2 promotes a Python float operand at some cost (NEP 50).
+        self._half_dt, self._substep = np.array(0.5 * self.dt), np.array(self.dt / substeps)
         self.friction = float(friction)
         self._steps = 0
         self._event_time = 0.0
@@ -291,8 +293,8 @@ class World:
         """
         n, dt = self.n, self.dt
         rows = self._rows  # the state the last step read: nothing moved the bodies since
-        half = 0.5 * omega * dt
-        heading = rows[:n, 0] + rows[:n, 5] * (dt / self.substeps) + half
+        half = omega * self._half_dt
+        heading = rows[:n, 0] + rows[:n, 5] * self._substep + half
         speed = v * _sinc(half)
         out = self._write_rows
         out[:] = rows[:, 3:6]  # every other body keeps its velocity exactly
@@ -424,10 +426,9 @@ class World:
 
 def _sinc(x: NDArray[np.float64]) -> NDArray[np.float64]:
     """``sin(x)/x``, 1 at 0: a third of ``np.sinc``'s cost, and half of a masked division's."""
-    zero = x == 0.0
-    if not np.count_nonzero(zero):
+    if np.count_nonzero(x) == x.size:
         return np.sin(x) / x
-    return np.divide(np.sin(x), x, out=np.ones(x.shape), where=~zero)
+    return np.divide(np.sin(x), x, out=np.ones(x.shape), where=x != 0.0)
 
 
 def _fields(layout: batch.Layout) -> list[tuple[batch.BodyFields, int]]:
