@@ -251,29 +251,26 @@ def diff_drive_limit(
     >>> diff_drive_limit([0.0, 0.0], [0.5, 2.0], 1.0, 0.1).tolist()  # target (0.25, 1.0), step 0.1
     [0.025, 0.1]
     """
-    wheels = np.asarray(wheels, dtype=np.float64)
-    target = np.asarray(target, dtype=np.float64)
-    left, right = _limit_wheels(
-        wheels[..., 0], wheels[..., 1], target[..., 0], target[..., 1], max_wheel_speed, max_delta
-    )
-    return np.stack([left, right], axis=-1)
+    wheels = np.moveaxis(np.asarray(wheels, dtype=np.float64), -1, 0)
+    target = np.moveaxis(np.asarray(target, dtype=np.float64), -1, 0)
+    return np.moveaxis(_limit_wheels(wheels, target, max_wheel_speed, max_delta), 0, -1)
 
 
 def _limit_wheels(
-    left: FloatArray,
-    right: FloatArray,
-    target_left: FloatArray,
-    target_right: FloatArray,
-    max_wheel_speed: ArrayLike,
-    max_delta: ArrayLike,
-) -> tuple[FloatArray, FloatArray]:
-    """:func:`diff_drive_limit` on the wheels as two columns (what the fleet keeps)."""
+    wheels: FloatArray, target: FloatArray, max_wheel_speed: ArrayLike, max_delta: ArrayLike
+) -> FloatArray:
+    """:func:`diff_drive_limit` on wheel speeds as rows ``(2, ...)``, left then right (what the fleet keeps).
+
+    Rows, so each step of the limit is one operation on both wheels.
+    """
     limit = np.asarray(max_wheel_speed, dtype=np.float64)
-    scale = limit / np.maximum(np.maximum(np.abs(target_left), np.abs(target_right)), limit)
-    delta_left, delta_right = target_left * scale - left, target_right * scale - right
+    speed = np.abs(target)
+    scale = limit / np.maximum(np.maximum(speed[0], speed[1]), limit)
+    delta = target * scale - wheels
+    change = np.abs(delta)
     max_delta = np.asarray(max_delta, dtype=np.float64)
-    shrink = max_delta / np.maximum(np.maximum(np.abs(delta_left), np.abs(delta_right)), max_delta)
-    return left + delta_left * shrink, right + delta_right * shrink
+    shrink = max_delta / np.maximum(np.maximum(change[0], change[1]), max_delta)
+    return wheels + delta * shrink
 
 
 class Fleet:
@@ -348,7 +345,7 @@ class Fleet:
     def wheels(self) -> FloatArray:
         """``(n, 2)`` left and right wheel speeds, m/s (0 for cars); a copy."""
         out = np.zeros((self.n, 2))
-        out[self._diff, 0], out[self._diff, 1] = self._left, self._right
+        out[self._diff] = self._wheels.T
         return out
 
     @property
@@ -375,7 +372,7 @@ class Fleet:
         """Put every robot at rest, wheels straight."""
         # The actuator state of each kind packed apart (the diff drives' wheels, the cars' steering
         # and speed): a step gathers the commands once per kind, not every state array twice.
-        self._left, self._right = np.zeros(self._diff.size), np.zeros(self._diff.size)
+        self._wheels = np.zeros((2, self._diff.size))  # left, right
         self._steer, self._speed = np.zeros(self._car.size), np.zeros(self._car.size)
         self._steer_target = np.zeros(self._car.size)
 
@@ -409,6 +406,10 @@ class Fleet:
             }
         v = self._command("cmd_v", cmd_v)
         omega = self._command("cmd_omega", cmd_omega)
+        if np.count_nonzero(np.isfinite(v + omega)) != self.n:  # both at once (a sum may overflow: then look)
+            for name, arr in (("cmd_v", v), ("cmd_omega", omega)):
+                if not np.isfinite(arr).all():
+                    raise ValueError(f"{name} must be finite")
         out_v = np.empty(self.n)
         out_omega = np.empty(self.n)
         if self._diff.size:
@@ -420,14 +421,12 @@ class Fleet:
     def _step_diff(self, v: FloatArray, omega: FloatArray) -> tuple[FloatArray, FloatArray]:
         """:func:`diff_drive_limit` on the diff drives' packed wheels."""
         p = self._diff_params
-        self._left, self._right = _limit_wheels(
-            self._left,
-            self._right,
-            *diff_drive_wheels(v, omega, p["track_width"]),
-            p["max_wheel_speed"],
-            self._max_delta["wheel"],
+        target = np.empty((2, v.size))
+        target[0], target[1] = diff_drive_wheels(v, omega, p["track_width"])
+        self._wheels = wheels = _limit_wheels(
+            self._wheels, target, p["max_wheel_speed"], self._max_delta["wheel"]
         )
-        return diff_drive_twist(self._left, self._right, p["track_width"])
+        return diff_drive_twist(wheels[0], wheels[1], p["track_width"])
 
     def _step_car(self, v: FloatArray, omega: FloatArray) -> tuple[FloatArray, FloatArray]:
         """The bicycle model on the cars' packed state: steer toward the twist's angle, change speed."""
@@ -450,6 +449,4 @@ class Fleet:
             arr = np.full(self.n, arr)
         elif arr.shape != (self.n,):
             raise ValueError(f"{name} must have shape ({self.n},) or be a scalar, got {arr.shape}")
-        if np.count_nonzero(np.isfinite(arr)) != arr.size:  # not .all(): twice the cost on small arrays
-            raise ValueError(f"{name} must be finite")
         return arr
