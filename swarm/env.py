@@ -518,7 +518,11 @@ class SwarmEnv(ParallelEnv):
         return sum(self.run.world.robot_collision_counts.values())
 
     def _situation(self) -> Situation:
-        """The robots' state, roles, slots and windows now (a :class:`swarm.envspaces.Situation`)."""
+        """The robots' state, roles, slots and windows now (a :class:`swarm.envspaces.Situation`).
+
+        Views of the live arrays (the world's, the env's slots), not copies: read
+        before the next step, as the observations, rewards, state and render do.
+        """
         run = self.run
         world = run.world
         alive = run.leadership.alive if run.leadership is not None else self._everyone
@@ -531,13 +535,14 @@ class SwarmEnv(ParallelEnv):
             roles = self._roles[key] = self._roles_of(lead, alive.copy())
         alive, is_leader, self._role = roles
         self._update_slots()
-        pose = world.pose.copy()
-        slot, slot_velocity, path = self._slot.copy(), self._slot_velocity.copy(), self._path.copy()
-        none = self._no_slot  # a robot with no slot sees its own position there, standing still
+        pose = world.pose
+        none = self._no_slot  # a robot with no slot sees its own position there (standing still)
         if none.size:
             xy = pose[none, :2]
-            slot[none], slot_velocity[none], path[none] = xy, 0.0, xy[:, None, :]
-        return Situation(pose, world.velocity.copy(), is_leader, self._role, alive, slot, slot_velocity, path)
+            self._slot[none], self._path[none] = xy, xy[:, None, :]
+        return Situation(
+            pose, world.velocity, is_leader, self._role, alive, self._slot, self._slot_velocity, self._path
+        )
 
     def _roles_of(
         self, lead: int | None, alive: NDArray[np.bool_]
@@ -607,6 +612,7 @@ class SwarmEnv(ParallelEnv):
             for _, _, robots in seen.values():
                 self._has_slot[robots] = True
             self._no_slot = np.flatnonzero(~self._has_slot)
+            self._slot_velocity[self._no_slot] = 0.0
         self._seen = seen
 
     def _formation_error(self, s: Situation) -> NDArray[np.float64]:

@@ -291,30 +291,59 @@ class Observer:
         self.constant = np.zeros((n, self.size), dtype=np.float32)
         self.constant[:, 2 * self.vectors + 6] = scale.is_ackermann
         self.constant[:, 2 * self.vectors + 7 : 2 * self.vectors + 7 + self.near] = 1.0
+        self._last: tuple | None = None  # the arrays of the last situation, and views of them
 
     def __call__(self, s: Situation) -> NDArray[np.float32]:
         """The observations of ``s``, one row per robot, float32."""
         w, v, near = self.window, self.vectors, self.near
-        pose = s.pose
-        here = _complex(pose)
+        here, heading, velocity, yaw_rate, slot, slot_velocity, path = self._views(s)
         vectors = np.zeros((self.n, v), dtype=np.complex128)  # x + iy, in the world frame for now
-        vectors[:, 0] = _complex(s.velocity)
-        vectors[:, 1] = _complex(s.slot) - here
-        vectors[:, 2] = _complex(s.slot_velocity)
-        vectors[:, 3 : 3 + w] = s.path.view(np.complex128)[..., 0] - here[:, None]
+        vectors[:, 0] = velocity
+        vectors[:, 1] = slot - here
+        vectors[:, 2] = slot_velocity
+        vectors[:, 3 : 3 + w] = path - here[:, None]
         if near:
             vectors[:, 3 + w : 3 + w + near] = nearest(here, near)[1]
-        turn = np.exp(_MINUS_I * pose[:, 2])  # multiplying by it turns a world vector into the robot's frame
+        turn = np.exp(_MINUS_I * heading)  # multiplying by it turns a world vector into the robot's frame
         vectors *= turn[:, None] * self.factor
         out = self.constant.copy()
         out[:, : 2 * v] = vectors.view(np.float64)
-        out[:, 2 * v] = s.velocity[:, 2] * self.inverse_yaw
+        out[:, 2 * v] = yaw_rate * self.inverse_yaw
         out[:, 2 * v + 1] = turn.real
         out[:, 2 * v + 2] = -turn.imag
         out[:, 2 * v + 3] = s.is_leader
         out[:, 2 * v + 4] = s.is_controlled
         out[:, 2 * v + 5] = s.is_alive
         return np.minimum(np.maximum(out, _LOW32, out=out), _HIGH32, out=out)
+
+    def _views(self, s: Situation) -> tuple[NDArray, ...]:
+        """``s``'s positions and velocities as complex numbers, its headings and yaw rates: views.
+
+        Kept while ``s`` holds the same arrays as the last time (an environment's
+        situations are views of its live state, the same arrays every step), so
+        they are made once per episode, not every step.
+        """
+        last = self._last
+        if (
+            last is not None
+            and last[0] is s.pose
+            and last[1] is s.velocity
+            and last[2] is s.slot
+            and last[3] is s.slot_velocity
+            and last[4] is s.path
+        ):
+            return last[5]
+        views = (
+            _complex(s.pose),
+            s.pose[:, 2],
+            _complex(s.velocity),
+            s.velocity[:, 2],
+            _complex(s.slot),
+            _complex(s.slot_velocity),
+            s.path.view(np.complex128)[..., 0],
+        )
+        self._last = (s.pose, s.velocity, s.slot, s.slot_velocity, s.path, views)
+        return views
 
 
 def _complex(xy: FloatArray) -> ComplexArray:
