@@ -410,9 +410,8 @@ class SwarmEnv(ParallelEnv):
             self._hosted = (run.flock, np.arange(robots.size, dtype=np.intp), robots, True)
         for _ in range(self.warmup_ticks):
             run.step()
-        run.world.drain_collisions()
-        self._collisions = self._robot_collisions()
-        self._collisions_before = sum(run.world.collision_counts.values())
+        run.world.drain_collisions()  # the warm-up's, at rest: not the episode's
+        self._episode_collisions = 0
         self._steps = 0
         k = self.options.window
         self._slot = np.zeros((self.n, 2))
@@ -420,6 +419,12 @@ class SwarmEnv(ParallelEnv):
         self._path = np.zeros((self.n, k, 2))
         self._has_slot = np.zeros(self.n, dtype=bool)
         self._no_slot = np.arange(self.n)
+        self._followers: tuple = (
+            None,
+            None,
+            None,
+            0,
+        )  # roles, no-slot rows, then the live followers, how many
         self._seen: dict[tuple[int, int], tuple[FollowerFlock, int, NDArray[np.intp]]] = {}
         self._roles: dict[tuple[int | None, bytes], tuple[NDArray[np.bool_], ...]] = {}
         self.agents = self.possible_agents[:]
@@ -453,10 +458,7 @@ class SwarmEnv(ParallelEnv):
         v, omega = to_twist(action, self.scale)
         for _ in range(self.options.ticks):
             run.step((v, omega, drive))
-        run.world.drain_collisions()  # counted below from the world's per-robot counters
-        counts = self._robot_collisions()
-        collisions = counts - self._collisions
-        self._collisions = counts
+        collisions = self._collisions(run.world.drain_collisions())
         self._steps += 1
 
         situation = self._now = self._situation()
@@ -470,7 +472,7 @@ class SwarmEnv(ParallelEnv):
         terms[0], terms[1], terms[2], terms[3] = error, progress, collisions, effort
         terms *= self._weights[:, None] * held
         terms += _ZERO  # turns the −0.0 of a zero penalty into 0.0
-        ended = self._ended(situation, error)
+        ended = self._ended(error)
         truncated = not ended and self._steps >= self.max_steps
         infos = self._infos(situation, held, error, collisions, effort, progress, terms, ended)
         obs = self._split(observed)
@@ -513,9 +515,18 @@ class SwarmEnv(ParallelEnv):
         given[rows] = True
         return action, given
 
-    def _robot_collisions(self) -> NDArray[np.int64]:
-        """Contacts each robot took part in so far, all kinds together."""
-        return sum(self.run.world.robot_collision_counts.values())
+    def _collisions(self, events: list) -> NDArray[np.float64]:
+        """Contacts each robot began in this step, all kinds together, from the world's events.
+
+        Also counts them into the episode's total, where a robot–robot contact counts once.
+        """
+        collisions = np.zeros(self.n)
+        for _, a, b, _ in events:
+            collisions[a] += 1
+            if b is not None:
+                collisions[b] += 1
+        self._episode_collisions += len(events)
+        return collisions
 
     def _situation(self) -> Situation:
         """The robots' state, roles, slots and windows now (a :class:`swarm.envspaces.Situation`).
@@ -535,6 +546,10 @@ class SwarmEnv(ParallelEnv):
             roles = self._roles[key] = self._roles_of(lead, alive.copy())
         alive, is_leader, self._role = roles
         self._update_slots()
+        if self._followers[0] is not roles or self._followers[1] is not self._no_slot:
+            # New roles or slots (both are replaced when they change, never changed in place).
+            follower = self._has_slot & ~is_leader & alive
+            self._followers = (roles, self._no_slot, follower, np.count_nonzero(follower))
         pose = world.pose
         none = self._no_slot  # a robot with no slot sees its own position there (standing still)
         if none.size:
@@ -616,23 +631,24 @@ class SwarmEnv(ParallelEnv):
         self._seen = seen
 
     def _formation_error(self, s: Situation) -> NDArray[np.float64]:
-        """Metres from the slot for each live follower with one; a leader's is their mean; 0 otherwise."""
-        follower = self._has_slot & ~s.is_leader & s.is_alive
+        """Metres from the slot for each live follower with one; a leader's is their mean; 0 otherwise.
+
+        ``s`` is the situation :meth:`_situation` made last, whose followers it counted.
+        """
+        _, _, follower, count = self._followers  # of the situation (see _situation)
         d = s.slot - s.pose[:, :2]
         d *= d
         error = np.sqrt(d[:, 0] + d[:, 1]) * follower
-        count = np.count_nonzero(follower)
         if count and self._lead is not None:
             error[self._lead] = error.sum() / count
         return error
 
-    def _ended(self, s: Situation, error: NDArray[np.float64]) -> str:
-        """Why the episode terminates now, or ``""``."""
+    def _ended(self, error: NDArray[np.float64]) -> str:
+        """Why the episode terminates now (``error`` the formation errors now), or ``""``."""
         limit, lost = self.options.collision_limit, self.options.lost_distance
-        episode = sum(self.run.world.collision_counts.values()) - self._collisions_before
-        if limit is not None and episode >= limit:
+        if limit is not None and self._episode_collisions >= limit:
             return "collisions"
-        if lost is not None and np.any((error > lost) & self._has_slot & ~s.is_leader & s.is_alive):
+        if lost is not None and np.count_nonzero((error > lost) & self._followers[2]):
             return "lost"
         return ""
 
