@@ -332,6 +332,11 @@ class SwarmEnv(ParallelEnv):
         self._candidate[ids] = True
         self.possible_agents = [f"robot_{i}" for i in ids]
         self._robot = np.array(ids)
+        # The same robots as a slice when they are consecutive (they usually are): a view, not a gather.
+        consecutive = ids == list(range(ids[0], ids[0] + len(ids)))
+        self._rows = slice(ids[0], ids[0] + len(ids)) if consecutive else self._robot
+        self._agent_robots = self._candidate.copy()  # every agent given an action: the usual case
+        self._agent_robots.setflags(write=False)
         self._index = {name: k for k, name in enumerate(self.possible_agents)}
         self._observe = Observer(self.scale, opts.distance, opts.window, opts.neighbours)
         w, dt = opts.weights, self.step_s
@@ -455,7 +460,7 @@ class SwarmEnv(ParallelEnv):
         action, given = self._actions(actions)
         held = self._role  # the controlled roles the agents observed; rewarded whoever drives
         drive = given & held
-        v, omega = to_twist(action, self.scale)
+        v, omega = to_twist(action, self.scale, clipped=True)
         for _ in range(self.options.ticks):
             run.step((v, omega, drive))
         collisions = self._collisions(run.world.drain_collisions())
@@ -476,7 +481,7 @@ class SwarmEnv(ParallelEnv):
         truncated = not ended and self._steps >= self.max_steps
         infos = self._infos(situation, held, error, collisions, effort, progress, terms, ended)
         obs = self._split(observed)
-        rewards = dict(zip(self.agents, terms.sum(axis=0)[self._robot].tolist(), strict=True))
+        rewards = dict(zip(self.agents, terms.sum(axis=0)[self._rows].tolist(), strict=True))
         terminations = dict.fromkeys(self.agents, bool(ended))
         truncations = dict.fromkeys(self.agents, truncated)
         if ended or truncated:
@@ -492,9 +497,8 @@ class SwarmEnv(ParallelEnv):
                 f"actions must be a mapping of agent names to actions, got {type(actions).__name__}"
             )
         action = np.zeros((self.n, 2))
-        given = np.zeros(self.n, dtype=bool)
         if not actions:
-            return action, given
+            return action, np.zeros(self.n, dtype=bool)
         names = list(actions)
         everyone = names == self.possible_agents  # the usual case: every agent, in order
         for name in () if everyone else names:
@@ -510,8 +514,11 @@ class SwarmEnv(ParallelEnv):
                 names[0],
             )
             raise ValueError(f"the action of {bad!r} must be two finite numbers, got {actions[bad]!r}")
-        rows = self._robot if everyone else self._robot[[self._index[name] for name in names]]
+        rows = self._rows if everyone else self._robot[[self._index[name] for name in names]]
         action[rows] = np.minimum(np.maximum(values, _LOW, out=values), _HIGH, out=values)  # the box's bounds
+        if everyone:
+            return action, self._agent_robots
+        given = np.zeros(self.n, dtype=bool)
         given[rows] = True
         return action, given
 
@@ -653,7 +660,7 @@ class SwarmEnv(ParallelEnv):
         return ""
 
     def _split(self, obs: NDArray[np.float32]) -> dict[str, NDArray[np.float32]]:
-        return dict(zip(self.possible_agents, obs[self._robot], strict=True))
+        return dict(zip(self.possible_agents, obs[self._rows], strict=True))
 
     def _infos(
         self,
@@ -670,7 +677,7 @@ class SwarmEnv(ParallelEnv):
 
         Written as one dict display per agent, the cheapest way Python builds them.
         """
-        rows = self._robot
+        rows = self._rows
         terms = terms[:, rows].tolist()
         columns = zip(
             error[rows].tolist(),

@@ -112,7 +112,7 @@ class ActionScale:
         )
 
 
-def to_twist(actions: FloatArray, scale: ActionScale) -> tuple[FloatArray, FloatArray]:
+def to_twist(actions: FloatArray, scale: ActionScale, clipped: bool = False) -> tuple[FloatArray, FloatArray]:
     """Normalised actions ``(n, 2)`` in ``[-1, 1]`` → the body twists ``(v, omega)`` the fleet is asked for.
 
     ``actions[:, 0]`` is the speed: ``+1`` full ahead, ``-1`` full reverse (a car's
@@ -120,9 +120,10 @@ def to_twist(actions: FloatArray, scale: ActionScale) -> tuple[FloatArray, Float
     stop. ``actions[:, 1]`` is the turn: a diff drive's yaw rate as a fraction of
     its turn in place; a car's steering angle as a fraction of its lock, turned
     into the yaw rate ``v·tan(δ)/L`` that :class:`agents.kinematics.Fleet` steers
-    back to exactly that angle. Values outside ``[-1, 1]`` are clipped.
+    back to exactly that angle. Values outside ``[-1, 1]`` are clipped, unless
+    ``clipped`` says they are in it already (the environment's are).
     """
-    a = np.minimum(np.maximum(actions, _LOW), _HIGH)
+    a = actions if clipped else np.minimum(np.maximum(actions, _LOW), _HIGH)
     speed, turn = a[:, 0], a[:, 1]
     v = speed * np.where(speed >= 0.0, scale.v_max, scale.v_reverse)
     car_omega = v * np.tan(turn * scale.max_steer) / scale.wheelbase
