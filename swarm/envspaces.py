@@ -168,7 +168,7 @@ def nearest(position: ComplexArray, k: int) -> tuple[NDArray[np.intp], ComplexAr
     if k <= 0:
         return np.zeros((n, 0), dtype=np.intp), np.zeros((n, 0), dtype=np.complex128)
     if n >= TREE_FROM:
-        points = position.view(np.float64).reshape(n, 2)
+        points = np.column_stack([position.real, position.imag])
         _, idx = cKDTree(points).query(points, k=list(range(2, k + 2)))  # the 1st nearest is itself
         idx = idx.astype(np.intp)
         return idx, position[idx] - position[:, None]

@@ -199,6 +199,33 @@ def test_an_observation_is_in_the_robots_own_frame_and_normalised():
     assert obs.dtype == np.float32 and obs.shape == (2, observer.size)
 
 
+@pytest.mark.parametrize("n", [2, 5, 47, 48, 120])  # both sides of TREE_FROM: sorted matrix and k-d tree
+def test_nearest_neighbours_are_the_closest_others_in_order_with_their_offsets(n):
+    from swarm.envspaces import TREE_FROM, nearest
+
+    assert TREE_FROM == 48
+    poses = np.random.default_rng(n).uniform(0.0, 30.0, (n, 3))
+    here = poses[:, :2].view(np.complex128)[:, 0]  # a strided view, as the observer passes it
+    idx, offsets = nearest(here, 4)
+    k = min(4, n - 1)
+    assert idx.shape == offsets.shape == (n, k)
+    for i in range(n):
+        others = [j for j in range(n) if j != i]
+        by_distance = sorted(others, key=lambda j: (np.hypot(*(poses[j, :2] - poses[i, :2])), j))
+        assert idx[i].tolist() == by_distance[:k]
+        assert np.array_equal(offsets[i], here[idx[i]] - here[i])
+
+
+def test_a_swarm_grown_past_the_tree_threshold_observes_its_neighbours():
+    env = parallel_env("wedge", robots=50, max_steps=20)
+    obs, _ = env.reset(seed=0)
+    fields = observation_fields(env.options.window, env.options.neighbours)
+    present = [k for k, name in enumerate(fields) if name.endswith("_present")]
+    while env.agents:
+        obs, *_ = env.step({a: env.action_space(a).sample() for a in env.agents})
+    assert len(obs) == 49 and all(np.isfinite(o).all() and (o[present] == 1.0).all() for o in obs.values())
+
+
 def test_actions_map_each_robots_kinematics_to_the_unit_box_and_back():
     from agents.kinematics import AckermannLimits, DiffDriveLimits, Fleet
     from swarm.envspaces import ActionScale, from_twist, to_twist
