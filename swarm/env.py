@@ -436,7 +436,7 @@ class SwarmEnv(ParallelEnv):
         situation = self._now = self._situation()
         zero = np.zeros(self.n)
         error = self._formation_error(situation)
-        infos = self._infos(situation, ~self._everyone, error, zero, zero, zero, np.zeros((4, self.n)), "")
+        infos = self._infos(self._ledger(situation, ~self._everyone, error, zero, zero, zero), "")
         if self.render_mode == "human":
             self.render()
         return self._split(self._observe(situation)), infos
@@ -473,15 +473,13 @@ class SwarmEnv(ParallelEnv):
         # v_forward / max_speed, as observed: a leader's progress (masks multiply: both terms are ≥ 0)
         progress = np.maximum(observed[:, 0], _ZERO32) * situation.is_leader
         effort = (action * action).sum(axis=1) * (_HALF * drive)
-        terms = np.empty((4, self.n))
-        terms[0], terms[1], terms[2], terms[3] = error, progress, collisions, effort
-        terms *= self._weights[:, None] * held
-        terms += _ZERO  # turns the −0.0 of a zero penalty into 0.0
+        ledger = self._ledger(situation, held, error, progress, collisions, effort)
         ended = self._ended(error)
         truncated = not ended and self._steps >= self.max_steps
-        infos = self._infos(situation, held, error, collisions, effort, progress, terms, ended)
+        infos = self._infos(ledger, ended)
         obs = self._split(observed)
-        rewards = dict(zip(self.agents, terms.sum(axis=0)[self._rows].tolist(), strict=True))
+        reward = ledger[:, 4] + ledger[:, 5] + ledger[:, 6] + ledger[:, 7]
+        rewards = dict(zip(self.agents, reward[self._rows].tolist(), strict=True))
         terminations = dict.fromkeys(self.agents, bool(ended))
         truncations = dict.fromkeys(self.agents, truncated)
         if ended or truncated:
@@ -662,51 +660,52 @@ class SwarmEnv(ParallelEnv):
     def _split(self, obs: NDArray[np.float32]) -> dict[str, NDArray[np.float32]]:
         return dict(zip(self.possible_agents, obs[self._rows], strict=True))
 
-    def _infos(
+    def _ledger(
         self,
         s: Situation,
         held: NDArray[np.bool_],
         error: NDArray[np.float64],
-        collisions: NDArray,
-        effort: NDArray[np.float64],
         progress: NDArray[np.float64],
-        terms: NDArray[np.float64],
-        ended: str,
-    ) -> dict[str, dict]:
+        collisions: NDArray[np.float64],
+        effort: NDArray[np.float64],
+    ) -> NDArray[np.float64]:
+        """``(n, 11)``, a row per robot: its metrics, their reward terms, its role flags (as 0 or 1).
+
+        The metrics are the formation error, progress, collisions and effort; a term
+        is its metric times its weight, 0 for a robot whose agent holds no
+        controlled role. One row per robot, so its info is one list.
+        """
+        ledger = np.empty((self.n, 11))
+        ledger[:, 0], ledger[:, 1], ledger[:, 2], ledger[:, 3] = error, progress, collisions, effort
+        terms = ledger[:, 4:8]
+        np.multiply(ledger[:, :4], self._weights * held[:, None], out=terms)
+        terms += _ZERO  # turns the −0.0 of a zero penalty into 0.0
+        ledger[:, 8], ledger[:, 9], ledger[:, 10] = s.is_leader, held, s.is_alive
+        return ledger
+
+    def _infos(self, ledger: NDArray[np.float64], ended: str) -> dict[str, dict]:
         """Each agent's metrics, reward terms and roles, as plain Python values (one dict per agent).
 
-        Written as one dict display per agent, the cheapest way Python builds them.
+        Written as one dict display per agent, the cheapest way Python builds them,
+        from one list per agent (its row of the :meth:`_ledger`).
         """
-        rows = self._rows
-        terms = terms[:, rows].tolist()
-        columns = zip(
-            error[rows].tolist(),
-            np.asarray(collisions, dtype=np.int64)[rows].tolist(),
-            effort[rows].tolist(),
-            progress[rows].tolist(),
-            *terms,
-            s.is_leader[rows].tolist(),
-            held[rows].tolist(),
-            s.is_alive[rows].tolist(),
-            strict=True,
-        )
         t = self.run.world.t
         infos = [
             {
                 "formation_error": e,
-                "collisions": c,
+                "collisions": int(c),
                 "effort": u,
                 "progress": p,
                 "r_formation": rf,
                 "r_progress": rp,
                 "r_collision": rc,
                 "r_effort": ru,
-                "leader": leader,
-                "controlled": controlled,
-                "alive": alive,
+                "leader": leader == 1.0,
+                "controlled": controlled == 1.0,
+                "alive": alive == 1.0,
                 "t": t,
             }
-            for e, c, u, p, rf, rp, rc, ru, leader, controlled, alive in columns
+            for e, p, c, u, rf, rp, rc, ru, leader, controlled, alive in ledger[self._rows].tolist()
         ]
         if ended:
             for info in infos:
