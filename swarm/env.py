@@ -136,6 +136,7 @@ from swarm.envspaces import STATE_FIELDS, ActionScale, Observer, Situation, from
 from swarm.grow import grown
 from swarm.runner import Run, scene_of
 from swarm.scenario import Scenario, load, robot_limits
+from swarm.world import Collision
 
 CONTROLLED = ("followers", "leader", "all")
 RENDER_MODES = ("human", "rgb_array")
@@ -424,12 +425,8 @@ class SwarmEnv(ParallelEnv):
         self._path = np.zeros((self.n, k, 2))
         self._has_slot = np.zeros(self.n, dtype=bool)
         self._no_slot = np.arange(self.n)
-        self._followers: tuple = (
-            None,
-            None,
-            None,
-            0,
-        )  # roles, no-slot rows, then the live followers, how many
+        # The last situation's followers: (its roles, its no-slot rows, who follows, how many).
+        self._followers: tuple = (None, None, None, 0)
         self._seen: dict[tuple[int, int], tuple[FollowerFlock, int, NDArray[np.intp]]] = {}
         self._roles: dict[tuple[int | None, bytes], tuple[NDArray[np.bool_], ...]] = {}
         self.agents = self.possible_agents[:]
@@ -520,7 +517,7 @@ class SwarmEnv(ParallelEnv):
         given[rows] = True
         return action, given
 
-    def _collisions(self, events: list) -> NDArray[np.float64]:
+    def _collisions(self, events: list[Collision]) -> NDArray[np.float64]:
         """Contacts each robot began in this step, all kinds together, from the world's events.
 
         Also counts them into the episode's total, where a robot–robot contact counts once.

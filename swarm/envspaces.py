@@ -194,6 +194,9 @@ def _square(n: int) -> tuple[NDArray[np.intp], FloatArray]:
 class Situation(NamedTuple):
     """What the observations are made of, one row per robot, world frame.
 
+    An environment's situations are views of its live state (the same arrays
+    every step), to be read before the next step.
+
     A named tuple, not a frozen dataclass: it is built every step, and a frozen
     dataclass's ``__init__`` costs several microseconds.
 
@@ -322,7 +325,8 @@ class Observer:
 
         Kept while ``s`` holds the same arrays as the last time (an environment's
         situations are views of its live state, the same arrays every step), so
-        they are made once per episode, not every step.
+        they are made once per episode, not every step. Arrays not laid out in C
+        order are copied first, and then nothing is kept: a copy would go stale.
         """
         last = self._last
         if (
@@ -334,16 +338,21 @@ class Observer:
             and last[4] is s.path
         ):
             return last[5]
-        views = (
-            _complex(s.pose),
-            s.pose[:, 2],
-            _complex(s.velocity),
-            s.velocity[:, 2],
-            _complex(s.slot),
-            _complex(s.slot_velocity),
-            s.path.view(np.complex128)[..., 0],
+        sources = (s.pose, s.velocity, s.slot, s.slot_velocity, s.path)
+        pose, velocity, slot, slot_velocity, path = (
+            np.ascontiguousarray(a, dtype=np.float64) for a in sources
         )
-        self._last = (s.pose, s.velocity, s.slot, s.slot_velocity, s.path, views)
+        views = (
+            _complex(pose),
+            pose[:, 2],
+            _complex(velocity),
+            velocity[:, 2],
+            _complex(slot),
+            _complex(slot_velocity),
+            path.view(np.complex128)[..., 0],
+        )
+        if all(a is b for a, b in zip(sources, (pose, velocity, slot, slot_velocity, path), strict=True)):
+            self._last = (*sources, views)
         return views
 
 

@@ -425,7 +425,8 @@ class World:
 
 
 def _sinc(x: NDArray[np.float64]) -> NDArray[np.float64]:
-    """``sin(x)/x``, 1 at 0: a third of ``np.sinc``'s cost, and half of a masked division's."""
+    """``sin(x)/x``, 1 at 0; one plain division when no element is 0 (``np.sinc`` and a masked
+    division cost two to three times as much on a few robots)."""
     if np.count_nonzero(x) == x.size:
         return np.sin(x) / x
     return np.divide(np.sin(x), x, out=np.ones(x.shape), where=x != 0.0)

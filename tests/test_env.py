@@ -199,6 +199,27 @@ def test_an_observation_is_in_the_robots_own_frame_and_normalised():
     assert obs.dtype == np.float32 and obs.shape == (2, observer.size)
 
 
+@pytest.mark.parametrize("order", ["C", "F"])
+def test_the_observer_reads_arrays_changed_in_place_as_they_are_now(order):
+    from agents.kinematics import AckermannLimits, DiffDriveLimits, Fleet
+    from swarm.envspaces import ActionScale, Observer, Situation
+
+    scale = ActionScale.of(Fleet([DiffDriveLimits(), AckermannLimits(), DiffDriveLimits()]))
+    rng = np.random.default_rng(0)
+    arrays = [
+        np.asarray(rng.uniform(-2, 2, shape), order=order) for shape in [(3, 3), (3, 3), (3, 2), (3, 2)]
+    ]
+    path = rng.uniform(-2, 2, (3, 2, 2))
+    flags = [np.array([True, False, False]), np.array([False, True, True]), np.ones(3, dtype=bool)]
+    live = Situation(arrays[0], arrays[1], *flags, arrays[2], arrays[3], path)
+    observer = Observer(scale, distance=2.0, window=2, neighbours=2)
+    for _ in range(3):  # the same arrays each time, changed in place between the calls, as an env does
+        fresh = Observer(scale, distance=2.0, window=2, neighbours=2)(Situation(*(np.copy(a) for a in live)))
+        assert np.array_equal(observer(live), fresh)
+        for a in (*arrays, path):
+            a += rng.uniform(-0.5, 0.5, a.shape)
+
+
 @pytest.mark.parametrize("n", [2, 5, 47, 48, 120])  # both sides of TREE_FROM: sorted matrix and k-d tree
 def test_nearest_neighbours_are_the_closest_others_in_order_with_their_offsets(n):
     from swarm.envspaces import TREE_FROM, nearest
