@@ -35,7 +35,7 @@ ComplexArray = NDArray[np.complex128]
 
 # The bounds every step clips to, as 0-d arrays: numpy 2 promotes a Python float operand by value
 # (NEP 50), which costs about half a microsecond a call, a third of an operation on a small array.
-_LOW, _HIGH = np.array(-1.0), np.array(1.0)
+_LOW, _ZERO, _HIGH = np.array(-1.0), np.array(0.0), np.array(1.0)
 _LOW32, _HIGH32 = np.array(-1.0, dtype=np.float32), np.array(1.0, dtype=np.float32)
 _MINUS_I = np.array(-1j)
 
@@ -125,7 +125,7 @@ def to_twist(actions: FloatArray, scale: ActionScale, clipped: bool = False) -> 
     """
     a = actions if clipped else np.minimum(np.maximum(actions, _LOW), _HIGH)
     speed, turn = a[:, 0], a[:, 1]
-    v = speed * np.where(speed >= 0.0, scale.v_max, scale.v_reverse)
+    v = speed * np.where(speed >= _ZERO, scale.v_max, scale.v_reverse)
     car_omega = v * np.tan(turn * scale.max_steer) / scale.wheelbase
     return v, np.where(scale.is_ackermann, car_omega, turn * scale.yaw_max)
 
