@@ -45,6 +45,7 @@ from numpy.typing import ArrayLike, NDArray
 from agents.eightstar import STANDARD_GRAVITY as G
 
 _EPS = 1e-9
+_HALF, _TWO_PI = np.array(0.5), np.array(2.0 * np.pi)  # 0-d: numpy 2 promotes Python floats at a cost
 """Seconds of slack when comparing a step time with a sample time (sums of dt round)."""
 
 
@@ -281,18 +282,19 @@ class ImuArray:
         # What every update needs of the configurations, worked out once (the same as digitise's).
         self._all_gyros_on = bool(self._gyro_on.all())
         self._all_quantise, self._no_quantise = bool(self._quantise.all()), not self._quantise.any()
-        self._codes = {}
-        for name, full, bits in (
-            ("accel", self._accel_range, self._accel_bits),
-            ("gyro", self._gyro_range, self._gyro_bits),
+        self._codes = {}  # per sensor: full scale, lsb, lowest and highest code, shaped like its readings
+        for name, full, bits, shape in (
+            ("accel", self._accel_range, self._accel_bits, (n, 1)),
+            ("gyro", self._gyro_range, self._gyro_bits, (n,)),
         ):
             half = 2.0 ** (bits.astype(np.float64) - 1.0)
-            self._codes[name] = (full, full / half, -half, half - 1.0)
+            self._codes[name] = tuple(a.reshape(shape) for a in (full, full / half, -half, half - 1.0))
         z = rng.standard_normal((n, 3))
         self._accel_bias = z[:, :2] * column("accel_bias_sigma")[:, None]
         self._gyro_bias = z[:, 2] * column("gyro_bias_sigma")
         self._next = np.ones(n, dtype=np.int64)  # index k of each robot's next sample time t0 + kT
         self._next_time = self.t0 + self._next * self._period  # kept with _next
+        self._due_time = self._next_time - _EPS  # from when each counts as due
         self._t_ref: NDArray[np.float64] | None = None  # per robot: time of the last sample
         self._v_ref = np.zeros((n, 2))
         self._h_ref = np.zeros(n)
@@ -349,9 +351,10 @@ class ImuArray:
             after = np.floor((t - self.t0 + _EPS) / self._period).astype(np.int64) + 1
             self._next = np.maximum(after, 1)
             self._next_time = self.t0 + self._next * self._period
-            self._soonest = float(self._next_time.min())
+            self._due_time = self._next_time - _EPS
+            self._soonest = float(np.minimum.reduce(self._next_time))
             return None
-        due = np.flatnonzero(t >= self._next_time - _EPS)
+        due = np.flatnonzero(t >= self._due_time)
         if due.size == 0:
             return None
         # Usually every robot samples together: a slice then reads views instead of gathering copies.
@@ -362,8 +365,8 @@ class ImuArray:
         true_accel = np.empty((due.size, 2))  # rotated by −heading
         true_accel[:, 0], true_accel[:, 1] = c * ax + s * ay, c * ay - s * ax
         dh = h[sel] - self._h_ref[sel]
-        integral = 0.5 * (w[sel] + self._w_ref[sel]) * dt
-        dh -= 2.0 * np.pi * np.rint((dh - integral) / (2.0 * np.pi))
+        integral = _HALF * (w[sel] + self._w_ref[sel]) * dt
+        dh -= _TWO_PI * np.rint((dh - integral) / _TWO_PI)
         true_gyro = dh / dt
 
         z = self._rng.standard_normal((due.size, 6))
@@ -381,19 +384,20 @@ class ImuArray:
         self._v_ref[sel], self._h_ref[sel], self._w_ref[sel] = v[sel], h[sel], w[sel]
         self._next[sel] = np.floor((t - self.t0 + _EPS) / self._period[sel]).astype(np.int64) + 1
         self._next_time[sel] = self.t0 + self._next[sel] * self._period[sel]
-        self._soonest = float(self._next_time.min())
+        self._due_time[sel] = self._next_time[sel] - _EPS
+        self._soonest = float(np.minimum.reduce(self._next_time))
         return ImuSamples(due.astype(np.int64), np.full(due.size, t), accel, gyro, true_accel, true_gyro)
 
     def _read(self, x: NDArray, sensor: str, due: NDArray | slice) -> NDArray[np.float64]:
         """Saturate, and quantise (:func:`digitise`) the robots whose configuration says so."""
-        per_robot = (slice(None),) + (None,) * (x.ndim - 1)  # each robot's constants over its axes
-        full, lsb, low, high = (part[due][per_robot] for part in self._codes[sensor])
+        codes = self._codes[sensor]
+        full, lsb, low, high = codes if isinstance(due, slice) else (part[due] for part in codes)
         if self._no_quantise:
             return np.minimum(np.maximum(x, -full), full)
         quantised = _digitise(x, lsb, low, high)
         if self._all_quantise:
             return quantised
-        quantise = self._quantise[due][per_robot]
+        quantise = self._quantise[due].reshape(full.shape)
         return np.where(quantise, quantised, np.minimum(np.maximum(x, -full), full))
 
 
