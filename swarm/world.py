@@ -160,8 +160,6 @@ class World:
         pose: ``(n, 3)`` ``x, y, theta`` after the last step. Theta is pymunk's body
             angle: continuous, not wrapped (it counts whole turns).
         velocity: ``(n, 3)`` world-frame ``vx, vy, omega`` after the last step.
-        drive_twist: ``(n, 2)`` ``v, omega`` the drives delivered in the last step,
-            what the wheels did, whether or not the robot moved.
         collision_counts: begin events so far per kind (``"robot"``, ``"wall"``,
             ``"obstacle"``); a robot–robot event counts once.
         robot_collision_counts: per kind, an ``(n,)`` array of events each robot
@@ -248,13 +246,19 @@ class World:
 
         self.pose = np.zeros((n, 3))
         self.velocity = np.zeros((n, 3))
-        self.drive_twist = np.zeros((n, 2))
+        self._drive = (np.zeros(n), np.zeros(n))  # v, omega the drives delivered in the last step
         self._update_state(self._read())
 
     @property
     def n(self) -> int:
         """Number of robots."""
         return len(self.bodies)
+
+    @property
+    def drive_twist(self) -> NDArray[np.float64]:
+        """``(n, 2)`` ``v, omega`` the drives delivered in the last step: what the wheels did,
+        whether or not the robot moved (made when asked: nothing reads it every step)."""
+        return np.column_stack(self._drive)
 
     @property
     def t(self) -> float:
@@ -280,8 +284,7 @@ class World:
             cmd_omega: desired yaw rate per robot, rad/s, ``(n,)`` or a scalar.
         """
         v, omega = self.fleet.step(cmd_v, cmd_omega, self.dt)
-        self.drive_twist[:, 0] = v
-        self.drive_twist[:, 1] = omega
+        self._drive = (v, omega)
         self.advance(v, omega)
 
     def advance(self, v: NDArray[np.float64], omega: NDArray[np.float64]) -> None:

@@ -102,11 +102,13 @@ def bench_size(
         a = time.perf_counter_ns()
         run.step()
         b = time.perf_counter_ns()
-        floor.advance(run.world.drive_twist[:, 0], run.world.drive_twist[:, 1])
+        twist = run.world.drive_twist  # made on request: not the floor's to pay
         c = time.perf_counter_ns()
+        floor.advance(twist[:, 0], twist[:, 1])
+        d = time.perf_counter_ns()
         run.world.drain_collisions()  # as execute() would; the floor's are only forgotten
         floor.drain_collisions()
-        return b - a, c - b
+        return b - a, d - c
 
     try:
         for _ in range(warmup):
