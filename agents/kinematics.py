@@ -37,15 +37,15 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from agents.scalars import HALF
+
 FloatArray = NDArray[np.float64]
 
 STEER_HOLD_SPEED = 1e-3
 """m/s; below this commanded speed a car cannot infer a steering angle from the twist
 (``atan(L·ω/v)`` is undefined at ``v = 0``), so it holds its previous steering target."""
 
-# Constants of every step as 0-d arrays: numpy 2 promotes a Python float operand by value (NEP 50),
-# about half a microsecond a call, a third of an operation on arrays of a few robots.
-_HALF, _HOLD = np.array(0.5), np.array(STEER_HOLD_SPEED)
+_HOLD = np.array(STEER_HOLD_SPEED)  # 0-d, as in agents.scalars
 
 
 def _check(name: str, value: float, *, positive: bool = True) -> None:
@@ -142,7 +142,7 @@ def diff_drive_wheels(
     >>> float(left), float(right)
     (0.5, 1.0)
     """
-    half = _HALF * np.asarray(omega, dtype=np.float64) * np.asarray(track_width, dtype=np.float64)
+    half = HALF * np.asarray(omega, dtype=np.float64) * np.asarray(track_width, dtype=np.float64)
     v = np.asarray(v, dtype=np.float64)
     return v - half, v + half
 
@@ -158,7 +158,7 @@ def diff_drive_twist(
     """
     left = np.asarray(left, dtype=np.float64)
     right = np.asarray(right, dtype=np.float64)
-    return _HALF * (left + right), (right - left) / np.asarray(track_width, dtype=np.float64)
+    return HALF * (left + right), (right - left) / np.asarray(track_width, dtype=np.float64)
 
 
 def unicycle_step(pose: ArrayLike, v: ArrayLike, omega: ArrayLike, dt: float) -> FloatArray:

@@ -132,6 +132,7 @@ from pettingzoo.utils.conversions import parallel_to_aec
 
 from agents.flock import FollowerFlock
 from agents.kinematics import Fleet
+from agents.scalars import HALF, MINUS_ONE, ONE, ZERO, ZERO32
 from swarm.envspaces import STATE_FIELDS, ActionScale, Observer, Situation, from_twist, global_state, to_twist
 from swarm.grow import grown
 from swarm.runner import Run, scene_of
@@ -140,11 +141,6 @@ from swarm.world import Collision
 
 CONTROLLED = ("followers", "leader", "all")
 RENDER_MODES = ("human", "rgb_array")
-
-# Constants of every step as 0-d arrays: numpy 2 promotes a Python float operand by value (NEP 50),
-# about half a microsecond a call, a third of an operation on arrays of a few robots.
-_LOW, _ZERO, _HALF, _HIGH = np.array(-1.0), np.array(0.0), np.array(0.5), np.array(1.0)
-_ZERO32 = np.array(0.0, dtype=np.float32)
 
 BASE_SET = ('comms.transport="local"', "output.log=false", "output.plot=false", "output.gif=false")
 """Set before the caller's ``set``: the in-process bus (``set`` may ask for Zenoh), and no files."""
@@ -468,8 +464,8 @@ class SwarmEnv(ParallelEnv):
         held = held & situation.is_alive
         error = self._formation_error(situation)
         # v_forward / max_speed, as observed: a leader's progress (masks multiply: both terms are ≥ 0)
-        progress = np.maximum(observed[:, 0], _ZERO32) * situation.is_leader
-        effort = (action * action).sum(axis=1) * (_HALF * drive)
+        progress = np.maximum(observed[:, 0], ZERO32) * situation.is_leader
+        effort = (action * action).sum(axis=1) * (HALF * drive)
         ledger = self._ledger(situation, held, error, progress, collisions, effort)
         ended = self._ended(error)
         truncated = not ended and self._steps >= self.max_steps
@@ -510,7 +506,9 @@ class SwarmEnv(ParallelEnv):
             )
             raise ValueError(f"the action of {bad!r} must be two finite numbers, got {actions[bad]!r}")
         rows = self._rows if everyone else self._robot[[self._index[name] for name in names]]
-        action[rows] = np.minimum(np.maximum(values, _LOW, out=values), _HIGH, out=values)  # the box's bounds
+        action[rows] = np.minimum(
+            np.maximum(values, MINUS_ONE, out=values), ONE, out=values
+        )  # the box's bounds
         if everyone:
             return action, self._agent_robots
         given = np.zeros(self.n, dtype=bool)
@@ -676,7 +674,7 @@ class SwarmEnv(ParallelEnv):
         ledger[:, 0], ledger[:, 1], ledger[:, 2], ledger[:, 3] = error, progress, collisions, effort
         terms = ledger[:, 4:8]
         np.multiply(ledger[:, :4], self._weights * held[:, None], out=terms)
-        terms += _ZERO  # turns the −0.0 of a zero penalty into 0.0
+        terms += ZERO  # turns the −0.0 of a zero penalty into 0.0
         ledger[:, 8], ledger[:, 9], ledger[:, 10] = s.is_leader, held, s.is_alive
         return ledger
 

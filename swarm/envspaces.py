@@ -29,15 +29,10 @@ from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
 from agents.kinematics import STEER_HOLD_SPEED, AckermannLimits, Fleet
+from agents.scalars import MINUS_I, MINUS_ONE, MINUS_ONE32, ONE, ONE32, ZERO
 
 FloatArray = NDArray[np.float64]
 ComplexArray = NDArray[np.complex128]
-
-# The bounds every step clips to, as 0-d arrays: numpy 2 promotes a Python float operand by value
-# (NEP 50), which costs about half a microsecond a call, a third of an operation on a small array.
-_LOW, _ZERO, _HIGH = np.array(-1.0), np.array(0.0), np.array(1.0)
-_LOW32, _HIGH32 = np.array(-1.0, dtype=np.float32), np.array(1.0, dtype=np.float32)
-_MINUS_I = np.array(-1j)
 
 
 def observation_fields(window: int, neighbours: int) -> tuple[str, ...]:
@@ -123,9 +118,9 @@ def to_twist(actions: FloatArray, scale: ActionScale, clipped: bool = False) -> 
     back to exactly that angle. Values outside ``[-1, 1]`` are clipped, unless
     ``clipped`` says they are in it already (the environment's are).
     """
-    a = actions if clipped else np.minimum(np.maximum(actions, _LOW), _HIGH)
+    a = actions if clipped else np.minimum(np.maximum(actions, MINUS_ONE), ONE)
     speed, turn = a[:, 0], a[:, 1]
-    v = speed * np.where(speed >= _ZERO, scale.v_max, scale.v_reverse)
+    v = speed * np.where(speed >= ZERO, scale.v_max, scale.v_reverse)
     car_omega = v * np.tan(turn * scale.max_steer) / scale.wheelbase
     return v, np.where(scale.is_ackermann, car_omega, turn * scale.yaw_max)
 
@@ -308,7 +303,7 @@ class Observer:
         vectors[:, 3 : 3 + w] = path - here[:, None]
         if near:
             vectors[:, 3 + w : 3 + w + near] = nearest(here, near)[1]
-        turn = np.exp(_MINUS_I * heading)  # multiplying by it turns a world vector into the robot's frame
+        turn = np.exp(MINUS_I * heading)  # multiplying by it turns a world vector into the robot's frame
         vectors *= turn[:, None] * self.factor
         out = self.constant.copy()
         out[:, : 2 * v] = vectors.view(np.float64)
@@ -318,7 +313,7 @@ class Observer:
         out[:, 2 * v + 3] = s.is_leader
         out[:, 2 * v + 4] = s.is_controlled
         out[:, 2 * v + 5] = s.is_alive
-        return np.minimum(np.maximum(out, _LOW32, out=out), _HIGH32, out=out)
+        return np.minimum(np.maximum(out, MINUS_ONE32, out=out), ONE32, out=out)
 
     def _views(self, s: Situation) -> tuple[NDArray, ...]:
         """``s``'s positions and velocities as complex numbers, its headings and yaw rates: views.

@@ -43,9 +43,9 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from agents.eightstar import STANDARD_GRAVITY as G
+from agents.scalars import HALF, TWO_PI
 
 _EPS = 1e-9
-_HALF, _TWO_PI = np.array(0.5), np.array(2.0 * np.pi)  # 0-d: numpy 2 promotes Python floats at a cost
 """Seconds of slack when comparing a step time with a sample time (sums of dt round)."""
 
 
@@ -365,8 +365,8 @@ class ImuArray:
         true_accel = np.empty((due.size, 2))  # rotated by −heading
         true_accel[:, 0], true_accel[:, 1] = c * ax + s * ay, c * ay - s * ax
         dh = h[sel] - self._h_ref[sel]
-        integral = _HALF * (w[sel] + self._w_ref[sel]) * dt
-        dh -= _TWO_PI * np.rint((dh - integral) / _TWO_PI)
+        integral = HALF * (w[sel] + self._w_ref[sel]) * dt
+        dh -= TWO_PI * np.rint((dh - integral) / TWO_PI)
         true_gyro = dh / dt
 
         z = self._rng.standard_normal((due.size, 6))

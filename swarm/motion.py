@@ -28,9 +28,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import ConvexHull, QhullError
 
+from agents.scalars import ONE, ZERO
 from swarm import patterns
-
-_ZERO, _ONE = np.array(0.0), np.array(1.0)  # 0-d: numpy 2 promotes Python floats at a cost (NEP 50)
 
 
 @runtime_checkable
@@ -161,7 +160,7 @@ class RouteFollower:
         dx, dy = self._dx[first:last], self._dy[first:last]
         rx, ry = x - self._ax[first:last], y - self._ay[first:last]
         u = (rx * dx + ry * dy) / self._len2[first:last]
-        u = np.minimum(np.maximum(u, _ZERO), _ONE)
+        u = np.minimum(np.maximum(u, ZERO), ONE)
         # Only the first segment can hold ``since`` inside it: none of the route behind that counts.
         u[0] = max(float(u[0]), min(max((since - self._starts[first]) / self._lens[first], 0.0), 1.0))
         best = int(np.hypot(u * dx - rx, u * dy - ry).argmin())

@@ -205,7 +205,7 @@ class World:
         self.fleet.reset()
         self.dt = float(dt)
         self.substeps = substeps
-        # As 0-d arrays, for advance(): numpy 2 promotes a Python float operand at some cost (NEP 50).
+        # As 0-d arrays, for advance() (why: agents.scalars).
         self._half_dt, self._substep = np.array(0.5 * self.dt), np.array(self.dt / substeps)
         self.friction = float(friction)
         self._steps = 0
