@@ -34,6 +34,7 @@ Example:
 from __future__ import annotations
 
 import functools
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -197,6 +198,25 @@ class StarCodec:
         level = np.minimum(np.maximum(np.rint(mx / step), 0), levels).astype(np.int64)
         return Symbols(direction.astype(np.int64), level * step, level)
 
+    def quantise_one(self, ax: float, ay: float) -> tuple[int, float, int | None]:
+        """:meth:`quantise` of one sample ``(ax, ay)`` in Python floats: ``(direction, magnitude, level)``.
+
+        A live leader encodes one sample at a time, and numpy's per-call cost is
+        nearly all of a batch of one. These are the same operations in the same
+        order (two products added, the first largest, rounding half to even), so
+        the bits are the same; a property test holds the two together.
+        """
+        bx, by = _columns(self.directions)
+        proj = [ax * x + ay * y for x, y in zip(bx, by, strict=True)]
+        mx = max(proj)
+        direction = proj.index(mx)
+        levels = self.levels
+        if levels is None:
+            return direction, mx, None
+        step = self.step
+        level = min(max(round(mx / step), 0), levels)
+        return direction, level * step, level
+
     def decode(self, symbols: Symbols) -> NDArray[np.float64]:
         """Return the decoded samples ``mx·e_r`` as an ``(m, 2)`` array."""
         return symbols.magnitude[:, None] * self.basis[symbols.direction]
@@ -251,11 +271,12 @@ class StarCodec:
             raise ValueError(f"{count} symbols need {need} bytes, got {len(data)}")
         value = int.from_bytes(data, "big") >> ((-width * count) % 8)
         words = [(value >> (width * (count - 1 - i))) & ((1 << width) - 1) for i in range(count)]
-        direction = np.array([w >> self.bits for w in words], dtype=np.int64)
-        level = np.array([w & self.levels for w in words], dtype=np.int64)
-        if np.any(direction >= self.directions):
+        directions = [w >> self.bits for w in words]
+        # Checked on the list: np.any on the array would cost more than all the rest.
+        if directions and max(directions) >= self.directions:
             raise ValueError(f"direction index out of range for {self.directions} directions")
-        return Symbols(direction, level * self.step, level)
+        level = np.array([w & self.levels for w in words], dtype=np.int64)
+        return Symbols(np.array(directions, dtype=np.int64), level * self.step, level)
 
     def _widths(self) -> tuple[int, int]:
         dbits = (self.directions - 1).bit_length()  # ceil(log2(directions)), in integers
@@ -275,25 +296,39 @@ class StarEncoder:
 
     def __init__(self, codec: StarCodec) -> None:
         self.codec = codec
-        self.residual = np.zeros(2)
+        self.residual = (0.0, 0.0)  # what the last symbol failed to express, carried into the next sample
         self._carry = 0.5  # the first residual at half weight; see StarCodec.feedback_bound
+        self._radius = codec.shaping_radius
 
     def push(self, sample: ArrayLike) -> tuple[int, float, int | None]:
-        """Encode one ``(ax, ay)`` sample; return ``(direction, magnitude, level)``."""
-        a = np.asarray(sample, dtype=np.float64).reshape(1, 2)
-        if self.codec.feedback:
-            a = _clip_norm(a, self.codec.shaping_radius) + self.residual
-        sym = self.codec.quantise(a)
-        if self.codec.feedback:
-            self.residual = (a - self.codec.decode(sym))[0] * self._carry
-            self._carry = 1.0
-        level = None if sym.level is None else int(sym.level[0])
-        return int(sym.direction[0]), float(sym.magnitude[0]), level
+        """Encode one ``(ax, ay)`` sample; return ``(direction, magnitude, level)``.
+
+        Raises:
+            ValueError: if the sample is not two finite numbers.
+        """
+        ax, ay = np.asarray(sample, dtype=np.float64).reshape(2).tolist()
+        if not (math.isfinite(ax) and math.isfinite(ay)):
+            raise ValueError(f"sample must be finite, got {(ax, ay)}")
+        codec = self.codec
+        if not codec.feedback:
+            return codec.quantise_one(ax, ay)
+        norm = float(np.hypot(ax, ay))
+        if norm > self._radius:  # clipped to the shaping radius, where feedback never overloads
+            ax, ay = ax * (self._radius / norm), ay * (self._radius / norm)
+        ax, ay = ax + self.residual[0], ay + self.residual[1]
+        direction, magnitude, level = codec.quantise_one(ax, ay)
+        bx, by = _columns(codec.directions)
+        carry = self._carry
+        self.residual = ((ax - magnitude * bx[direction]) * carry, (ay - magnitude * by[direction]) * carry)
+        self._carry = 1.0
+        return direction, magnitude, level
 
 
-def _clip_norm(a: NDArray[np.float64], radius: float) -> NDArray[np.float64]:
-    norm = float(np.hypot(a[0, 0], a[0, 1]))
-    return a * (radius / norm) if norm > radius else a
+@functools.cache
+def _columns(directions: int) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """The star's basis as two tuples of Python floats, its x and its y components."""
+    basis = star_basis(directions)
+    return tuple(basis[:, 0].tolist()), tuple(basis[:, 1].tolist())
 
 
 def _as_samples(samples: ArrayLike) -> NDArray[np.float64]:

@@ -329,9 +329,7 @@ class SwarmEnv(ParallelEnv):
         self._candidate[ids] = True
         self.possible_agents = [f"robot_{i}" for i in ids]
         self._robot = np.array(ids)
-        # The same robots as a slice when they are consecutive (they usually are): a view, not a gather.
-        consecutive = ids == list(range(ids[0], ids[0] + len(ids)))
-        self._rows = slice(ids[0], ids[0] + len(ids)) if consecutive else self._robot
+        self._rows = _rows_of(self._robot)
         self._agent_robots = self._candidate.copy()  # every agent given an action: the usual case
         self._agent_robots.setflags(write=False)
         self._index = {name: k for k, name in enumerate(self.possible_agents)}
@@ -421,6 +419,7 @@ class SwarmEnv(ParallelEnv):
         self._path = np.zeros((self.n, k, 2))
         self._has_slot = np.zeros(self.n, dtype=bool)
         self._no_slot = np.arange(self.n)
+        self._no_slot_rows = _rows_of(self._no_slot)
         # The last situation's followers: (its roles, its no-slot rows, who follows, how many).
         self._followers: tuple = (None, None, None, 0)
         self._seen: dict[tuple[int, int], tuple[FollowerFlock, int, NDArray[np.intp]]] = {}
@@ -551,8 +550,8 @@ class SwarmEnv(ParallelEnv):
             follower = self._has_slot & ~is_leader & alive
             self._followers = (roles, self._no_slot, follower, np.count_nonzero(follower))
         pose = world.pose
-        none = self._no_slot  # a robot with no slot sees its own position there (standing still)
-        if none.size:
+        if self._no_slot.size:  # a robot with no slot sees its own position there (standing still)
+            none = self._no_slot_rows
             xy = pose[none, :2]
             self._slot[none], self._path[none] = xy, xy[:, None, :]
         return Situation(
@@ -627,6 +626,7 @@ class SwarmEnv(ParallelEnv):
             for _, _, robots in seen.values():
                 self._has_slot[robots] = True
             self._no_slot = np.flatnonzero(~self._has_slot)
+            self._no_slot_rows = _rows_of(self._no_slot)
             self._slot_velocity[self._no_slot] = 0.0
         self._seen = seen
 
@@ -765,6 +765,13 @@ class SwarmEnv(ParallelEnv):
 
     def __setstate__(self, state: dict) -> None:
         self.__init__(state["scenario"], **state["options"])
+
+
+def _rows_of(robots: NDArray[np.intp]) -> slice | NDArray[np.intp]:
+    """``robots`` as a slice when they are consecutive (they usually are): indexing by it is a view."""
+    if robots.size and robots[-1] - robots[0] == robots.size - 1 and np.all(np.diff(robots) == 1):
+        return slice(int(robots[0]), int(robots[-1]) + 1)
+    return robots
 
 
 def parallel_env(scenario: str | Path = "wedge", **options: Any) -> SwarmEnv:

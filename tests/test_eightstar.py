@@ -55,6 +55,32 @@ def test_streaming_equals_batch(codec, a):
         assert [lv for _, _, lv in stream] == batch.level.tolist()
 
 
+@given(codecs, samples)
+def test_streaming_encoder_has_numpys_bits(codec, a):
+    """The encoder's Python floats against the same steps in numpy: clip, carry, quantise, residual."""
+    encoder = StarEncoder(codec)
+    residual, carry = np.zeros(2), 0.5
+    for x in a:
+        u = x[None, :]
+        if codec.feedback:
+            norm = np.hypot(u[0, 0], u[0, 1])
+            if norm > codec.shaping_radius:
+                u = u * (codec.shaping_radius / norm)
+            u = u + residual
+        want = codec.quantise(u)
+        direction, magnitude, level = encoder.push(x)
+        assert direction == want.direction[0] and magnitude == want.magnitude[0]
+        assert level == (None if want.level is None else want.level[0])
+        if codec.feedback:
+            residual, carry = (u - codec.decode(want))[0] * carry, 1.0
+            assert encoder.residual == tuple(residual.tolist())
+
+
+def test_streaming_encoder_refuses_a_non_finite_sample():
+    with pytest.raises(ValueError, match="finite"):
+        StarEncoder(StarCodec(feedback=True)).push([np.nan, 0.0])
+
+
 @given(samples)
 def test_quantised_magnitudes_are_levels_of_the_full_scale(a):
     codec = StarCodec()
