@@ -249,11 +249,10 @@ class StarCodec:
         if symbols.level is None:
             raise ValueError("float magnitudes have no wire form; use a codec with bits")
         _, width = self._widths()
-        words = (symbols.direction.astype(object) << self.bits) | symbols.level.astype(object)
         value = 0
-        for word in words:
-            value = (value << width) | int(word)
-        total = width * len(words)
+        for direction, level in zip(symbols.direction.tolist(), symbols.level.tolist(), strict=True):
+            value = (value << width) | (direction << self.bits) | level
+        total = width * len(symbols)
         pad = (-total) % 8
         return (value << pad).to_bytes((total + pad) // 8, "big")
 

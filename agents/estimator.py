@@ -100,7 +100,8 @@ class LeaderEstimator:
                     raise ValueError("the fused estimator needs a gyro; enable it or use mode 'paper'")
                 self.heading += (gyro_z - self.gyro_bias) * period
                 c, s = math.cos(self.heading), math.sin(self.heading)
-                nav = np.array([c * a[0] - s * a[1], s * a[0] + c * a[1]])
+                ax, ay = a.tolist()  # one sample: Python floats, not numpy scalars
+                nav = np.array([c * ax - s * ay, s * ax + c * ay])
             else:
                 nav = a
         self.position = self.path.push(t, nav)

@@ -168,7 +168,7 @@ class FollowerFlock:
             self._next_seq = decoded.seq + 1
             if self._awaiting:
                 continue
-            last = self._stream.state()[0]
+            last = self._stream.t
             for t, accel in zip(decoded.times, self.codec.decode(decoded.symbols), strict=True):
                 if last is not None and t <= last:
                     continue  # already covered by a keyframe taken over
@@ -180,7 +180,7 @@ class FollowerFlock:
         """Take over the leader's lossless integrator state if ours went wrong."""
         if not self._lost:
             return
-        last = self._stream.state()[0]
+        last = self._stream.t
         if last is not None and keyframe.t < last:
             return  # older than what we have; the next one will do
         self._stream.restore(keyframe.t, keyframe.position, keyframe.velocity, keyframe.accel)
@@ -231,9 +231,9 @@ class FollowerFlock:
         self._sub.close()
 
 
-def _turn(v: NDArray[np.float64], angle: float | NDArray[np.float64]) -> NDArray[np.float64]:
-    """Rows of ``v`` (``(k, 2)``) turned by ``angle`` (a scalar or one per row)."""
-    return _rotate(v, np.cos(angle), np.sin(angle))
+def _turn(v: NDArray[np.float64], angle: float) -> NDArray[np.float64]:
+    """Rows of ``v`` (``(k, 2)``) turned by ``angle`` (``math``'s cosine and sine: one angle, no arrays)."""
+    return _rotate(v, math.cos(angle), math.sin(angle))
 
 
 def _rotate(v: NDArray[np.float64], c: ArrayLike, s: ArrayLike) -> NDArray[np.float64]:

@@ -118,7 +118,7 @@ class LeaderBrain:
             self.seq += 1
             self._pending.clear()
         due = self.keyframe_every and self._samples // self.keyframe_every > self._keyframe_seq
-        if (due or self._keyframe_now) and self._mirror.state()[0] is not None:
+        if (due or self._keyframe_now) and self._mirror.t is not None:
             self._keyframe_seq = max(self._keyframe_seq + 1, self._samples // max(self.keyframe_every, 1))
             t, position, velocity, accel = self._mirror.state()
             keyframe = Keyframe(

@@ -139,13 +139,33 @@ class PaperStream:
 
 
 class VerletStream:
-    """Velocity Verlet one sample at a time; matches :func:`integrate` bit for bit."""
+    """Velocity Verlet one sample at a time; matches :func:`integrate` bit for bit.
+
+    The state is kept in Python floats: a stream takes one two-component sample
+    at a time (10 Hz), where numpy's per-call cost would be nearly all of the work.
+    The arithmetic is :func:`integrate`'s, operation for operation.
+    """
 
     def __init__(self, v0: ArrayLike = (0.0, 0.0), p0: ArrayLike = (0.0, 0.0)) -> None:
-        self.position = np.asarray(p0, dtype=np.float64).copy()
-        self.velocity = np.asarray(v0, dtype=np.float64).copy()
+        self._p = _pair(p0)
+        self._v = _pair(v0)
         self._t: float | None = None
-        self._a = np.zeros(2)
+        self._a = (0.0, 0.0)
+
+    @property
+    def t(self) -> float | None:
+        """When the last sample was taken (``None`` before the first)."""
+        return self._t
+
+    @property
+    def position(self) -> NDArray[np.float64]:
+        """The position at the last sample, ``(2,)``; a copy."""
+        return np.array(self._p)
+
+    @property
+    def velocity(self) -> NDArray[np.float64]:
+        """The velocity at the last sample, ``(2,)``; a copy."""
+        return np.array(self._v)
 
     def push(self, t: float, decoded: ArrayLike) -> NDArray[np.float64]:
         """Add the sample taken at ``t``; return the position at ``t``.
@@ -153,24 +173,30 @@ class VerletStream:
         Raises:
             ValueError: if ``t`` does not increase.
         """
-        a = np.asarray(decoded, dtype=np.float64)
+        ax, ay = _pair(decoded)
         if self._t is not None:
             h = t - self._t
             if not h > 0:
                 raise ValueError(f"sample times must increase: {t} after {self._t}")
-            v_half = self.velocity + self._a * (h * 0.5)
-            self.position = self.position + v_half * h
-            self.velocity = v_half + a * (h * 0.5)
-        self._t, self._a = float(t), a
-        return self.position.copy()
+            half = h * 0.5
+            (px, py), (vx, vy), (bx, by) = self._p, self._v, self._a
+            vx, vy = vx + bx * half, vy + by * half  # the half kick
+            self._p = (px + vx * h, py + vy * h)
+            self._v = (vx + ax * half, vy + ay * half)
+        self._t, self._a = float(t), (ax, ay)
+        return np.array(self._p)
 
     def state(self) -> tuple[float | None, NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
         """``(t, position, velocity, accel)`` after the last sample: all it needs to go on."""
-        return self._t, self.position.copy(), self.velocity.copy(), self._a.copy()
+        return self._t, np.array(self._p), np.array(self._v), np.array(self._a)
 
     def restore(self, t: float, position: ArrayLike, velocity: ArrayLike, accel: ArrayLike) -> None:
         """Take over a state from :meth:`state` (another stream's, e.g. from a keyframe)."""
         self._t = float(t)
-        self.position = np.asarray(position, dtype=np.float64).copy()
-        self.velocity = np.asarray(velocity, dtype=np.float64).copy()
-        self._a = np.asarray(accel, dtype=np.float64).copy()
+        self._p, self._v, self._a = _pair(position), _pair(velocity), _pair(accel)
+
+
+def _pair(x: ArrayLike) -> tuple[float, float]:
+    """Two numbers as Python floats (raises ``ValueError`` unless there are exactly two)."""
+    a, b = np.asarray(x, dtype=np.float64).reshape(2).tolist()
+    return a, b

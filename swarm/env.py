@@ -407,7 +407,7 @@ class SwarmEnv(ParallelEnv):
         )
         if run.flock is not None:  # the run's hosted followers: one brain, the same for the whole run
             robots = np.asarray(run.flock.robots, dtype=np.intp)
-            self._hosted = (run.flock, np.arange(robots.size, dtype=np.intp), robots, True)
+            self._hosted = (run.flock, slice(0, robots.size), _rows_of(robots), True)
         for _ in range(self.warmup_ticks):
             run.step()
         run.world.drain_collisions()  # the warm-up's, at rest: not the episode's
@@ -422,7 +422,7 @@ class SwarmEnv(ParallelEnv):
         self._no_slot_rows = _rows_of(self._no_slot)
         # The last situation's followers: (its roles, its no-slot rows, who follows, how many).
         self._followers: tuple = (None, None, None, 0)
-        self._seen: dict[tuple[int, int], tuple[FollowerFlock, int, NDArray[np.intp]]] = {}
+        self._seen: dict[tuple[int, int], tuple[FollowerFlock, int, slice | NDArray[np.intp]]] = {}
         self._roles: dict[tuple[int | None, bytes], tuple[NDArray[np.bool_], ...]] = {}
         self.agents = self.possible_agents[:]
         situation = self._now = self._situation()
@@ -572,8 +572,10 @@ class SwarmEnv(ParallelEnv):
             flags.setflags(write=False)
         return roles
 
-    def _brains(self) -> list[tuple[FollowerFlock, NDArray[np.intp], NDArray[np.intp], bool]]:
+    def _brains(self) -> list[tuple[FollowerFlock, slice, slice | NDArray[np.intp], bool]]:
         """Every follower brain of the run: ``(flock, its rows, their robots, may drive yet)``.
+
+        Rows and robots are slices where they can be (a view to index by, not a gather).
 
         A brain is a :class:`agents.flock.FollowerFlock`: a robot's own follower is a
         flock of one; followers the run hosts together share one, all its rows
@@ -586,10 +588,8 @@ class SwarmEnv(ParallelEnv):
             follower = agent.follower
             if follower is None:
                 continue
-            flock, rows = follower.flock, np.array([follower.row], dtype=np.intp)
-            brains.append(
-                (flock, rows, np.array([agent.robot], dtype=np.intp), not agent.estimator.calibrating)
-            )
+            row, robot, ready = follower.row, agent.robot, not agent.estimator.calibrating
+            brains.append((follower.flock, slice(row, row + 1), slice(robot, robot + 1), ready))
         if run.flock is not None:
             brains.append(self._hosted)
         return brains
@@ -603,10 +603,10 @@ class SwarmEnv(ParallelEnv):
         brains changes (a handover, a crash).
         """
         k = self.options.window
-        seen: dict[tuple[int, int], tuple[FollowerFlock, int, NDArray[np.intp]]] = {}
+        seen: dict[tuple[int, int], tuple[FollowerFlock, int, slice | NDArray[np.intp]]] = {}
         for brain, rows, robots, _ in self._brains():
             m = len(brain.slots)
-            name = (id(brain), int(rows[0]))
+            name = (id(brain), rows.start)
             known = self._seen.get(name)
             seen[name] = (brain, m, robots)
             if known is not None and known[0] is brain and known[1] == m:
@@ -616,9 +616,16 @@ class SwarmEnv(ParallelEnv):
                 self._slot_velocity[robots] = 0.0
                 self._path[robots] = brain.start[rows, None, :2]
                 continue
-            points = np.asarray(brain.slots[-k:])[:, rows].transpose(1, 0, 2)  # (robots, ≤ k, 2)
-            self._path[robots, k - points.shape[1] :] = points
-            self._path[robots, : k - points.shape[1]] = points[:, :1]
+            if known is not None and known[0] is brain and m == known[1] + 1 and m > k:
+                # One sample more, the usual case: the window moves on by one.
+                window = self._path[robots]  # a view when robots is a slice, else a copy put back below
+                window[:, :-1] = window[:, 1:]
+                window[:, -1] = brain.slot[rows]
+                self._path[robots] = window
+            else:
+                points = np.asarray(brain.slots[-k:])[:, rows].transpose(1, 0, 2)  # (robots, ≤ k, 2)
+                self._path[robots, k - points.shape[1] :] = points
+                self._path[robots, : k - points.shape[1]] = points[:, :1]
             self._slot[robots] = brain.slot[rows]
             self._slot_velocity[robots] = brain.slot_velocity[rows]
         if seen.keys() != self._seen.keys():
