@@ -424,6 +424,7 @@ class SwarmEnv(ParallelEnv):
         self._followers: tuple = (None, None, None, 0)
         self._seen: dict[tuple[int, int], tuple[FollowerFlock, int, slice | NDArray[np.intp]]] = {}
         self._roles: dict[tuple[int | None, bytes], tuple[NDArray[np.bool_], ...]] = {}
+        self._last_roles: tuple | None = None  # see _rewarded
         self.agents = self.possible_agents[:]
         situation = self._now = self._situation()
         zero = np.zeros(self.n)
@@ -450,8 +451,8 @@ class SwarmEnv(ParallelEnv):
         if not self.agents:
             raise RuntimeError("the episode is over (every agent terminated or truncated): call reset()")
         action, given = self._actions(actions)
-        held = self._role  # the controlled roles the agents observed; rewarded whoever drives
-        drive = given & held
+        role = self._role  # the controlled roles the agents observed: rewarded, and whoever drives
+        drive = given & role
         v, omega = to_twist(action, self.scale, clipped=True)
         for _ in range(self.options.ticks):
             run.step((v, omega, drive))
@@ -460,12 +461,11 @@ class SwarmEnv(ParallelEnv):
 
         situation = self._now = self._situation()
         observed = self._observe(situation)
-        held = held & situation.is_alive
         error = self._formation_error(situation)
         # v_forward / max_speed, as observed: a leader's progress (masks multiply: both terms are ≥ 0)
         progress = np.maximum(observed[:, 0], ZERO32) * situation.is_leader
         effort = (action * action).sum(axis=1) * (HALF * drive)
-        ledger = self._ledger(situation, held, error, progress, collisions, effort)
+        ledger = self._ledger(situation, role, error, progress, collisions, effort)
         ended = self._ended(error)
         truncated = not ended and self._steps >= self.max_steps
         infos = self._infos(ledger, ended)
@@ -647,7 +647,7 @@ class SwarmEnv(ParallelEnv):
         d *= d
         error = np.sqrt(d[:, 0] + d[:, 1]) * follower
         if count and self._lead is not None:
-            error[self._lead] = error.sum() / count
+            error[self._lead] = np.add.reduce(error) / count  # ndarray.sum's reduction, without its wrapper
         return error
 
     def _ended(self, error: NDArray[np.float64]) -> str:
@@ -665,7 +665,7 @@ class SwarmEnv(ParallelEnv):
     def _ledger(
         self,
         s: Situation,
-        held: NDArray[np.bool_],
+        role: NDArray[np.bool_],
         error: NDArray[np.float64],
         progress: NDArray[np.float64],
         collisions: NDArray[np.float64],
@@ -674,16 +674,33 @@ class SwarmEnv(ParallelEnv):
         """``(n, 11)``, a row per robot: its metrics, their reward terms, its role flags (as 0 or 1).
 
         The metrics are the formation error, progress, collisions and effort; a term
-        is its metric times its weight, 0 for a robot whose agent holds no
-        controlled role. One row per robot, so its info is one list.
+        is its metric times its weight, 0 for a robot whose agent is not rewarded:
+        one that held no controlled role (``role``, as it observed before the step)
+        or is not alive now. One row per robot, so its info is one list.
         """
+        weights, flags = self._rewarded(role, s)
         ledger = np.empty((self.n, 11))
         ledger[:, 0], ledger[:, 1], ledger[:, 2], ledger[:, 3] = error, progress, collisions, effort
         terms = ledger[:, 4:8]
-        np.multiply(ledger[:, :4], self._weights * held[:, None], out=terms)
+        np.multiply(ledger[:, :4], weights, out=terms)
         terms += ZERO  # turns the −0.0 of a zero penalty into 0.0
-        ledger[:, 8], ledger[:, 9], ledger[:, 10] = s.is_leader, held, s.is_alive
+        ledger[:, 8:] = flags
         return ledger
+
+    def _rewarded(
+        self, role: NDArray[np.bool_], s: Situation
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The reward weights of each robot ``(n, 4)`` and its role flags ``(n, 3)``, for these roles.
+
+        Kept while the roles last (they are shared, read-only arrays, replaced when
+        they change): most steps they are what they were.
+        """
+        last = self._last_roles
+        if last is None or last[0] is not role or last[1] is not s.is_alive or last[2] is not s.is_leader:
+            held = role & s.is_alive
+            flags = np.column_stack([s.is_leader, held, s.is_alive]).astype(np.float64)
+            self._last_roles = last = (role, s.is_alive, s.is_leader, self._weights * held[:, None], flags)
+        return last[3], last[4]
 
     def _infos(self, ledger: NDArray[np.float64], ended: str) -> dict[str, dict]:
         """Each agent's metrics, reward terms and roles, as plain Python values (one dict per agent).

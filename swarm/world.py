@@ -297,7 +297,7 @@ class World:
         n, dt = self.n, self.dt
         rows = self._rows  # the state the last step read: nothing moved the bodies since
         half = omega * self._half_dt
-        heading = rows[:n, 0] + rows[:n, 5] * self._substep + half
+        heading = rows[:n, 2] + rows[:n, 5] * self._substep + half
         speed = v * _sinc(half)
         out = self._write_rows
         out[:] = rows[:, 3:6]  # every other body keeps its velocity exactly
@@ -326,7 +326,7 @@ class World:
         return events
 
     def _read(self) -> NDArray[np.float64]:
-        """All bodies' ``angle, x, y, vx, vy, omega`` as a ``(records, 6)`` array, in one call."""
+        """All bodies' ``x, y, angle, vx, vy, omega`` as a ``(records, 6)`` array, in one call."""
         self._read_buffer.clear()
         batch.get_space_bodies(self.space, _READ, self._read_buffer)
         flat = np.frombuffer(self._read_buffer.float_buf(), dtype=np.float64)
@@ -339,10 +339,8 @@ class World:
     def _update_state(self, rows: NDArray[np.float64]) -> None:
         self._rows = rows
         n = self.n
-        self.pose[:, 0] = rows[:n, 1]
-        self.pose[:, 1] = rows[:n, 2]
-        self.pose[:, 2] = rows[:n, 0]
-        self.velocity[:] = rows[:n, 3:6]
+        self.pose[:] = rows[:n, :3]
+        self.velocity[:] = rows[:n, 3:]
 
     def _begin(self, arbiter: pymunk.Arbiter, space: pymunk.Space, kind: str) -> None:
         a, b = arbiter.shapes
@@ -436,10 +434,11 @@ def _sinc(x: NDArray[np.float64]) -> NDArray[np.float64]:
 
 
 def _fields(layout: batch.Layout) -> list[tuple[batch.BodyFields, int]]:
-    """The read fields in the order :meth:`World._read` returns them: angle, position, velocity, omega."""
+    """The read fields in the order :meth:`World._read` returns them: position, angle, velocity, omega
+    (the robots' rows are then their pose and their velocity, each one slice)."""
     order = (
-        batch.BodyFields.ANGLE,
         batch.BodyFields.POSITION,
+        batch.BodyFields.ANGLE,
         batch.BodyFields.VELOCITY,
         batch.BodyFields.ANGULAR_VELOCITY,
     )
