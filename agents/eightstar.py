@@ -221,6 +221,15 @@ class StarCodec:
         """Return the decoded samples ``mx·e_r`` as an ``(m, 2)`` array."""
         return symbols.magnitude[:, None] * self.basis[symbols.direction]
 
+    def decode_pairs(self, symbols: Symbols) -> list[tuple[float, float]]:
+        """:meth:`decode` as ``(ax, ay)`` pairs of Python floats, the same bits: for a stream that
+        takes one sample at a time, where numpy's per-call cost would be most of the work."""
+        bx, by = _columns(self.directions)
+        return [
+            (m * bx[d], m * by[d])
+            for d, m in zip(symbols.direction.tolist(), symbols.magnitude.tolist(), strict=True)
+        ]
+
     def encode(self, samples: ArrayLike) -> Symbols:
         """Encode an ``(m, 2)`` array of samples; equal to streaming them one by one."""
         a = _as_samples(samples)

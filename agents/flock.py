@@ -169,10 +169,10 @@ class FollowerFlock:
             if self._awaiting:
                 continue
             last = self._stream.t
-            for t, accel in zip(decoded.times, self.codec.decode(decoded.symbols), strict=True):
+            for t, accel in zip(decoded.times, self.codec.decode_pairs(decoded.symbols), strict=True):
                 if last is not None and t <= last:
                     continue  # already covered by a keyframe taken over
-                self._add_sample(float(t), accel)
+                self._add_sample(t, accel)
                 arrived += 1
         return arrived
 
@@ -199,7 +199,7 @@ class FollowerFlock:
         turn = self.start[:, 2] - heading
         self._into_own = (np.cos(turn), np.sin(turn))  # R(θ_start − ψ₀), per robot
 
-    def _add_sample(self, t: float, accel: NDArray[np.float64]) -> None:
+    def _add_sample(self, t: float, accel: tuple[float, float]) -> None:
         position = self._stream.push(t, accel)
         velocity = self._stream.velocity
         if self.turn_with_leader and math.hypot(*velocity) > MOVING:

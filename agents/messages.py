@@ -16,9 +16,6 @@ import math
 import struct
 from dataclasses import dataclass
 
-import numpy as np
-from numpy.typing import NDArray
-
 from agents.eightstar import StarCodec, Symbols
 from comms.wire import Frame, Kind, encode
 
@@ -37,9 +34,9 @@ class SymbolMessage:
     symbols: Symbols
 
     @property
-    def times(self) -> NDArray[np.float64]:
-        """The sample times."""
-        return self.t0 + self.period * np.arange(len(self.symbols))
+    def times(self) -> list[float]:
+        """The sample times, ``t0 + k·period``."""
+        return [self.t0 + self.period * k for k in range(len(self.symbols))]
 
 
 def encode_symbols(message: SymbolMessage, codec: StarCodec, key: bytes | None = None) -> bytes:

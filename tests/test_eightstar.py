@@ -108,6 +108,12 @@ def test_wire_roundtrip(directions, bits, a):
     assert np.array_equal(codec.decode(back), codec.decode(sym))
 
 
+@given(codecs, samples)
+def test_decoded_pairs_are_the_decoded_array(codec, a):
+    sym = codec.encode(a)
+    assert codec.decode_pairs(sym) == [tuple(row) for row in codec.decode(sym).tolist()]
+
+
 def test_wire_rejects_wrong_length_and_bad_direction():
     codec = StarCodec()
     data = codec.to_bytes(codec.quantise(np.ones((3, 2))))
