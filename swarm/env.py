@@ -470,7 +470,7 @@ class SwarmEnv(ParallelEnv):
         truncated = not ended and self._steps >= self.max_steps
         infos = self._infos(ledger, ended)
         obs = self._split(observed)
-        reward = ledger[:, 4] + ledger[:, 5] + ledger[:, 6] + ledger[:, 7]
+        reward = np.add.reduce(ledger[:, 4:8], axis=1)  # the four terms (ndarray.sum without its wrapper)
         rewards = dict(zip(self.agents, reward[self._rows].tolist(), strict=True))
         terminations = dict.fromkeys(self.agents, bool(ended))
         truncations = dict.fromkeys(self.agents, truncated)
