@@ -232,6 +232,8 @@ class LocalNetwork:
         self.watermarks: dict[int, int] = {}
         """Per bus id, how many of its messages the last settle made drainable."""
         self.closed_marks: dict[int, int] = {}
+        self._changes = 0  # buses connected or closed, messages published: what moves the watermarks
+        self._settled = -1  # the count the watermarks were last worked out at
 
     def connect(self) -> LocalBus:
         """A new bus on this network (one per robot, like a Zenoh session)."""
@@ -240,6 +242,7 @@ class LocalNetwork:
         bus = LocalBus(self, self._next_id)
         self._next_id += 1
         self._buses.append(bus)
+        self._changes += 1
         return bus
 
     def settle(self, timeout: float = 5.0) -> None:
@@ -251,7 +254,9 @@ class LocalNetwork:
         """
         if timeout <= 0:
             raise ValueError(f"timeout must be positive, got {timeout}")
-        self.watermarks = {**self.closed_marks, **{bus.id: bus._seq for bus in self._buses}}
+        if self._settled != self._changes:  # most ticks nobody published: the marks stand
+            self.watermarks = {**self.closed_marks, **{bus.id: bus._seq for bus in self._buses}}
+            self._settled = self._changes
 
     def close(self) -> None:
         """Close every bus; idempotent."""
@@ -273,6 +278,7 @@ class LocalNetwork:
             ]
         for sub in route:
             sub.queue.append((source, seq, message))
+        self._changes += 1
 
     def _presence(self, key: str, delta: int) -> None:
         after = self._present.get(key, 0) + delta
@@ -401,3 +407,4 @@ class LocalBus:
         if self in self._network._buses:
             self._network._buses.remove(self)
             self._network.closed_marks[self.id] = self._seq  # released by the next settle
+            self._network._changes += 1
