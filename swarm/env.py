@@ -135,6 +135,7 @@ from agents.kinematics import Fleet
 from agents.scalars import HALF, MINUS_ONE, ONE, ZERO, ZERO32
 from swarm.envspaces import STATE_FIELDS, ActionScale, Observer, Situation, from_twist, global_state, to_twist
 from swarm.grow import grown
+from swarm.indexing import as_rows
 from swarm.runner import Run, scene_of
 from swarm.scenario import Scenario, load, robot_limits
 from swarm.world import Collision
@@ -329,7 +330,7 @@ class SwarmEnv(ParallelEnv):
         self._candidate[ids] = True
         self.possible_agents = [f"robot_{i}" for i in ids]
         self._robot = np.array(ids)
-        self._rows = _rows_of(self._robot)
+        self._rows = as_rows(self._robot)
         self._agent_robots = self._candidate.copy()  # every agent given an action: the usual case
         self._agent_robots.setflags(write=False)
         self._index = {name: k for k, name in enumerate(self.possible_agents)}
@@ -405,9 +406,6 @@ class SwarmEnv(ParallelEnv):
         self.run = run = Run(
             self.scenario, Path(tempfile.gettempdir()) / "swarm-env", seed=episode, duration=duration
         )
-        if run.flock is not None:  # the run's hosted followers: one brain, the same for the whole run
-            robots = np.asarray(run.flock.robots, dtype=np.intp)
-            self._hosted = (run.flock, slice(0, robots.size), _rows_of(robots), True)
         for _ in range(self.warmup_ticks):
             run.step()
         run.world.drain_collisions()  # the warm-up's, at rest: not the episode's
@@ -419,7 +417,7 @@ class SwarmEnv(ParallelEnv):
         self._path = np.zeros((self.n, k, 2))
         self._has_slot = np.zeros(self.n, dtype=bool)
         self._no_slot = np.arange(self.n)
-        self._no_slot_rows = _rows_of(self._no_slot)
+        self._no_slot_rows = as_rows(self._no_slot)
         # The last situation's followers: (its roles, its no-slot rows, who follows, how many).
         self._followers: tuple = (None, None, None, 0)
         self._seen: dict[tuple[int, int], tuple[FollowerFlock, int, slice | NDArray[np.intp]]] = {}
@@ -572,28 +570,6 @@ class SwarmEnv(ParallelEnv):
             flags.setflags(write=False)
         return roles
 
-    def _brains(self) -> list[tuple[FollowerFlock, slice, slice | NDArray[np.intp], bool]]:
-        """Every follower brain of the run: ``(flock, its rows, their robots, may drive yet)``.
-
-        Rows and robots are slices where they can be (a view to index by, not a gather).
-
-        A brain is a :class:`agents.flock.FollowerFlock`: a robot's own follower is a
-        flock of one; followers the run hosts together share one, all its rows
-        (leadership off) or one row per robot's seat (:mod:`agents.hosting`). A
-        robot may drive once its IMU has calibrated.
-        """
-        run = self.run
-        brains = []
-        for agent in run.agents.values():
-            follower = agent.follower
-            if follower is None:
-                continue
-            row, robot, ready = follower.row, agent.robot, not agent.estimator.calibrating
-            brains.append((follower.flock, slice(row, row + 1), slice(robot, robot + 1), ready))
-        if run.flock is not None:
-            brains.append(self._hosted)
-        return brains
-
     def _update_slots(self) -> None:
         """Refresh the slots and windows of the brains whose reference grew or that are new.
 
@@ -604,7 +580,7 @@ class SwarmEnv(ParallelEnv):
         """
         k = self.options.window
         seen: dict[tuple[int, int], tuple[FollowerFlock, int, slice | NDArray[np.intp]]] = {}
-        for brain, rows, robots, _ in self._brains():
+        for brain, rows, robots, _ in self.run.follower_brains():
             m = len(brain.slots)
             name = (id(brain), rows.start)
             known = self._seen.get(name)
@@ -633,7 +609,7 @@ class SwarmEnv(ParallelEnv):
             for _, _, robots in seen.values():
                 self._has_slot[robots] = True
             self._no_slot = np.flatnonzero(~self._has_slot)
-            self._no_slot_rows = _rows_of(self._no_slot)
+            self._no_slot_rows = as_rows(self._no_slot)
             self._slot_velocity[self._no_slot] = 0.0
         self._seen = seen
 
@@ -746,7 +722,7 @@ class SwarmEnv(ParallelEnv):
         v, omega = np.zeros(self.n), np.zeros(self.n)
         chosen = np.zeros(self.n, dtype=bool)
         pose = self.run.world.pose
-        for brain, rows, robots, ready in self._brains():
+        for brain, rows, robots, ready in self.run.follower_brains():
             if ready and self._role[robots].any():
                 every_v, every_omega = brain.commands(pose[np.asarray(brain.robots, dtype=np.intp)])
                 v[robots], omega[robots] = every_v[rows], every_omega[rows]
@@ -789,13 +765,6 @@ class SwarmEnv(ParallelEnv):
 
     def __setstate__(self, state: dict) -> None:
         self.__init__(state["scenario"], **state["options"])
-
-
-def _rows_of(robots: NDArray[np.intp]) -> slice | NDArray[np.intp]:
-    """``robots`` as a slice when they are consecutive (they usually are): indexing by it is a view."""
-    if robots.size and robots[-1] - robots[0] == robots.size - 1 and np.all(np.diff(robots) == 1):
-        return slice(int(robots[0]), int(robots[-1]) + 1)
-    return robots
 
 
 def parallel_env(scenario: str | Path = "wedge", **options: Any) -> SwarmEnv:

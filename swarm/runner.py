@@ -42,6 +42,7 @@ from agents.robot import AgentConfig, RobotAgent
 from comms.bus import Bus, LocalNetwork
 from comms.faults import FaultSpec, FaultyBus, robot_from_key
 from comms.zenoh_bus import ZenohNetwork
+from swarm.indexing import as_rows
 from swarm.leadership import Leadership
 from swarm.plant import Plant, imu_config, with_overrides
 from swarm.runmetrics import base_report, leadership_metrics, run_metrics
@@ -148,6 +149,12 @@ class Run:
             c.robot: self.boot(c.robot) for c in self.configs if c.robot not in hosted
         }
         self.flock = self._flock(hosted) if hosted else None
+        # The hosted flock as follower_brains() lists it: one brain, all its rows, for the whole run.
+        self._hosted_brain = (
+            None
+            if self.flock is None
+            else (self.flock, slice(0, len(hosted)), as_rows(np.array(hosted)), True)
+        )
         self._gains = PursuitGains.stack([c.pursuit for c in self.configs])
         self._hosted = np.array(hosted, dtype=np.intp)
         self._has_brain = np.isin(np.arange(self.n), hosted, invert=True)
@@ -164,6 +171,26 @@ class Run:
     def boot(self, robot: int, t0: float = 0.0, rejoin: bool = False) -> RobotAgent:
         """Robot ``robot``'s brain, booting at ``t0`` on its own bus (on the run's host, if it has one)."""
         return RobotAgent(self.configs[robot], self._bus(robot), t0=t0, rejoin=rejoin, host=self.host)
+
+    def follower_brains(self) -> list[tuple[FollowerFlock, slice, slice | NDArray[np.intp], bool]]:
+        """Every follower brain of the run: ``(flock, its rows, their robots, may drive yet)``.
+
+        A brain is a :class:`agents.flock.FollowerFlock`: a robot's own follower is a
+        flock of one; followers the run hosts together share one, all its rows
+        (leadership off) or one row per robot's seat (:mod:`agents.hosting`). A
+        robot may drive once its IMU has calibrated. Rows and robots are slices
+        where they can be (views to index by, not gathers).
+        """
+        brains = []
+        for agent in self.agents.values():
+            follower = agent.follower
+            if follower is None:
+                continue
+            row, robot, ready = follower.row, agent.robot, not agent.estimator.calibrating
+            brains.append((follower.flock, slice(row, row + 1), slice(robot, robot + 1), ready))
+        if self._hosted_brain is not None:
+            brains.append(self._hosted_brain)
+        return brains
 
     def _others(self) -> list[int]:
         """Every robot but the scenario's leader."""

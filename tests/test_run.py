@@ -190,3 +190,18 @@ def test_hosted_followers_through_handovers_and_a_crash_equal_a_brain_each() -> 
     finally:
         for run in runs:
             run.close()
+
+
+def test_follower_brains_list_every_follower_once_hosted_or_not() -> None:
+    """One entry per brain: a hosted flock with all its rows, or a robot's own flock of one; no leader."""
+    for hosted in (True, False):
+        run = Run(scenario.load("wedge", ["comms.transport=local"]), Path("unused"), host_followers=hosted)
+        try:
+            brains = run.follower_brains()
+            robots = np.concatenate([np.arange(run.n)[robots] for _, _, robots, _ in brains])
+            assert sorted(robots.tolist()) == [i for i in range(run.n) if i != run.lead]
+            assert len(brains) == (1 if hosted else run.n - 1)
+            for flock, rows, robots, _ in brains:
+                assert list(np.asarray(flock.robots)[rows]) == np.arange(run.n)[robots].tolist()
+        finally:
+            run.close()
