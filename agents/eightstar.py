@@ -322,7 +322,8 @@ class StarEncoder:
             return codec.quantise_one(ax, ay)
         norm = float(np.hypot(ax, ay))
         if norm > self._radius:  # clipped to the shaping radius, where feedback never overloads
-            ax, ay = ax * (self._radius / norm), ay * (self._radius / norm)
+            shrink = self._radius / norm
+            ax, ay = ax * shrink, ay * shrink
         ax, ay = ax + self.residual[0], ay + self.residual[1]
         direction, magnitude, level = codec.quantise_one(ax, ay)
         bx, by = _columns(codec.directions)

@@ -149,14 +149,12 @@ class Run:
             c.robot: self.boot(c.robot) for c in self.configs if c.robot not in hosted
         }
         self.flock = self._flock(hosted) if hosted else None
-        # The hosted flock as follower_brains() lists it: one brain, all its rows, for the whole run.
-        self._hosted_brain = (
-            None
-            if self.flock is None
-            else (self.flock, slice(0, len(hosted)), as_rows(np.array(hosted)), True)
-        )
         self._gains = PursuitGains.stack([c.pursuit for c in self.configs])
         self._hosted = np.array(hosted, dtype=np.intp)
+        # The hosted flock as follower_brains() lists it: one brain, all its rows, for the whole run.
+        self._hosted_brain = (
+            None if self.flock is None else (self.flock, slice(0, len(hosted)), as_rows(self._hosted), True)
+        )
         self._has_brain = np.isin(np.arange(self.n), hosted, invert=True)
         self.followers: list[FollowerBrain | FlockMember] = [
             agent.follower for agent in self.agents.values() if agent.follower is not None
