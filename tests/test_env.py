@@ -171,20 +171,25 @@ def test_agents_and_spaces_follow_the_roles_and_the_scenario():
 
 
 def test_an_observation_is_in_the_robots_own_frame_and_normalised():
-    from swarm.env.spaces import ActionScale, Observer, Situation
+    from swarm.env.actions import ActionScale
+    from swarm.env.spaces import Observer, Situation
     from swarm.sim.kinematics import AckermannLimits, DiffDriveLimits, Fleet
 
     scale = ActionScale.of(Fleet([DiffDriveLimits(), AckermannLimits(max_speed=1.5)]))
     observer = Observer(scale, distance=2.0, window=2, neighbours=2)
+    pose = np.array([[0.0, 0.0, np.pi / 2], [1.0, 0.0, 0.0]])  # robot 0 faces +y
+    velocity = np.array([[0.0, 0.5, 1.0], [0.75, 0.0, 0.0]])
     s = Situation(
-        pose=np.array([[0.0, 0.0, np.pi / 2], [1.0, 0.0, 0.0]]),  # robot 0 faces +y
-        velocity=np.array([[0.0, 0.5, 1.0], [0.75, 0.0, 0.0]]),
+        pose=pose,
+        velocity=velocity,
         is_leader=np.array([True, False]),
         is_controlled=np.array([False, True]),
         is_alive=np.array([True, True]),
         slot=np.array([[0.0, 0.0], [1.0, 1.0]]),
         slot_velocity=np.array([[0.0, 0.0], [0.0, 1.5]]),
         path=np.array([[[0.0, 0.0], [0.0, 0.0]], [[1.0, -9.0], [1.0, 1.0]]]),
+        odometry_pose=pose,  # perfect odometry: the same arrays
+        odometry_velocity=velocity,
     )
     obs = observer(s)
     fields = {name: k for k, name in enumerate(observation_fields(2, 2))}
@@ -205,9 +210,62 @@ def test_an_observation_is_in_the_robots_own_frame_and_normalised():
     assert obs.dtype == np.float32 and obs.shape == (2, observer.size)
 
 
+def test_a_robot_observes_itself_through_its_odometry_and_its_neighbours_as_they_are():
+    """Odometry that has drifted (1 m east, turned a quarter left): the robot's own motion and its
+    slot are seen from where its odometry puts it; its neighbour from where it truly stands."""
+    from swarm.env.actions import ActionScale
+    from swarm.env.spaces import Observer, Situation
+    from swarm.sim.kinematics import DiffDriveLimits, Fleet
+
+    scale = ActionScale.of(Fleet([DiffDriveLimits(), DiffDriveLimits()]))
+    observer = Observer(scale, distance=2.0, window=1, neighbours=1)
+    pose = np.array([[0.0, 0.0, 0.0], [0.0, 1.0, 0.0]])  # robot 1 truly 1 m to robot 0's left
+    believed = np.array([[1.0, 0.0, np.pi / 2], [0.0, 1.0, 0.0]])
+    s = Situation(
+        pose=pose,
+        velocity=np.zeros((2, 3)),
+        is_leader=np.array([False, True]),
+        is_controlled=np.array([True, False]),
+        is_alive=np.array([True, True]),
+        slot=np.array([[1.0, 1.0], [0.0, 1.0]]),  # 1 m ahead of where its odometry says it faces
+        slot_velocity=np.zeros((2, 2)),
+        path=np.array([[[1.0, 1.0]], [[0.0, 1.0]]]),
+        odometry_pose=believed,
+        odometry_velocity=np.array([[0.0, 0.5, 0.2], [0.0, 0.0, 0.0]]),  # moving along its believed heading
+    )
+    fields = {name: k for k, name in enumerate(observation_fields(1, 1))}
+    first = {name: float(observer(s)[0, k]) for name, k in fields.items()}
+    assert (first["slot_x"], first["slot_y"]) == pytest.approx((0.5, 0.0), abs=1e-12)  # ahead, in odometry
+    assert (first["v_forward"], first["v_left"]) == pytest.approx((0.5, 0.0), abs=1e-12)
+    assert (first["cos_heading"], first["sin_heading"]) == pytest.approx((0.0, 1.0), abs=1e-12)
+    assert first["yaw_rate"] == pytest.approx(0.2 / (2 * 1.0 / 0.3))
+    # the neighbour: truly 1 m to its left in its true frame (not 1 m ahead, as the odometry would say)
+    assert (first["neighbour_0_x"], first["neighbour_0_y"]) == pytest.approx((0.0, 0.5), abs=1e-12)
+
+
+def test_with_modelled_odometry_observations_follow_it_and_the_state_keeps_the_truth():
+    env = parallel_env("wedge", set=["odometry.preset=typical"], max_cycles=60, ticks=10)
+    env.reset(seed=3)
+    for _ in range(60):
+        obs, *_ = env.step({a: np.zeros(2, dtype=np.float32) for a in env.agents})
+    fields = observation_fields(env.options.window, env.options.neighbours)
+    cos, sin = fields.index("cos_heading"), fields.index("sin_heading")
+    believed, true = env.run.odometry.poses()[:, 2], env.run.world.pose[:, 2]
+    assert np.abs(believed - true).max() > 1e-4  # it has drifted: the test can tell them apart
+    for agent in env.possible_agents:
+        robot = int(agent.removeprefix("robot_"))
+        assert obs[agent][cos] == pytest.approx(np.cos(believed[robot]), abs=1e-6)
+        assert obs[agent][sin] == pytest.approx(np.sin(believed[robot]), abs=1e-6)
+    state = env.state().reshape(env.n, -1)
+    assert np.allclose(state[:, 2], np.cos(true), atol=1e-6)  # the state's cos and sin of the true heading
+    assert np.allclose(state[:, 3], np.sin(true), atol=1e-6)
+    env.close()
+
+
 @pytest.mark.parametrize("order", ["C", "F"])
 def test_the_observer_reads_arrays_changed_in_place_as_they_are_now(order):
-    from swarm.env.spaces import ActionScale, Observer, Situation
+    from swarm.env.actions import ActionScale
+    from swarm.env.spaces import Observer, Situation
     from swarm.sim.kinematics import AckermannLimits, DiffDriveLimits, Fleet
 
     scale = ActionScale.of(Fleet([DiffDriveLimits(), AckermannLimits(), DiffDriveLimits()]))
@@ -217,7 +275,7 @@ def test_the_observer_reads_arrays_changed_in_place_as_they_are_now(order):
     ]
     path = rng.uniform(-2, 2, (3, 2, 2))
     flags = [np.array([True, False, False]), np.array([False, True, True]), np.ones(3, dtype=bool)]
-    live = Situation(arrays[0], arrays[1], *flags, arrays[2], arrays[3], path)
+    live = Situation(arrays[0], arrays[1], *flags, arrays[2], arrays[3], path, arrays[0], arrays[1])
     observer = Observer(scale, distance=2.0, window=2, neighbours=2)
     for _ in range(3):  # the same arrays each time, changed in place between the calls, as an env does
         fresh = Observer(scale, distance=2.0, window=2, neighbours=2)(Situation(*(np.copy(a) for a in live)))
@@ -254,7 +312,7 @@ def test_a_swarm_grown_past_the_tree_threshold_observes_its_neighbours():
 
 
 def test_actions_map_each_robots_kinematics_to_the_unit_box_and_back():
-    from swarm.env.spaces import ActionScale, from_twist, to_twist
+    from swarm.env.actions import ActionScale, from_twist, to_twist
     from swarm.sim.kinematics import AckermannLimits, DiffDriveLimits, Fleet
 
     scale = ActionScale.of(Fleet([DiffDriveLimits(), AckermannLimits(min_speed=-0.5, max_steer=0.6)]))

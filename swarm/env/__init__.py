@@ -42,8 +42,11 @@ action space        ``Box(-1, 1, (2,), float32)`` for every agent, in its robot'
                     The fleet's limits (wheel speeds, accelerations, steering rate) still
                     apply, as for the built-in brains.
 observation space   ``Box(-1, 1, (13 + 2·window + 3·neighbours,), float32)``, every value
-                    clipped to ``[-1, 1]``; positions relative to the robot, in its own
-                    frame (x ahead, y left), divided by ``distance`` (m); velocities
+                    clipped to ``[-1, 1]``; what the robot knows: its own motion from its
+                    odometry (``odometry.preset``; the truth when ``perfect``), its slot
+                    in the same odometry frame, its neighbours where they truly are from
+                    it (a perfect range-and-bearing sensor). Positions relative to the
+                    robot, in its own frame (x ahead, y left), divided by ``distance`` (m); velocities
                     divided by its ``max_speed``. In order (names in
                     :func:`swarm.env.spaces.observation_fields`), first the vectors, each
                     as (ahead, left): its velocity; its formation slot (the latest point
@@ -58,9 +61,10 @@ observation space   ``Box(-1, 1, (13 + 2·window + 3·neighbours,), float32)``, 
 rewards             per agent and step, summed (rates are taken at the end of the step and
                     multiplied by its duration ``ticks·dt``, so a return does not depend
                     on ``ticks``): ``−formation·e·Δt`` with ``e`` the distance from its
-                    slot in metres, the slot as it reconstructed it (what it can know;
-                    the true slot drifts away from that with the leader's IMU bias, which
-                    no policy can see); a leader's ``e`` is its followers' mean: it is
+                    slot in metres, the slot as it reconstructed it and its position as
+                    its odometry says (what it can know; the true slot drifts away from
+                    that with the leader's IMU bias and its own odometry's, which no
+                    policy can see); a leader's ``e`` is its followers' mean: it is
                     rewarded for a swarm that keeps up; ``+progress·max(v_ahead, 0)/
                     max_speed·Δt`` for a leader only; ``−collision`` per contact it began
                     (robots, walls, obstacles); ``−effort·mean(action²)·Δt``. Weights
@@ -124,8 +128,10 @@ environment is a fresh one with the same scenario and options (Zenoh sessions
 and pymunk spaces are rebuilt, not copied); reset it before stepping.
 
 The package's modules: :mod:`swarm.env.core` (the environment),
-:mod:`swarm.env.options`, :mod:`swarm.env.spaces` (observations, actions,
-state), :mod:`swarm.env.render`, :mod:`swarm.env.registry`.
+:mod:`swarm.env.options`, :mod:`swarm.env.actions` (actions to twists),
+:mod:`swarm.env.spaces` (observations, state), :mod:`swarm.env.references` (the
+brains' slots and paths, kept by robot), :mod:`swarm.env.rewards`,
+:mod:`swarm.env.render`, :mod:`swarm.env.registry`.
 """
 
 from swarm.env.core import VERSION, SwarmEnv, env, heuristic_policy, parallel_env, raw_env

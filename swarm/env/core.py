@@ -21,26 +21,18 @@ from numpy.typing import NDArray
 from pettingzoo import AECEnv, ParallelEnv
 from pettingzoo.utils.conversions import parallel_to_aec, parallel_to_aec_wrapper
 
-from agents.flock import FollowerFlock
 from comms import checks
 from swarm.env import rewards
+from swarm.env.actions import ActionReader, ActionScale, from_twist, to_twist
 from swarm.env.options import BASE_SET, RENDER_MODES, Options
-from swarm.env.spaces import (
-    STATE_FIELDS,
-    ActionScale,
-    Observer,
-    Situation,
-    from_twist,
-    global_state,
-    to_twist,
-)
-from swarm.run.indexing import as_rows
+from swarm.env.references import References
+from swarm.env.spaces import STATE_FIELDS, Observer, Situation, global_state
 from swarm.run.runner import Run
 from swarm.scenario.configs import scene_of
 from swarm.scenario.grow import grown
 from swarm.scenario.spec import Scenario, load, robot_limits
 from swarm.sim.kinematics import Fleet
-from swarm.sim.scalars import HALF, MINUS_ONE, ONE, ZERO32
+from swarm.sim.scalars import HALF, ZERO32
 from swarm.sim.world import Collision
 
 VERSION = 0
@@ -89,14 +81,10 @@ class SwarmEnv(ParallelEnv, EzPickle):
                 f"{self.scenario.name}: no robot can be controlled with controlled={opts.controlled!r}"
             )
         self._everyone = np.ones(self.n, dtype=bool)
-        self._candidate = np.zeros(self.n, dtype=bool)
-        self._candidate[ids] = True
         self.possible_agents = [f"robot_{i}" for i in ids]
-        self._robot = np.array(ids)
-        self._rows = as_rows(self._robot)
-        self._agent_robots = self._candidate.copy()  # every agent given an action: the usual case
-        self._agent_robots.setflags(write=False)
-        self._index = {name: k for k, name in enumerate(self.possible_agents)}
+        self._read_actions = ActionReader(self.possible_agents, np.array(ids), self.n)
+        self._candidate = self._read_actions.everyone
+        self._rows = self._read_actions.rows
         self._observe = Observer(self.scale, opts.distance, opts.window, opts.neighbours)
         w, dt = opts.weights, self.step_s
         self._weights = np.array([-w.formation * dt, w.progress * dt, -w.collision, -w.effort * dt])
@@ -120,7 +108,7 @@ class SwarmEnv(ParallelEnv, EzPickle):
         """
         if self.run is None:
             raise RuntimeError("call reset() before asking for the state")
-        return global_state(self._now, self.scenario.world.arena, self.scale, self._has_slot)
+        return global_state(self._now, self.scenario.world.arena, self.scale, self._references.has_slot)
 
     def _candidates(self) -> list[int]:
         """The robots the policy may ever drive (see the table: agents)."""
@@ -174,16 +162,8 @@ class SwarmEnv(ParallelEnv, EzPickle):
         run.world.drain_collisions()  # the warm-up's, at rest: not the episode's
         self._episode_collisions = 0
         self._steps = 0
-        k = self.options.window
-        self._slot = np.zeros((self.n, 2))
-        self._slot_velocity = np.zeros((self.n, 2))
-        self._path = np.zeros((self.n, k, 2))
-        self._has_slot = np.zeros(self.n, dtype=bool)
-        self._no_slot = np.arange(self.n)
-        self._no_slot_rows = as_rows(self._no_slot)
+        self._references = References(self.n, self.options.window)
         self._follower = np.zeros(self.n, dtype=bool)  # live robots with a slot that do not lead
-        self._seen: dict[tuple[int, int], tuple[FollowerFlock, int, slice | NDArray[np.intp]]] = {}
-        self._roles: dict[tuple[int | None, bytes], tuple[NDArray[np.bool_], ...]] = {}
         self.agents = self.possible_agents[:]
         situation = self._now = self._situation()
         zero = np.zeros(self.n)
@@ -209,7 +189,7 @@ class SwarmEnv(ParallelEnv, EzPickle):
             raise RuntimeError("call reset() before step()")
         if not self.agents:
             raise RuntimeError("the episode is over (every agent terminated or truncated): call reset()")
-        action, given = self._actions(actions)
+        action, given = self._read_actions(actions)
         role = self._role  # the controlled roles the agents observed: rewarded, and whoever drives
         drive = given & role
         v, omega = to_twist(action, self.scale, clipped=True)
@@ -239,40 +219,6 @@ class SwarmEnv(ParallelEnv, EzPickle):
             self.render()
         return obs, rewards, terminations, truncations, infos
 
-    def _actions(self, actions: Mapping[str, Any]) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
-        """The actions as an ``(n, 2)`` array by robot, and which robots were given one."""
-        if type(actions) is not dict and not isinstance(actions, Mapping):  # a dict: no ABC check's cost
-            raise TypeError(
-                f"actions must be a mapping of agent names to actions, got {type(actions).__name__}"
-            )
-        action = np.zeros((self.n, 2))
-        if not actions:
-            return action, np.zeros(self.n, dtype=bool)
-        names = list(actions)
-        everyone = names == self.possible_agents  # the usual case: every agent, in order
-        for name in () if everyone else names:
-            if name not in self._index:
-                raise ValueError(f"unknown agent {name!r} (agents: {', '.join(self.possible_agents)})")
-        try:
-            values = np.asarray(list(actions.values()), dtype=np.float64)
-        except (TypeError, ValueError):
-            values = np.zeros(0)
-        if values.shape != (len(names), 2) or np.count_nonzero(np.isfinite(values)) != values.size:
-            bad = next(
-                (n for n in names if np.shape(actions[n]) != (2,) or not np.all(np.isfinite(actions[n]))),
-                names[0],
-            )
-            raise ValueError(f"the action of {bad!r} must be two finite numbers, got {actions[bad]!r}")
-        rows = self._rows if everyone else self._robot[[self._index[name] for name in names]]
-        action[rows] = np.minimum(
-            np.maximum(values, MINUS_ONE, out=values), ONE, out=values
-        )  # the box's bounds
-        if everyone:
-            return action, self._agent_robots
-        given = np.zeros(self.n, dtype=bool)
-        given[rows] = True
-        return action, given
-
     def _collisions(self, events: list[Collision]) -> NDArray[np.float64]:
         """Contacts each robot began in this step, all kinds together, from the world's events.
 
@@ -289,92 +235,51 @@ class SwarmEnv(ParallelEnv, EzPickle):
     def _situation(self) -> Situation:
         """The robots' state, roles, slots and windows now (a :class:`swarm.env.spaces.Situation`).
 
-        Views of the live arrays (the world's, the env's slots), not copies: read
-        before the next step, as the observations, rewards, state and render do.
+        Views of the live arrays (the world's, the odometry's, the env's
+        references), not copies: read before the next step, as the observations,
+        rewards, state and render do.
         """
         run = self.run
-        world = run.world
+        world, odometry = run.world, run.odometry
         alive = run.leadership.alive if run.leadership is not None else self._everyone
         self._lead = lead = run.current_leader
-        key = (lead, alive.tobytes())
-        roles = self._roles.get(key)
-        if roles is None:  # a new leader or a crash: work the roles out (and keep them: they recur)
-            if len(self._roles) >= 64:
-                self._roles.clear()
-            roles = self._roles[key] = self._roles_of(lead, alive.copy())
-        alive, is_leader, self._role = roles
-        self._update_slots()
-        self._follower = self._has_slot & ~is_leader & alive
-        pose = world.pose
-        if self._no_slot.size:  # a robot with no slot sees its own position there (standing still)
-            none = self._no_slot_rows
-            xy = pose[none, :2]
-            self._slot[none], self._path[none] = xy, xy[:, None, :]
-        return Situation(
-            pose, world.velocity, is_leader, self._role, alive, self._slot, self._slot_velocity, self._path
-        )
-
-    def _roles_of(
-        self, lead: int | None, alive: NDArray[np.bool_]
-    ) -> tuple[NDArray[np.bool_], NDArray[np.bool_], NDArray[np.bool_]]:
-        """``(alive, is_leader, controlled)`` for this leader and these live robots; shared, read-only."""
         is_leader = np.zeros(self.n, dtype=bool)
         if lead is not None:
             is_leader[lead] = True
         controlled = self.options.controlled
         role = ~is_leader if controlled == "followers" else is_leader if controlled == "leader" else alive
-        roles = (alive, is_leader, role & alive & self._candidate)
-        for flags in roles:
-            flags.setflags(write=False)
-        return roles
-
-    def _update_slots(self) -> None:
-        """Refresh the slots and windows of the brains whose reference grew or that are new.
-
-        References grow at the IMU rate (10 Hz), a tenth of the ticks, so most steps
-        this only compares one length per brain; a brain's robots are updated as
-        arrays, and who has a slot at all is worked out again only when the set of
-        brains changes (a handover, a crash).
-        """
-        k = self.options.window
-        seen: dict[tuple[int, int], tuple[FollowerFlock, int, slice | NDArray[np.intp]]] = {}
-        for view in self.run.follower_brains():
-            brain, rows, robots = view.brain, view.rows, view.robots
-            m = len(brain.slots)
-            name = (id(brain), rows.start)
-            known = self._seen.get(name)
-            seen[name] = (brain, m, robots)
-            if known is not None and known[0] is brain and known[1] == m:
-                continue
-            if m == 0:  # not a symbol yet: the slot is where the brain was anchored
-                self._slot[robots] = brain.start[rows, :2]
-                self._slot_velocity[robots] = 0.0
-                self._path[robots] = brain.start[rows, None, :2]
-                continue
-            if known is not None and known[0] is brain and m == known[1] + 1 and m > k:
-                # One sample more, the usual case: the window moves on by one.
-                window = self._path[robots]  # a view when robots is a slice, else a copy put back below
-                window[:, :-1] = window[:, 1:]
-                window[:, -1] = brain.slot[rows]
-                self._path[robots] = window
-            else:
-                points = np.asarray(brain.slots[-k:])[:, rows].transpose(1, 0, 2)  # (robots, ≤ k, 2)
-                self._path[robots, k - points.shape[1] :] = points
-                self._path[robots, : k - points.shape[1]] = points[:, :1]
-            self._slot[robots] = brain.slot[rows]
-            self._slot_velocity[robots] = brain.slot_velocity[rows]
-        if seen.keys() != self._seen.keys():
-            self._has_slot[:] = False
-            for _, _, robots in seen.values():
-                self._has_slot[robots] = True
-            self._no_slot = np.flatnonzero(~self._has_slot)
-            self._no_slot_rows = as_rows(self._no_slot)
-            self._slot_velocity[self._no_slot] = 0.0
-        self._seen = seen
+        self._role = role & alive & self._candidate
+        own_pose = odometry.poses()
+        refs = self._references
+        refs.update(run.follower_brains(), own_pose)
+        self._follower = refs.has_slot & ~is_leader & alive
+        if odometry.model is None:
+            own_velocity = world.velocity
+        else:  # the body velocity the wheels measured, turned by the heading the robot believes
+            forward, heading = odometry.body_velocity()[:, 0], own_pose[:, 2]
+            own_velocity = np.column_stack(
+                [forward * np.cos(heading), forward * np.sin(heading), odometry.yaw_rate()]
+            )
+        return Situation(
+            world.pose,
+            world.velocity,
+            is_leader,
+            self._role,
+            alive,
+            refs.slot,
+            refs.slot_velocity,
+            refs.path,
+            own_pose,
+            own_velocity,
+        )
 
     def _formation_error(self, s: Situation) -> NDArray[np.float64]:
-        """:func:`swarm.env.rewards.formation_error` of the followers :meth:`_situation` counted last."""
-        return rewards.formation_error(s.slot, s.pose[:, :2], self._follower, self._lead)
+        """:func:`swarm.env.rewards.formation_error` of the followers :meth:`_situation` counted last.
+
+        Each robot's distance from its slot as its own odometry measures it, the
+        tracking error its observation shows (with perfect odometry, the truth).
+        """
+        return rewards.formation_error(s.slot, s.odometry_pose[:, :2], self._follower, self._lead)
 
     def _ledger(
         self, s: Situation, role: NDArray[np.bool_], metrics: tuple[NDArray[np.float64], ...]
@@ -412,7 +317,7 @@ class SwarmEnv(ParallelEnv, EzPickle):
             raise RuntimeError("call reset() before asking for actions")
         v, omega = np.zeros(self.n), np.zeros(self.n)
         chosen = np.zeros(self.n, dtype=bool)
-        pose = self.run.world.pose
+        pose = self.run.odometry.poses()  # what each brain steers by
         for view in self.run.follower_brains():
             robots = view.robots
             if view.ready and self._role[robots].any():
@@ -420,7 +325,8 @@ class SwarmEnv(ParallelEnv, EzPickle):
                 v[robots], omega[robots] = every_v[view.rows], every_omega[view.rows]
                 chosen[robots] = self._role[robots]
         actions = from_twist(v, omega, self.scale, self.run.world.fleet.steer_target).astype(np.float32)
-        return {self.possible_agents[k]: actions[i] for k, i in enumerate(self._robot) if chosen[i]}
+        robots = self._read_actions.robots
+        return {self.possible_agents[k]: actions[i] for k, i in enumerate(robots) if chosen[i]}
 
     # -- rendering, closing, pickling ----------------------------------------------------------------
 
@@ -436,7 +342,7 @@ class SwarmEnv(ParallelEnv, EzPickle):
 
             obstacles, _ = scene_of(self.scenario)
             self._renderer = Renderer(self.render_mode, self.scenario.world.arena, obstacles, self.radii)
-        return self._renderer.draw(self._situation(), self._has_slot.copy(), self.run.world.t)
+        return self._renderer.draw(self._situation(), self._references.has_slot.copy(), self.run.world.t)
 
     def _close_run(self) -> None:
         if self.run is not None:

@@ -1,35 +1,23 @@
-"""The environment's numbers: normalised actions to twists and back, and observations, for all robots at once.
+"""The environment's observations and its global state, for all robots at once.
 
 Pure numpy over arrays with one row per robot, so the environment's own cost
 per step stays a few array operations whatever the swarm's size (the
 simulator, :meth:`swarm.run.runner.Run.step`, is the expensive part). The layout
 of an observation is :func:`observation_fields`; :mod:`swarm.env.core` documents
-what each field means.
-
-Example: a differential robot (1 m/s, 0.3 m track) and a car (1.5 m/s, 0.3 m
-wheelbase, 0.6 rad steering), both asked for full speed and full left turn:
-
-    >>> from swarm.sim.kinematics import AckermannLimits, DiffDriveLimits, Fleet
-    >>> scale = ActionScale.of(Fleet([DiffDriveLimits(), AckermannLimits(max_steer=0.6)]))
-    >>> v, omega = to_twist(np.array([[1.0, 1.0], [1.0, 1.0]]), scale)
-    >>> v.tolist(), np.round(omega, 3).tolist()
-    ([1.0, 1.5], [6.667, 3.421])
-    >>> np.round(from_twist(v, omega, scale, steer_held=np.zeros(2)), 6).tolist()
-    [[1.0, 1.0], [1.0, 1.0]]
+what each field means; the actions are :mod:`swarm.env.actions`'.
 """
 
 from __future__ import annotations
 
 import functools
-from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
-from swarm.sim.kinematics import STEER_HOLD_SPEED, AckermannLimits, Fleet
-from swarm.sim.scalars import MINUS_I, MINUS_ONE, MINUS_ONE32, ONE, ONE32, ZERO
+from swarm.env.actions import ActionScale
+from swarm.sim.scalars import MINUS_I, MINUS_ONE32, ONE32
 
 FloatArray = NDArray[np.float64]
 ComplexArray = NDArray[np.complex128]
@@ -64,79 +52,6 @@ def observation_fields(window: int, neighbours: int) -> tuple[str, ...]:
     )
     present = tuple(f"neighbour_{k}_present" for k in range(neighbours))
     return vectors + path + near + scalars + present
-
-
-@dataclass(frozen=True)
-class ActionScale:
-    """Each robot's limits as the actions are scaled by them, ``(n,)`` arrays.
-
-    Attributes:
-        v_max: fastest forward speed, m/s.
-        v_reverse: fastest reverse speed, m/s, positive (a diff drive's is its ``v_max``).
-        yaw_max: fastest yaw rate, rad/s: a diff drive turning in place, a car at full
-            speed and full lock (used to normalise the observed yaw rate).
-        is_ackermann: car-like robots, whose second action is the steering angle.
-        wheelbase: a car's wheelbase, m (1 for diff drives, where it does not apply).
-        max_steer: a car's steering limit, rad (1 for diff drives, where it does not apply).
-    """
-
-    v_max: FloatArray
-    v_reverse: FloatArray
-    yaw_max: FloatArray
-    is_ackermann: NDArray[np.bool_]
-    wheelbase: FloatArray
-    max_steer: FloatArray
-
-    @classmethod
-    def of(cls, fleet: Fleet) -> ActionScale:
-        """The scale of a fleet's robots, from their kinematic limits."""
-        yaw = [
-            item.max_speed * np.tan(item.max_steer) / item.wheelbase
-            if isinstance(item, AckermannLimits)
-            else item.max_yaw_rate
-            for item in fleet.limits
-        ]
-        car = fleet.is_ackermann
-        return cls(
-            v_max=fleet.max_speed.copy(),
-            v_reverse=np.where(car, -fleet.min_speed, fleet.max_speed),
-            yaw_max=np.array(yaw, dtype=np.float64),
-            is_ackermann=car.copy(),
-            wheelbase=np.where(car, fleet.wheelbase, 1.0),
-            max_steer=np.where(car, fleet.max_steer, 1.0),
-        )
-
-
-def to_twist(actions: FloatArray, scale: ActionScale, clipped: bool = False) -> tuple[FloatArray, FloatArray]:
-    """Normalised actions ``(n, 2)`` in ``[-1, 1]`` → the body twists ``(v, omega)`` the fleet is asked for.
-
-    ``actions[:, 0]`` is the speed: ``+1`` full ahead, ``-1`` full reverse (a car's
-    reverse is its ``min_speed``; 0 where it has none), linear on either side of
-    stop. ``actions[:, 1]`` is the turn: a diff drive's yaw rate as a fraction of
-    its turn in place; a car's steering angle as a fraction of its lock, turned
-    into the yaw rate ``v·tan(δ)/L`` that :class:`swarm.sim.kinematics.Fleet` steers
-    back to exactly that angle. Values outside ``[-1, 1]`` are clipped, unless
-    ``clipped`` says they are in it already (the environment's are).
-    """
-    a = actions if clipped else np.minimum(np.maximum(actions, MINUS_ONE), ONE)
-    speed, turn = a[:, 0], a[:, 1]
-    v = speed * np.where(speed >= ZERO, scale.v_max, scale.v_reverse)
-    car_omega = v * np.tan(turn * scale.max_steer) / scale.wheelbase
-    return v, np.where(scale.is_ackermann, car_omega, turn * scale.yaw_max)
-
-
-def from_twist(v: FloatArray, omega: FloatArray, scale: ActionScale, steer_held: FloatArray) -> FloatArray:
-    """Body twists → the normalised actions ``(n, 2)`` that ask for them (:func:`to_twist` inverted).
-
-    A car standing (``|v|`` at most :data:`swarm.sim.kinematics.STEER_HOLD_SPEED`) has no
-    steering angle in its twist; it keeps ``steer_held`` (rad), the angle its
-    fleet is holding.
-    """
-    a0 = np.where(v >= 0.0, v / scale.v_max, v / np.maximum(scale.v_reverse, 1e-12))
-    moving = np.abs(v) > STEER_HOLD_SPEED
-    steer = np.where(moving, np.arctan(scale.wheelbase * omega / np.where(moving, v, 1.0)), steer_held)
-    a1 = np.where(scale.is_ackermann, steer / scale.max_steer, omega / scale.yaw_max)
-    return np.clip(np.stack([a0, a1], axis=-1), -1.0, 1.0)
 
 
 TREE_FROM = 48
@@ -187,7 +102,13 @@ def _square(n: int) -> tuple[NDArray[np.intp], FloatArray]:
 
 
 class Situation(NamedTuple):
-    """What the observations are made of, one row per robot, world frame.
+    """What the observations, rewards and state are made of, one row per robot.
+
+    Two views of each robot's motion: the world's truth (``pose``, ``velocity``,
+    which the global state and the renderer use) and the robot's own odometry
+    (``odometry_pose``, ``odometry_velocity``, in its odometry frame, the one its
+    brain's slot and path are in: what its observation is made of). With the
+    ``perfect`` odometry preset they are the same arrays.
 
     An environment's situations are views of its live state (the same arrays
     every step), to be read before the next step.
@@ -196,12 +117,14 @@ class Situation(NamedTuple):
     dataclass's ``__init__`` costs several microseconds.
 
     Attributes:
-        pose: ``(n, 3)`` ``x, y, θ``.
-        velocity: ``(n, 3)`` ``vx, vy, ω``.
+        pose: ``(n, 3)`` ``x, y, θ``, true.
+        velocity: ``(n, 3)`` ``vx, vy, ω``, true.
         is_leader, is_controlled, is_alive: ``(n,)`` role flags.
         slot: ``(n, 2)`` where each robot's formation slot is now.
         slot_velocity: ``(n, 2)`` how fast its slot moves.
         path: ``(n, window, 2)`` the last points of its reconstructed path of slots, oldest first.
+        odometry_pose: ``(n, 3)`` ``x, y, θ`` as the robot's odometry says.
+        odometry_velocity: ``(n, 3)`` ``vx, vy, ω`` as its odometry says.
     """
 
     pose: FloatArray
@@ -212,6 +135,8 @@ class Situation(NamedTuple):
     slot: FloatArray
     slot_velocity: FloatArray
     path: FloatArray
+    odometry_pose: FloatArray
+    odometry_velocity: FloatArray
 
 
 STATE_FIELDS = (
@@ -242,8 +167,9 @@ def global_state(
     Unlike an observation it is not relative to anyone, and it uses the true
     poses: a critic trained centrally may know what no robot does.
 
-    >>> s = Situation(np.array([[10.0, 5.0, 0.0]]), np.zeros((1, 3)), np.array([True]), np.array([False]),
-    ...               np.array([True]), np.array([[10.0, 5.0]]), np.zeros((1, 2)), np.zeros((1, 1, 2)))
+    >>> pose, velocity = np.array([[10.0, 5.0, 0.0]]), np.zeros((1, 3))
+    >>> s = Situation(pose, velocity, np.array([True]), np.array([False]), np.array([True]),
+    ...               np.array([[10.0, 5.0]]), np.zeros((1, 2)), np.zeros((1, 1, 2)), pose, velocity)
     >>> scale = ActionScale(np.ones(1), np.ones(1), np.ones(1), np.zeros(1, bool), np.ones(1), np.ones(1))
     >>> global_state(s, (20.0, 10.0), scale, np.array([False])).tolist()
     [0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 1.0, 0.0]
@@ -293,18 +219,29 @@ class Observer:
         self._last: tuple | None = None  # the arrays of the last situation, and views of them
 
     def __call__(self, s: Situation) -> NDArray[np.float32]:
-        """The observations of ``s``, one row per robot, float32."""
+        """The observations of ``s``, one row per robot, float32.
+
+        A robot's own motion, its slot and its path come from its odometry (its
+        brain's frame). Its neighbours are where they truly are from it, in its
+        true body frame: what a perfect range-and-bearing sensor with no range
+        limit measures.
+        """
         w, v, near = self.window, self.vectors, self.near
-        here, heading, velocity, yaw_rate, slot, slot_velocity, path = self._views(s)
+        here, heading, velocity, yaw_rate, slot, slot_velocity, path, there, facing = self._views(s)
         vectors = np.zeros((self.n, v), dtype=np.complex128)  # x + iy, in the world frame for now
         vectors[:, 0] = velocity
         vectors[:, 1] = slot - here
         vectors[:, 2] = slot_velocity
         vectors[:, 3 : 3 + w] = path - here[:, None]
-        if near:
-            vectors[:, 3 + w : 3 + w + near] = nearest(here, near)[1]
         turn = np.exp(MINUS_I * heading)  # multiplying by it turns a world vector into the robot's frame
-        vectors *= turn[:, None] * self.factor
+        own = 3 + w
+        if near:
+            vectors[:, own : own + near] = nearest(there, near)[1]
+        if facing is heading:  # perfect odometry: one frame for every vector
+            vectors *= turn[:, None] * self.factor
+        else:
+            vectors[:, :own] *= turn[:, None] * self.factor[:, :own]
+            vectors[:, own:] *= np.exp(MINUS_I * facing)[:, None] * self.factor[:, own:]
         out = self.constant.copy()
         out[:, : 2 * v] = vectors.view(np.float64)
         out[:, 2 * v] = yaw_rate * self.inverse_yaw
@@ -323,20 +260,12 @@ class Observer:
         they are made once per episode, not every step. Arrays not laid out in C
         order are copied first, and then nothing is kept: a copy would go stale.
         """
+        sources = (s.odometry_pose, s.odometry_velocity, s.slot, s.slot_velocity, s.path, s.pose)
         last = self._last
-        if (
-            last is not None
-            and last[0] is s.pose
-            and last[1] is s.velocity
-            and last[2] is s.slot
-            and last[3] is s.slot_velocity
-            and last[4] is s.path
-        ):
-            return last[5]
-        sources = (s.pose, s.velocity, s.slot, s.slot_velocity, s.path)
-        pose, velocity, slot, slot_velocity, path = (
-            np.ascontiguousarray(a, dtype=np.float64) for a in sources
-        )
+        if last is not None and all(a is b for a, b in zip(last[0], sources, strict=True)):
+            return last[1]
+        arrays = tuple(np.ascontiguousarray(a, dtype=np.float64) for a in sources)
+        pose, velocity, slot, slot_velocity, path, true_pose = arrays
         views = (
             _complex(pose),
             pose[:, 2],
@@ -346,8 +275,9 @@ class Observer:
             _complex(slot_velocity),
             path.view(np.complex128)[..., 0],
         )
-        if all(a is b for a, b in zip(sources, (pose, velocity, slot, slot_velocity, path), strict=True)):
-            self._last = (*sources, views)
+        views += views[:2] if true_pose is pose else (_complex(true_pose), true_pose[:, 2])
+        if all(a is b for a, b in zip(sources, arrays, strict=True)):
+            self._last = (sources, views)
         return views
 
 
