@@ -183,18 +183,31 @@ def test_ctrl_c_ends_the_world_cleanly_and_the_agents_with_it(swarms, tmp_path):
     assert all("end of run" in s.output(f"agent{i}") for i in range(2))
 
 
-def test_rotation_and_a_crash_across_five_agent_processes_hand_over_as_in_process(swarms, tmp_path):
-    """Every robot in its own process: the schedule and a crash move the lead, with their reasons in
-    the world's events.jsonl, and after each handover the others follow the new leader."""
+@pytest.fixture(scope="module")
+def relay_across_processes(tmp_path_factory):
+    """relay with every robot in its own process: a scheduled rotation and a leader crash.
+
+    One run read by the tests below (a run costs a dozen seconds of two busy cores).
+    """
     sets = [
         "leadership.rotate_every=4.0",
         "leadership.crashes=[{t = 8.5, robot = -1, restart = 2.0}]",
         "output.plot=false",
         "output.log=false",
     ]
-    s = swarms(tmp_path, "relay", 5, 13, sets)
-    metrics = s.finish()
-    events = [json.loads(line) for line in (s.out / "events.jsonl").read_text().splitlines()]
+    s = Swarm(tmp_path_factory.mktemp("relay"), "relay", 5, 13, sets)
+    try:
+        metrics = s.finish()
+        events = [json.loads(line) for line in (s.out / "events.jsonl").read_text().splitlines()]
+        yield s, metrics, events
+    finally:
+        s.close()
+
+
+def test_rotation_and_a_crash_across_five_agent_processes_hand_over_as_in_process(relay_across_processes):
+    """Every robot in its own process: the schedule and a crash move the lead, with their reasons in
+    the world's events.jsonl, and after each handover the others follow the new leader."""
+    s, metrics, events = relay_across_processes
     handovers = [e for e in events if e["kind"] == "handover"]
     reasons = [h["reason"] for h in handovers]
     assert reasons[:2] == ["schedule", "crash"], handovers
@@ -212,11 +225,12 @@ def test_rotation_and_a_crash_across_five_agent_processes_hand_over_as_in_proces
     assert report["formation"]["rms_m"] < 1.0 and metrics["collisions"]["robot"] == 0
 
 
-def test_the_worlds_summary_has_swarm_runs_headline_keys_where_the_world_can_measure_them(swarms, tmp_path):
-    """Two agents hand the lead over on a schedule; the summary agrees with the sections it sums up."""
-    sets = ["leadership.enabled=true", "leadership.rotate_every=3.5", "output.plot=false", "output.log=false"]
-    s = swarms(tmp_path, "experiment1", 2, 7, sets)
-    metrics = s.finish()
+def test_the_worlds_summary_has_swarm_runs_headline_keys_where_the_world_can_measure_them(
+    relay_across_processes,
+):
+    """The lead handed over on a schedule and after a crash; the summary agrees with the sections it
+    sums up."""
+    _, metrics, _ = relay_across_processes
     summary = metrics["summary"]
     assert set(summary) == {
         "formation_rms_m",
@@ -229,7 +243,7 @@ def test_the_worlds_summary_has_swarm_runs_headline_keys_where_the_world_can_mea
     lead = metrics["leadership"]
     assert summary["formation_rms_m"] == lead["formation"]["rms_m"] and 0 < summary["formation_rms_m"] < 1.0
     assert summary["formation_max_m"] == lead["formation"]["max_m"] >= summary["formation_rms_m"]
-    assert summary["handovers"] == len(lead["handovers"]) >= 1  # the schedule at 3.5 s (measured: 1)
+    assert summary["handovers"] == len(lead["handovers"]) >= 2  # the schedule at 4 s, the crash at 8.5 s
     assert summary["robot_collisions"] == metrics["collisions"]["robot"] >= 0
     assert summary["obstacle_collisions"] == metrics["collisions"]["obstacle"] >= 0
     assert summary["realtime_behind_max_s"] == metrics["realtime"]["behind_max_s"] >= 0
