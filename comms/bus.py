@@ -235,6 +235,7 @@ class LocalNetwork:
         self._subscriptions: list[_LocalSubscription] = []
         self._routes: dict[str, list[_LocalSubscription]] = {}  # key → its subscribers, until one changes
         self._present: dict[str, int] = {}
+        self._presence_changes = 0  # tokens declared or withdrawn: a watch has news only when it moved
         self._buses: list[LocalBus] = []
         self._next_id = 0
         self._closed = False
@@ -291,6 +292,7 @@ class LocalNetwork:
 
     def _presence(self, key: str, delta: int) -> None:
         after = self._present.get(key, 0) + delta
+        self._presence_changes += 1
         if after:
             self._present[key] = after
         else:
@@ -334,10 +336,12 @@ class _LocalWatch:
         self._network = network
         self._reported: set[str] = set()
         self._closed = False
+        self._seen = -1  # the network's presence count at the last drain
 
     def drain(self) -> list[tuple[str, bool]]:
-        if self._closed:
-            return []
+        if self._closed or self._seen == self._network._presence_changes:
+            return []  # no token came or went since the last drain (most ticks): nothing changed
+        self._seen = self._network._presence_changes
         present = {key for key in self._network._present if key_matches(self.pattern, key)}
         out, self._reported = presence_changes(self._reported, present), present
         return out
