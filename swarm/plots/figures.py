@@ -46,19 +46,38 @@ def plot_reproduction(
     Panels: the ideal path; ours over it; the paper's reconstruction over it;
     the paper's reconstruction over the normalised velocity curve (hodograph).
     """
-    fig = Figure(figsize=(16, 4.2), layout="constrained")
+    fig = Figure(figsize=(16, 4.2))
     axes = fig.subplots(1, 4)
+    _fixed_margins(fig, 4.2)
     draw_reproduction_row(axes, name, truth, velocity, paper, ours, ours_label)
     fig.savefig(out, dpi=110)
 
 
 def plot_reproduction_grid(rows: list[dict], out: str | Path) -> None:
     """All patterns, one row each, for the README."""
-    fig = Figure(figsize=(16, 4.0 * len(rows)), layout="constrained")
+    height = 4.0 * len(rows)
+    fig = Figure(figsize=(16, height))
     axes = fig.subplots(len(rows), 4, squeeze=False)
+    _fixed_margins(fig, height)
     for ax_row, row in zip(axes, rows, strict=True):
         draw_reproduction_row(ax_row, **row)
     fig.savefig(out, dpi=80)
+
+
+def _fixed_margins(fig: Figure, height_in: float) -> None:
+    """Margins for rows of four square-ish panels, in inches: what constrained layout found for them.
+
+    Fixed rather than constrained: these figures' layout never changes, and
+    constrained layout measures every tick label first, a third of the drawing.
+    """
+    fig.subplots_adjust(
+        left=0.045,
+        right=0.99,
+        bottom=0.55 / height_in,
+        top=1 - 0.35 / height_in,
+        wspace=0.25,
+        hspace=1.0 / 4.0,
+    )
 
 
 def draw_reproduction_row(axes, name, truth, velocity, paper, ours, ours_label="ours (shaped)") -> None:
