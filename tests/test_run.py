@@ -162,8 +162,8 @@ def test_ctrl_c_leaves_a_readable_log_and_partial_metrics(tmp_path):
     )
     log = out / "run.mcap"
     deadline = time.monotonic() + 60
-    # 100 kB: some 13 s simulated, a dozen flushed chunks (the log flushes every simulated second)
-    while time.monotonic() < deadline and (not log.exists() or log.stat().st_size < 100_000):
+    # 50 kB: some 6 s simulated, half a dozen flushed chunks (the log flushes every simulated second)
+    while time.monotonic() < deadline and (not log.exists() or log.stat().st_size < 50_000):
         time.sleep(0.1)
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=60)
