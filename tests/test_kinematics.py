@@ -9,6 +9,7 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from swarm.sim.kinematics import (
+    STEER_HOLD_SPEED,
     AckermannLimits,
     DiffDriveLimits,
     Fleet,
@@ -235,3 +236,58 @@ def test_invalid_fleet_and_commands_are_refused():
         fleet.step([math.nan, 0.0], [0.0, 0.0], DT)
     with pytest.raises(ValueError, match="dt"):
         fleet.step([0.0, 0.0], [0.0, 0.0], 0.0)
+
+
+def reference_step(fleet, state, cmd_v, cmd_omega, dt):
+    """The drive models in numpy, whole arrays at a time: the oracle the compiled kernel is checked by.
+
+    ``state`` is ``(wheels, speed, steer, steer_target)`` before the step, as the fleet keeps
+    it; returns the twists delivered and the state after, without touching the fleet.
+    """
+    wheels, speed, steer, target = (np.array(a, dtype=np.float64) for a in state)
+    car, diff = fleet.is_ackermann, ~fleet.is_ackermann
+    v_out, omega_out = np.zeros(fleet.n), np.zeros(fleet.n)
+    # diff drives: target wheels, scaled into the speed box, the change scaled to the wheel acceleration
+    half = 0.5 * cmd_omega[diff] * fleet.track_width[diff]
+    goal = np.stack([cmd_v[diff] - half, cmd_v[diff] + half], axis=1)
+    limit = fleet.max_wheel_speed[diff]
+    goal = goal * (limit / np.maximum(np.abs(goal).max(axis=1), limit))[:, None]
+    delta = goal - wheels[diff]
+    step = fleet.max_wheel_accel[diff] * dt
+    wheels[diff] += delta * (step / np.maximum(np.abs(delta).max(axis=1), step))[:, None]
+    v_out[diff] = 0.5 * (wheels[diff, 0] + wheels[diff, 1])
+    omega_out[diff] = (wheels[diff, 1] - wheels[diff, 0]) / fleet.track_width[diff]
+    # cars: steer toward atan(L·ω/v) unless nearly stopped, rate-limit steering and speed
+    moving = car & (np.abs(cmd_v) > STEER_HOLD_SPEED)
+    wanted = np.arctan(fleet.wheelbase[moving] * cmd_omega[moving] / cmd_v[moving])
+    target[moving] = np.clip(wanted, -fleet.max_steer[moving], fleet.max_steer[moving])
+    d = fleet.max_steer_rate[car] * dt
+    steer[car] = np.minimum(np.maximum(target[car], steer[car] - d), steer[car] + d)
+    goal_speed = np.minimum(np.maximum(cmd_v[car], fleet.min_speed[car]), fleet.max_speed[car])
+    d = fleet.max_accel[car] * dt
+    speed[car] = np.minimum(np.maximum(goal_speed, speed[car] - d), speed[car] + d)
+    v_out[car] = speed[car]
+    omega_out[car] = speed[car] * np.tan(steer[car]) / fleet.wheelbase[car]
+    return (v_out, omega_out), (wheels, speed, steer, target)
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    st.lists(st.one_of(diff_limits, car_limits), min_size=1, max_size=8).flatmap(
+        lambda lim: st.tuples(st.just(lim), commands(len(lim), st.integers(1, 60)))
+    )
+)
+def test_the_compiled_drive_models_equal_the_numpy_reference(case):
+    """Diff drives bit for bit; cars to 1e-15: their tan and atan are the C library's, and numpy's
+    own (AVX-512) versions differ from it in the last bit of some results."""
+    limits, cmds = case
+    fleet = Fleet(limits)
+    car = fleet.is_ackermann
+    for cmd_v, cmd_omega in cmds:
+        state = (fleet.wheels, fleet.speed, fleet.steer, fleet.steer_target)
+        (v_ref, omega_ref), state_ref = reference_step(fleet, state, cmd_v, cmd_omega, DT)
+        v, omega = fleet.step(cmd_v, cmd_omega, DT)
+        assert np.array_equal(v[~car], v_ref[~car]) and np.array_equal(omega[~car], omega_ref[~car])
+        assert np.array_equal(fleet.wheels, state_ref[0])
+        for got, want in ((v, v_ref), (omega, omega_ref), (fleet.steer, state_ref[2])):
+            np.testing.assert_allclose(got[car], want[car], rtol=1e-15, atol=1e-300)

@@ -1,0 +1,223 @@
+"""The simulator's per-tick maths, compiled: plain loops over robots, one definition of each relation.
+
+Every tick the simulator runs the same few relations on every robot: the drive
+models and their limits, the IMU's sampling and digitising, wheel odometry,
+the control bodies' velocities. As numpy calls on arrays of ten robots each
+call cost 1–2 µs whatever its length, so a tick was a few hundred fixed costs;
+here each stage is one call of a loop over robots compiled by numba, and the
+arithmetic inside is written as it is on paper, one robot at a time.
+
+Rules that keep the results those of the numpy code they replace, bit for bit:
+no ``fastmath`` (no reassociation, no fused multiply-add), each expression in
+the same order of operations, and only functions whose results do not depend
+on who computes them (``+ − × ÷``, ``sqrt``, ``floor``, ``rint``, and ``sin``
+and ``cos``, which numpy and numba both take from the C library). ``tan`` and
+``atan`` are the exceptions: numpy has its own vectorised versions on CPUs with
+AVX-512 that differ from the C library's in the last bit of some results, so on
+such a CPU a car's steering can differ from numpy's by one unit in the last
+place (the tests compare with numpy at ``rtol=1e-15``).
+
+The kernels have explicit signatures, so each is compiled once, when this
+module is first imported, and ``cache=True`` keeps the machine code in
+``__pycache__``: later processes load it instead of compiling again.
+
+The small relations are kept as functions of their own, doctested against
+hand-computed answers; they are compiled into the kernels that call them.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+from numba.types import boolean, float64, void
+
+F = float64[:]
+"""A 1-d float64 array, any layout (the kernels also take views such as a column of a table)."""
+
+STEER_HOLD_SPEED = 1e-3
+"""m/s; below this commanded speed a car cannot infer a steering angle from the twist
+(``atan(L·ω/v)`` is undefined at ``v = 0``), so it holds its previous steering target."""
+
+
+@njit(cache=True)
+def clip(x: float, low: float, high: float) -> float:
+    """``x`` clipped into ``[low, high]``.
+
+    >>> clip(2.0, -1.0, 1.0), clip(-2.0, -1.0, 1.0), clip(0.5, -1.0, 1.0)
+    (1.0, -1.0, 0.5)
+    """
+    return min(max(x, low), high)
+
+
+@njit(cache=True)
+def toward(current: float, target: float, max_delta: float) -> float:
+    """Move ``current`` toward ``target`` by at most ``max_delta``: a rate limit.
+
+    The target clipped into ``current ± max_delta``: the target itself when it is in
+    reach (``current + (target − current)`` could round past it), else the nearer end.
+
+    >>> toward(0.0, 1.0, 0.02), toward(0.0, -0.01, 0.02), toward(1.0, 1.5, 0.02)
+    (0.02, -0.01, 1.02)
+    """
+    return min(max(target, current - max_delta), current + max_delta)
+
+
+@njit(cache=True)
+def diff_drive_wheels(v: float, omega: float, track_width: float) -> tuple[float, float]:
+    """The ``(left, right)`` wheel speeds of the body twist ``(v, omega)``: ``v ∓ omega·track/2``.
+
+    >>> diff_drive_wheels(0.75, 5 / 3, 0.3)
+    (0.5, 1.0)
+    """
+    half = 0.5 * omega * track_width
+    return v - half, v + half
+
+
+@njit(cache=True)
+def diff_drive_twist(left: float, right: float, track_width: float) -> tuple[float, float]:
+    """The body twist ``(v, omega)`` of wheel speeds ``(left, right)``; the inverse of the above.
+
+    >>> v, omega = diff_drive_twist(-1.0, 1.0, 0.3)
+    >>> v, round(omega, 4)
+    (0.0, 6.6667)
+    """
+    return 0.5 * (left + right), (right - left) / track_width
+
+
+@njit(cache=True)
+def limit_wheels(
+    left: float, right: float, target_left: float, target_right: float, max_speed: float, max_delta: float
+) -> tuple[float, float]:
+    """Move the wheel speeds toward their targets within a diff robot's limits; return the new speeds.
+
+    Both limits scale the two wheels *together*, so the robot keeps the curvature it
+    was asked for: first the target is scaled down until its faster wheel is at
+    ``max_speed``; then the change is scaled down until its larger wheel change is
+    ``max_delta``. (Clipping each wheel on its own would bend a commanded arc into a
+    straight line while the robot accelerates, and clipping speed after the
+    acceleration step could break the acceleration limit.) Both limits hold exactly:
+    the result lies between two points inside the speed box.
+
+    >>> limit_wheels(0.0, 0.0, 0.5, 2.0, 1.0, 0.1)  # the target scaled to (0.25, 1.0), the step to 0.1
+    (0.025, 0.1)
+    """
+    scale = max_speed / max(max(abs(target_left), abs(target_right)), max_speed)
+    delta_left = target_left * scale - left
+    delta_right = target_right * scale - right
+    shrink = max_delta / max(max(abs(delta_left), abs(delta_right)), max_delta)
+    return left + delta_left * shrink, right + delta_right * shrink
+
+
+@njit(cache=True)
+def ackermann_steer(v: float, omega: float, wheelbase: float) -> float:
+    """The steering angle ``atan(wheelbase·omega/v)`` that gives the twist's curvature.
+
+    Reversing (``v < 0``) flips the sign, as in a real car. Undefined at ``v = 0``:
+    a car holds its previous target there (:data:`STEER_HOLD_SPEED`).
+
+    >>> round(ackermann_steer(1.0, 2.0, 0.5), 6), round(ackermann_steer(-1.0, 2.0, 0.5), 6)
+    (0.785398, -0.785398)
+    """
+    return math.atan(wheelbase * omega / v)
+
+
+@njit(cache=True)
+def ackermann_yaw_rate(speed: float, steer: float, wheelbase: float) -> float:
+    """The yaw rate ``speed·tan(steer)/wheelbase`` of a bicycle-model car, rad/s.
+
+    >>> round(ackermann_yaw_rate(1.0, math.pi / 4, 0.5), 12)  # 45°: tan = 1
+    2.0
+    """
+    return speed * math.tan(steer) / wheelbase
+
+
+@njit(
+    void(float64, F, F, boolean[:], F, F, F, F, F, F, F, F, F, float64[:, :], F, F, F, F, F),
+    cache=True,
+)
+def drive_step(
+    dt: float,
+    cmd_v: np.ndarray,
+    cmd_omega: np.ndarray,
+    is_car: np.ndarray,
+    track_width: np.ndarray,
+    max_wheel_speed: np.ndarray,
+    max_wheel_accel: np.ndarray,
+    wheelbase: np.ndarray,
+    max_steer: np.ndarray,
+    max_steer_rate: np.ndarray,
+    min_speed: np.ndarray,
+    max_speed: np.ndarray,
+    max_accel: np.ndarray,
+    wheels: np.ndarray,
+    speed: np.ndarray,
+    steer: np.ndarray,
+    steer_target: np.ndarray,
+    out_v: np.ndarray,
+    out_omega: np.ndarray,
+) -> None:
+    """Advance every robot's actuators by ``dt`` toward its commanded twist; write the twists delivered.
+
+    A diff drive moves its wheels (row ``i`` of ``wheels``: left, right) by
+    :func:`limit_wheels`. A car steers toward :func:`ackermann_steer` (its target held
+    while ``|v| ≤`` :data:`STEER_HOLD_SPEED`), clipped to ``±max_steer`` and rate-limited,
+    changes ``speed`` within ``max_accel`` inside ``[min_speed, max_speed]``, and turns at
+    :func:`ackermann_yaw_rate`. The state arrays are updated in place; each robot uses
+    the parameters and state of its own kind only.
+    """
+    n = cmd_v.size
+    for i in range(n):
+        if not (math.isfinite(cmd_v[i]) and math.isfinite(cmd_omega[i])):
+            raise ValueError("cmd_v and cmd_omega must be finite")
+    for i in range(n):
+        v, omega = cmd_v[i], cmd_omega[i]
+        if is_car[i]:
+            if abs(v) > STEER_HOLD_SPEED:
+                steer_target[i] = clip(ackermann_steer(v, omega, wheelbase[i]), -max_steer[i], max_steer[i])
+            steer[i] = toward(steer[i], steer_target[i], max_steer_rate[i] * dt)
+            speed[i] = toward(speed[i], clip(v, min_speed[i], max_speed[i]), max_accel[i] * dt)
+            out_v[i] = speed[i]
+            out_omega[i] = ackermann_yaw_rate(speed[i], steer[i], wheelbase[i])
+        else:
+            target_left, target_right = diff_drive_wheels(v, omega, track_width[i])
+            max_delta = max_wheel_accel[i] * dt
+            left, right = limit_wheels(
+                wheels[i, 0], wheels[i, 1], target_left, target_right, max_wheel_speed[i], max_delta
+            )
+            wheels[i, 0], wheels[i, 1] = left, right
+            out_v[i], out_omega[i] = diff_drive_twist(left, right, track_width[i])
+
+
+@njit(cache=True)
+def sinc(x: float) -> float:
+    """``sin(πx)/(πx)``, 1 at 0: numpy's ``np.sinc``, written as numpy writes it.
+
+    >>> sinc(0.0), sinc(1.0) < 1e-15, round(sinc(0.5), 12) == round(2 / math.pi, 12)
+    (1.0, True, True)
+    """
+    y = math.pi * x
+    if y == 0.0:
+        y = 2.220446049250313e-16  # numpy's: float64's eps instead of 0
+    return math.sin(y) / y
+
+
+@njit(cache=True)
+def unicycle(
+    x: float, y: float, theta: float, v: float, omega: float, dt: float
+) -> tuple[float, float, float]:
+    """Advance the pose ``(x, y, theta)`` by the constant twist ``(v, omega)`` for ``dt``, exactly.
+
+    A constant twist traces a circular arc; its chord has length
+    ``v·dt·sinc(omega·dt/2)`` and points along the mean heading ``theta + omega·dt/2``.
+    Written with :func:`sinc` there is no special case for ``omega = 0`` and no loss of
+    precision near it. Theta is not wrapped.
+
+    >>> unicycle(0.0, 0.0, 0.0, 1.0, 0.0, 2.0)
+    (2.0, 0.0, 0.0)
+    """
+    turn = omega * dt
+    chord = v * dt * sinc(turn / (2.0 * math.pi))
+    mid = theta + 0.5 * turn
+    return x + chord * math.cos(mid), y + chord * math.sin(mid), theta + turn
