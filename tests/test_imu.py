@@ -237,3 +237,65 @@ def test_bad_calls_are_rejected():
     imu.update(1.0, np.zeros((2, 2)), np.zeros(2), np.zeros(2))
     with pytest.raises(ValueError, match="backwards"):
         imu.update(0.5, np.zeros((2, 2)), np.zeros(2), np.zeros(2))
+
+
+def reference_run(configs, seed, steps, velocity, heading, omega):
+    """The IMUs in numpy, whole arrays at a time: the oracle the compiled kernel is checked by.
+
+    Draws from the generator as ImuArray does; returns every sample as (robots, t, accel, gyro).
+    """
+    rng = np.random.default_rng(seed)
+    col = {k: np.array([getattr(c, k) for c in configs], dtype=float) for k in vars(ImuConfig())}
+    for k in ("period", "accel_noise_sigma", "gyro_noise_sigma", "accel_bias_sigma", "gyro_bias_sigma"):
+        col[k] = np.array([getattr(c, k) for c in configs])
+    z = rng.standard_normal((len(configs), 3))
+    bias_a, bias_g = z[:, :2] * col["accel_bias_sigma"][:, None], z[:, 2] * col["gyro_bias_sigma"]
+    v_ref, h_ref, w_ref = velocity(0.0), heading(0.0), omega(0.0)
+    t_ref = np.zeros(len(configs))
+    due_time = col["period"] - 1e-9
+    out = []
+
+    def read(x, full, bits, quantise):
+        half = 2.0 ** (bits - 1.0)
+        lsb = full / half
+        coded = np.minimum(np.maximum(np.rint(x / lsb), -half), half - 1.0) * lsb
+        return np.where(quantise, coded, np.minimum(np.maximum(x, -full), full))
+
+    for step in range(1, steps):
+        t = step * DT
+        v, h, w = velocity(t), heading(t), omega(t)
+        due = np.flatnonzero(t >= due_time)
+        if due.size == 0:
+            continue
+        dt = t - t_ref[due]
+        a = (v[due] - v_ref[due]) / dt[:, None]
+        c, s = np.cos(h[due]), np.sin(h[due])
+        true_accel = np.stack([c * a[:, 0] + s * a[:, 1], c * a[:, 1] - s * a[:, 0]], axis=1)
+        dh = h[due] - h_ref[due]
+        dh -= 2 * np.pi * np.rint((dh - 0.5 * (w[due] + w_ref[due]) * dt) / (2 * np.pi))
+        z = rng.standard_normal((due.size, 6))
+        bias_a[due] += z[:, 3:5] * (col["accel_bias_walk"][due] * np.sqrt(dt))[:, None]
+        bias_g[due] += z[:, 5] * col["gyro_bias_walk"][due] * np.sqrt(dt)
+        accel = true_accel + bias_a[due] + z[:, 0:2] * col["accel_noise_sigma"][due, None]
+        gyro = dh / dt + bias_g[due] + z[:, 2] * col["gyro_noise_sigma"][due]
+        q = col["quantise"][due] > 0
+        accel = read(accel, col["accel_range"][due, None], col["accel_bits"][due, None], q[:, None])
+        gyro = read(gyro, col["gyro_range"][due], col["gyro_bits"][due], q)
+        gyro = np.where(col["gyro_enabled"][due] > 0, gyro, np.nan)
+        out.append((due, t, accel, gyro))
+        t_ref[due], v_ref[due], h_ref[due], w_ref[due] = t, v[due], h[due], w[due]
+        due_time[due] = (np.floor((t + 1e-9) / col["period"][due]) + 1) * col["period"][due] - 1e-9
+    return out
+
+
+def test_the_compiled_imu_equals_the_numpy_reference_bit_for_bit():
+    kinds = [ImuConfig(), ImuConfig(rate_hz=50.0), ImuConfig(quantise=False), ImuConfig(gyro_enabled=False)]
+    configs = [kinds[i % 4] for i in range(9)]
+    velocity, heading, omega = motion(9)
+    imu = ImuArray(configs, 9, np.random.default_rng(4))
+    samples = drive(imu, 3.0, velocity, heading, omega)
+    reference = reference_run(configs, 4, round(3.0 / DT) + 1, velocity, heading, omega)
+    assert len(samples) == len(reference)
+    for s, (robots, t, accel, gyro) in zip(samples, reference, strict=True):
+        assert s.robot.tolist() == robots.tolist() and s.t.tolist() == [t] * len(robots)
+        assert np.array_equal(s.accel, accel) and np.array_equal(s.gyro, gyro, equal_nan=True)

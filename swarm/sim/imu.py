@@ -43,11 +43,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from agents.eightstar import STANDARD_GRAVITY as G
-from swarm.sim.scalars import HALF, TWO_PI
-
-_EPS = 1e-9
-"""Seconds of slack when comparing a step time with a sample time (sums of dt round)."""
-
+from swarm.sim import kernels
+from swarm.sim.kernels import SAMPLE_SLACK as _EPS
 
 NOISE_TERMS = (
     "accel_noise_density",
@@ -209,28 +206,26 @@ def digitise(x: ArrayLike, full_scale: ArrayLike, bits: ArrayLike) -> NDArray[np
     """Saturate and round to a signed ``bits``-bit ADC over ``±full_scale``, in input units.
 
     Codes run from ``-2**(bits-1)`` to ``2**(bits-1) - 1``, as a two's-complement
-    register does, so positive saturation is one LSB below full scale.
+    register does, so positive saturation is one LSB below full scale. The IMUs'
+    own relation (:func:`swarm.sim.kernels.digitise`), element by element.
 
     >>> lsb = 4 * G / 65536
     >>> (digitise([0.4 * lsb, 0.6 * lsb, -1.0, 3 * G, -3 * G], 2 * G, 16) / lsb).round(6).tolist()
     [0.0, 1.0, -1671.0, 32767.0, -32768.0]
     """
-    full = np.asarray(full_scale, dtype=np.float64)
-    half = 2.0 ** (np.asarray(bits, dtype=np.float64) - 1.0)
-    return _digitise(np.asarray(x, dtype=np.float64), full / half, -half, half - 1.0)
+    return _digitise(x, full_scale, np.asarray(bits, dtype=np.float64), True)
 
 
-def _digitise(x: NDArray[np.float64], lsb: ArrayLike, low: ArrayLike, high: ArrayLike) -> NDArray[np.float64]:
-    """:func:`digitise` with its codes' step ``lsb`` and range ``[low, high]`` worked out beforehand."""
-    return np.minimum(np.maximum(np.rint(x / lsb), low), high) * lsb
+_digitise = np.vectorize(kernels.digitise, otypes=[np.float64])
 
 
 class ImuArray:
     """The IMUs of ``n`` robots, each with its own configuration and rate, updated together.
 
     Call :meth:`update` every physics step; each robot samples when its next
-    sample time ``t0 + k·T`` has come. Robots are grouped by configuration and
-    every step is numpy over all robots: no Python loop per robot.
+    sample time ``t0 + k·T`` has come. A step in which some robot samples is one
+    call of :func:`swarm.sim.kernels.imu_sample`, a loop over the robots due; the
+    other steps are a comparison with the soonest sample time.
 
     The first call records each robot's velocity and heading (it should be at
     ``t0``, with the robots as they start); the first sample follows at
@@ -266,39 +261,30 @@ class ImuArray:
         self.n = n
         self.t0 = float(t0)
         self._rng = rng
-        groups = list(dict.fromkeys(configs))
-        index = {c: i for i, c in enumerate(groups)}
-        self._group = np.array([index[c] for c in configs], dtype=np.int64)
 
         def column(attr: str) -> NDArray:
-            return np.array([getattr(c, attr) for c in groups])[self._group]
+            return np.array([getattr(c, attr) for c in configs])
 
         self._period = column("period")
-        self._accel_range, self._accel_bits = column("accel_range"), column("accel_bits")
-        self._gyro_range, self._gyro_bits = column("gyro_range"), column("gyro_bits")
+        self._accel_range = column("accel_range")
+        self._accel_bits = column("accel_bits").astype(np.float64)
+        self._gyro_range = column("gyro_range")
+        self._gyro_bits = column("gyro_bits").astype(np.float64)
         self._accel_sigma, self._gyro_sigma = column("accel_noise_sigma"), column("gyro_noise_sigma")
         self._accel_walk, self._gyro_walk = column("accel_bias_walk"), column("gyro_bias_walk")
         self._gyro_on, self._quantise = column("gyro_enabled"), column("quantise")
-        # What every update needs of the configurations, worked out once (the same as digitise's).
-        self._all_gyros_on = bool(self._gyro_on.all())
-        self._all_quantise, self._no_quantise = bool(self._quantise.all()), not self._quantise.any()
-        self._codes = {}  # per sensor: full scale, lsb, lowest and highest code, shaped like its readings
-        for name, full, bits, shape in (
-            ("accel", self._accel_range, self._accel_bits, (n, 1)),
-            ("gyro", self._gyro_range, self._gyro_bits, (n,)),
-        ):
-            half = 2.0 ** (bits.astype(np.float64) - 1.0)
-            self._codes[name] = tuple(a.reshape(shape) for a in (full, full / half, -half, half - 1.0))
         z = rng.standard_normal((n, 3))
         self._accel_bias = z[:, :2] * column("accel_bias_sigma")[:, None]
         self._gyro_bias = z[:, 2] * column("gyro_bias_sigma")
         self._next = np.ones(n, dtype=np.int64)  # index k of each robot's next sample time t0 + kT
         self._next_time = self.t0 + self._next * self._period  # kept with _next
         self._due_time = self._next_time - _EPS  # from when each counts as due
-        self._t_ref: NDArray[np.float64] | None = None  # per robot: time of the last sample
+        self._soonest = math.inf
+        self._t_ref = np.zeros(n)  # per robot: time of the last sample
         self._v_ref = np.zeros((n, 2))
         self._h_ref = np.zeros(n)
         self._w_ref = np.zeros(n)
+        self._started = False
         self._t_last = -math.inf
 
     @property
@@ -336,7 +322,7 @@ class ImuArray:
             omega: ``(n,)`` angular rates, rad/s.
         """
         t = float(t)
-        if self._t_ref is not None and self._soonest - _EPS > t >= self._t_last:
+        if self._started and self._soonest - _EPS > t >= self._t_last:
             self._t_last = t
             return None  # nobody is due: most ticks, at 100 Hz physics and 10 Hz sampling
         v = _array(velocity_world, (self.n, 2), "velocity_world")
@@ -345,60 +331,58 @@ class ImuArray:
         if not t >= self._t_last:
             raise ValueError(f"time went backwards: {t} after {self._t_last}")
         self._t_last = t
-        if self._t_ref is None:
-            self._t_ref = np.full(self.n, t)
-            self._v_ref, self._h_ref, self._w_ref = v.copy(), h.copy(), w.copy()
+        if not self._started:
+            if not (np.isfinite(v).all() and np.isfinite(h).all() and np.isfinite(w).all()):
+                raise ValueError("velocity_world, heading and omega must be finite")
+            self._started = True
+            self._t_ref[:] = t
+            self._v_ref[:], self._h_ref[:], self._w_ref[:] = v, h, w
             after = np.floor((t - self.t0 + _EPS) / self._period).astype(np.int64) + 1
             self._next = np.maximum(after, 1)
             self._next_time = self.t0 + self._next * self._period
             self._due_time = self._next_time - _EPS
-            self._soonest = float(np.minimum.reduce(self._next_time))
+            self._soonest = float(np.min(self._next_time))
             return None
         due = np.flatnonzero(t >= self._due_time)
         if due.size == 0:
             return None
-        # Usually every robot samples together: a slice then reads views instead of gathering copies.
-        sel = slice(None) if due.size == self.n else due
-        dt = t - self._t_ref[sel]
-        ax, ay = ((v[sel] - self._v_ref[sel]) / dt[:, None]).T  # world frame
-        c, s = np.cos(h[sel]), np.sin(h[sel])
-        true_accel = np.empty((due.size, 2))  # rotated by −heading
-        true_accel[:, 0], true_accel[:, 1] = c * ax + s * ay, c * ay - s * ax
-        dh = h[sel] - self._h_ref[sel]
-        integral = HALF * (w[sel] + self._w_ref[sel]) * dt
-        dh -= TWO_PI * np.rint((dh - integral) / TWO_PI)
-        true_gyro = dh / dt
-
         z = self._rng.standard_normal((due.size, 6))
-        root = np.sqrt(dt)
-        self._accel_bias[sel] += z[:, 3:5] * (self._accel_walk[sel] * root)[:, None]
-        self._gyro_bias[sel] += z[:, 5] * self._gyro_walk[sel] * root
-        accel = true_accel + self._accel_bias[sel] + z[:, 0:2] * self._accel_sigma[sel, None]
-        gyro = true_gyro + self._gyro_bias[sel] + z[:, 2] * self._gyro_sigma[sel]
-        accel = self._read(accel, "accel", sel)
-        gyro = self._read(gyro, "gyro", sel)
-        if not self._all_gyros_on:
-            gyro = np.where(self._gyro_on[sel], gyro, np.nan)
-
-        self._t_ref[sel] = t
-        self._v_ref[sel], self._h_ref[sel], self._w_ref[sel] = v[sel], h[sel], w[sel]
-        self._next[sel] = np.floor((t - self.t0 + _EPS) / self._period[sel]).astype(np.int64) + 1
-        self._next_time[sel] = self.t0 + self._next[sel] * self._period[sel]
-        self._due_time[sel] = self._next_time[sel] - _EPS
-        self._soonest = float(np.minimum.reduce(self._next_time))
-        return ImuSamples(due.astype(np.int64), np.full(due.size, t), accel, gyro, true_accel, true_gyro)
-
-    def _read(self, x: NDArray, sensor: str, due: NDArray | slice) -> NDArray[np.float64]:
-        """Saturate, and quantise (:func:`digitise`) the robots whose configuration says so."""
-        codes = self._codes[sensor]
-        full, lsb, low, high = codes if isinstance(due, slice) else (part[due] for part in codes)
-        if self._no_quantise:
-            return np.minimum(np.maximum(x, -full), full)
-        quantised = _digitise(x, lsb, low, high)
-        if self._all_quantise:
-            return quantised
-        quantise = self._quantise[due].reshape(full.shape)
-        return np.where(quantise, quantised, np.minimum(np.maximum(x, -full), full))
+        accel, true_accel = np.empty((due.size, 2)), np.empty((due.size, 2))
+        gyro, true_gyro = np.empty(due.size), np.empty(due.size)
+        self._soonest = kernels.imu_sample(
+            t,
+            self.t0,
+            due,
+            v,
+            h,
+            w,
+            z,
+            self._period,
+            self._accel_sigma,
+            self._gyro_sigma,
+            self._accel_walk,
+            self._gyro_walk,
+            self._gyro_on,
+            self._quantise,
+            self._accel_range,
+            self._accel_bits,
+            self._gyro_range,
+            self._gyro_bits,
+            self._t_ref,
+            self._v_ref,
+            self._h_ref,
+            self._w_ref,
+            self._accel_bias,
+            self._gyro_bias,
+            self._next,
+            self._next_time,
+            self._due_time,
+            accel,
+            gyro,
+            true_accel,
+            true_gyro,
+        )
+        return ImuSamples(due, np.full(due.size, t), accel, gyro, true_accel, true_gyro)
 
 
 def _require(value: object, name: str, positive: bool) -> None:
@@ -409,9 +393,8 @@ def _require(value: object, name: str, positive: bool) -> None:
 
 
 def _array(x: ArrayLike, shape: tuple[int, ...], name: str) -> NDArray[np.float64]:
+    """``x`` as a float array of ``shape`` (whether it is finite, the kernel checks)."""
     a = np.asarray(x, dtype=np.float64)
     if a.shape != shape:
         raise ValueError(f"{name} must have shape {shape}, got {a.shape}")
-    if np.count_nonzero(np.isfinite(a)) != a.size:  # not np.all: a fifth of its cost on small arrays
-        raise ValueError(f"{name} must be finite")
     return a

@@ -31,7 +31,7 @@ import math
 
 import numpy as np
 from numba import njit
-from numba.types import boolean, float64, void
+from numba.types import boolean, float64, int64, void
 
 F = float64[:]
 """A 1-d float64 array, any layout (the kernels also take views such as a column of a table)."""
@@ -221,3 +221,120 @@ def unicycle(
     chord = v * dt * sinc(turn / (2.0 * math.pi))
     mid = theta + 0.5 * turn
     return x + chord * math.cos(mid), y + chord * math.sin(mid), theta + turn
+
+
+@njit(cache=True)
+def digitise(x: float, full_scale: float, bits: float, quantise: bool) -> float:
+    """Saturate ``x`` to a signed ``bits``-bit ADC over ``±full_scale``; round it to a code if ``quantise``.
+
+    Codes run from ``-2**(bits-1)`` to ``2**(bits-1) - 1``, as a two's-complement
+    register does, so positive saturation is one LSB below full scale; unquantised,
+    the reading only saturates at ``±full_scale``.
+
+    >>> lsb = 1.0 / 2**15  # full scale 1, 16 bits
+    >>> digitise(0.6 * lsb, 1.0, 16, True) / lsb, digitise(3.0, 1.0, 16, True) / lsb
+    (1.0, 32767.0)
+    >>> digitise(3.0, 1.0, 16, False), digitise(-3.0, 1.0, 16, True)
+    (1.0, -1.0)
+    """
+    if not quantise:
+        return min(max(x, -full_scale), full_scale)
+    half = 2.0 ** (bits - 1.0)
+    lsb = full_scale / half
+    return min(max(np.rint(x / lsb), -half), half - 1.0) * lsb
+
+
+SAMPLE_SLACK = 1e-9
+"""Seconds of slack when comparing a step time with a sample time (sums of dt round)."""
+
+TWO_PI = 2.0 * math.pi
+
+
+@njit(
+    float64(
+        *(float64, float64, int64[:], float64[:, :], F, F, float64[:, :]),  # t, t0, due, inputs, z
+        *(F, F, F, F, F, boolean[:], boolean[:], F, F, F, F),  # configuration
+        *(F, float64[:, :], F, F, float64[:, :], F, int64[:], F, F),  # state
+        *(float64[:, :], F, float64[:, :], F),  # readings
+    ),
+    cache=True,
+)
+def imu_sample(
+    t: float,
+    t0: float,
+    due: np.ndarray,
+    velocity: np.ndarray,
+    heading: np.ndarray,
+    omega: np.ndarray,
+    z: np.ndarray,
+    period: np.ndarray,
+    accel_sigma: np.ndarray,
+    gyro_sigma: np.ndarray,
+    accel_walk: np.ndarray,
+    gyro_walk: np.ndarray,
+    gyro_on: np.ndarray,
+    quantise: np.ndarray,
+    accel_range: np.ndarray,
+    accel_bits: np.ndarray,
+    gyro_range: np.ndarray,
+    gyro_bits: np.ndarray,
+    t_ref: np.ndarray,
+    v_ref: np.ndarray,
+    h_ref: np.ndarray,
+    w_ref: np.ndarray,
+    accel_bias: np.ndarray,
+    gyro_bias: np.ndarray,
+    next_index: np.ndarray,
+    next_time: np.ndarray,
+    due_time: np.ndarray,
+    accel: np.ndarray,
+    gyro: np.ndarray,
+    true_accel: np.ndarray,
+    true_gyro: np.ndarray,
+) -> float:
+    """Sample the IMUs of the robots ``due`` at time ``t``; return the soonest next sample time.
+
+    Row ``k`` of the readings is robot ``due[k]``, which uses row ``k`` of ``z``, its
+    standard normal draws (accel noise x, y; gyro noise; accel walk x, y; gyro walk).
+    The accelerometer reads the mean acceleration since the robot's last sample,
+    ``(v − v_ref)/(t − t_ref)``, rotated into the body frame by ``−heading``; the gyro
+    the mean rate, its heading change taken on the branch nearest the trapezoidal
+    integral of ``omega`` (so a wrapped heading reads as well as an unwrapped one).
+    Each bias walks by ``walk·√(t − t_ref)``; white noise is added, and the reading
+    saturated and digitised (:func:`digitise`). The robots' references and next sample
+    times ``t0 + k·period`` are updated in place.
+    """
+    for i in range(heading.size):
+        finite = math.isfinite(velocity[i, 0]) and math.isfinite(velocity[i, 1])
+        if not (finite and math.isfinite(heading[i]) and math.isfinite(omega[i])):
+            raise ValueError("velocity_world, heading and omega must be finite")
+    for k in range(due.size):
+        i = due[k]
+        dt = t - t_ref[i]
+        ax = (velocity[i, 0] - v_ref[i, 0]) / dt  # world frame
+        ay = (velocity[i, 1] - v_ref[i, 1]) / dt
+        c, s = math.cos(heading[i]), math.sin(heading[i])
+        true_accel[k, 0] = c * ax + s * ay  # rotated by −heading
+        true_accel[k, 1] = c * ay - s * ax
+        turned = heading[i] - h_ref[i]
+        integral = 0.5 * (omega[i] + w_ref[i]) * dt
+        turned -= TWO_PI * np.rint((turned - integral) / TWO_PI)
+        true_gyro[k] = turned / dt
+
+        root = math.sqrt(dt)
+        accel_bias[i, 0] += z[k, 3] * (accel_walk[i] * root)
+        accel_bias[i, 1] += z[k, 4] * (accel_walk[i] * root)
+        gyro_bias[i] += z[k, 5] * gyro_walk[i] * root
+        for axis in range(2):
+            measured = true_accel[k, axis] + accel_bias[i, axis] + z[k, axis] * accel_sigma[i]
+            accel[k, axis] = digitise(measured, accel_range[i], accel_bits[i], quantise[i])
+        measured = true_gyro[k] + gyro_bias[i] + z[k, 2] * gyro_sigma[i]
+        gyro[k] = digitise(measured, gyro_range[i], gyro_bits[i], quantise[i]) if gyro_on[i] else np.nan
+
+        t_ref[i] = t
+        v_ref[i, 0], v_ref[i, 1] = velocity[i, 0], velocity[i, 1]
+        h_ref[i], w_ref[i] = heading[i], omega[i]
+        next_index[i] = math.floor((t - t0 + SAMPLE_SLACK) / period[i]) + 1
+        next_time[i] = t0 + next_index[i] * period[i]
+        due_time[i] = next_time[i] - SAMPLE_SLACK
+    return next_time.min()

@@ -20,6 +20,5 @@ def _constant(value: complex, dtype: type = np.float64) -> np.ndarray:
 
 
 MINUS_ONE, ZERO, HALF, ONE = (_constant(v) for v in (-1.0, 0.0, 0.5, 1.0))
-TWO_PI = _constant(2.0 * np.pi)
 MINUS_I = _constant(-1j, np.complex128)
 MINUS_ONE32, ZERO32, ONE32 = (_constant(v, np.float32) for v in (-1.0, 0.0, 1.0))
