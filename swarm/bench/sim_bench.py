@@ -12,8 +12,11 @@ local``), leadership is off (``--leadership`` turns it on: every robot
 runs its election, heartbeats and all, and then has a brain of its own), no
 log, no plot.
 
-Two runs of it are built. The first runs :meth:`swarm.run.runner.Run.step`
-(brains, IMUs, bus, drive model, physics); the second only its pymunk world,
+Two runs of it are built. The first is ticked as ``swarm run`` ticks it, by
+the same :class:`swarm.run.runner.Recorder` (:meth:`swarm.run.runner.Run.step`:
+brains, IMUs, bus, drive model, physics; then the tick's events written to
+``events.jsonl``, its collisions drained), with log and plot off, so the bench
+and a run agree; the second only its pymunk world,
 its control bodies given the very twists the first one's drives delivered in
 that tick, so it holds the same bodies in the same state (pymunk is
 deterministic; the result says whether they stayed equal): the *floor*,
@@ -30,7 +33,9 @@ import argparse
 import cProfile
 import math
 import pstats
+import tempfile
 import time
+from collections.abc import Iterator
 from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -40,7 +45,7 @@ import numpy as np
 from swarm.bench.report import sizes_type, table, write_json
 
 if TYPE_CHECKING:
-    from swarm.run.runner import Run
+    from swarm.run.runner import Recorder
     from swarm.scenario.spec import Scenario
 
 DEFAULT_SIZES = (10, 100)
@@ -85,7 +90,7 @@ def bench_size(
         host_followers: as :class:`swarm.run.runner.Run` takes it; ``False`` gives
             every robot its own brain and bus (over Zenoh: its own session).
     """
-    from swarm.run.runner import Run  # the runner pulls in scipy and matplotlib: only when benchmarking
+    from swarm.run.runner import Recorder, Run  # the runner pulls in scipy: only when benchmarking
 
     dt = scenario.world.dt
     if warmup is None:
@@ -93,22 +98,25 @@ def bench_size(
     total = (warmup + steps + profile) * dt
     scenario = replace(scenario, duration=max(scenario.duration, total))
     began = time.perf_counter()
-    run = Run(scenario, Path("out") / "bench", host_followers=host_followers)
-    bare = Run(replace(scenario, comms=replace(scenario.comms, transport="local")), Path("out") / "bench")
+    out = tempfile.TemporaryDirectory(prefix="swarm-bench-")
+    run = Run(scenario, Path(out.name), host_followers=host_followers)
+    bare = Run(replace(scenario, comms=replace(scenario.comms, transport="local")), Path(out.name))
     bare.close()  # only its world is used
     floor = bare.world
     built = time.perf_counter() - began
+    events = open(Path(out.name) / "events.jsonl", "w")  # noqa: SIM115 (closed in the finally below)
+    recorder = Recorder(run, events)  # what `swarm run` does with a tick, log and plot off
+    ticks = iter(range(warmup + steps + profile))
 
     def tick() -> tuple[int, int]:
         a = time.perf_counter_ns()
-        run.step()
+        recorder.tick(next(ticks))
         b = time.perf_counter_ns()
         twist = run.world.drive_twist  # made on request: not the floor's to pay
         c = time.perf_counter_ns()
         floor.advance(twist[:, 0], twist[:, 1])
         d = time.perf_counter_ns()
-        run.world.drain_collisions()  # as execute() would; the floor's are only forgotten
-        floor.drain_collisions()
+        floor.drain_collisions()  # the floor's are only forgotten
         return b - a, d - c
 
     try:
@@ -120,11 +128,13 @@ def bench_size(
             full_ns += a
             floor_ns += b
         lockstep = bool(np.array_equal(run.world.pose, floor.pose))
-        top = _profile(run, profile, sort) if profile else None
+        top = _profile(recorder, ticks, profile, sort) if profile else None
         followers = len(run.followers)
         collisions = dict(run.world.collision_counts)
     finally:
         run.close()
+        events.close()
+        out.cleanup()
     n = run.n
     full_s, floor_s = full_ns * 1e-9, floor_ns * 1e-9
     result = {
@@ -151,13 +161,12 @@ def bench_size(
     return result
 
 
-def _profile(run: Run, steps: int, sort: str) -> dict:
-    """Run ``steps`` ticks under cProfile; the top ten functions, per tick."""
+def _profile(recorder: Recorder, ticks: Iterator[int], steps: int, sort: str) -> dict:
+    """Run ``steps`` more ticks (numbered by ``ticks``) under cProfile; the top ten functions, per tick."""
     profiler = cProfile.Profile()
     profiler.enable()
     for _ in range(steps):
-        run.step()
-        run.world.drain_collisions()
+        recorder.tick(next(ticks))
     profiler.disable()
     stats = pstats.Stats(
         profiler

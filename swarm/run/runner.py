@@ -25,14 +25,15 @@ the errors are measured (see :mod:`swarm.run.metrics`).
 from __future__ import annotations
 
 import json
+import math
 import secrets
 import signal
 import sys
 import threading
 from collections import Counter
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, TextIO
 
 import numpy as np
 from numpy.typing import NDArray
@@ -65,6 +66,7 @@ from swarm.sim.range_bearing import Obstacles, RangeBearingConfig, RangeBearingR
 
 if TYPE_CHECKING:
     from swarm.log.live import LiveView
+    from swarm.log.runlog import RunLog
 
 DROP_EVENTS_S = 1.0
 """Simulated seconds between two looks at what the robots dropped (``dropped`` events)."""
@@ -101,21 +103,103 @@ class FollowerView:
     ready: bool
 
 
-@dataclass
 class Trace:
-    """What the run recorded at every leader sample, for metrics and plots."""
+    """What the run recorded at every leader sample, for metrics and plots, in preallocated arrays.
 
-    t: list[float] = field(default_factory=list)
-    poses: list[NDArray[np.float64]] = field(default_factory=list)
-    estimate: list[NDArray[np.float64]] = field(default_factory=list)
-    leaders: list[int] = field(default_factory=list)
-    offsets: list[NDArray[np.float64]] = field(default_factory=list)
-    alive: list[NDArray[np.bool_]] = field(default_factory=list)
-    odometry: list[NDArray[np.float64]] = field(default_factory=list)  # (n, 3) poses the brains had
+    A run knows how many leader samples it will see (one per IMU period, give
+    or take the handovers), so every row is written in place instead of a list
+    of small arrays being stacked at the end; should a run see more (a new
+    leader samples out of step with the old one), the arrays double.
+
+    Args:
+        n: robots.
+        capacity: leader samples to make room for.
+        odometry: whether to record the poses the brains had (modelled odometry).
+    """
+
+    def __init__(self, n: int, capacity: int, odometry: bool = False) -> None:
+        capacity = max(1, capacity)
+        self.size = 0
+        self._t = np.empty(capacity)
+        self._poses = np.empty((capacity, n, 3))
+        self._estimate = np.empty((capacity, 2))
+        self._leaders = np.empty(capacity, dtype=np.int64)
+        self._offsets = np.empty((capacity, n, 2))
+        self._alive = np.empty((capacity, n), dtype=bool)
+        self._odometry = np.empty((capacity, n, 3)) if odometry else None
+
+    def record(
+        self,
+        t: float,
+        poses: NDArray[np.float64],
+        estimate: NDArray[np.float64],
+        leader: int,
+        offsets: NDArray[np.float64],
+        alive: NDArray[np.bool_],
+        odometry: NDArray[np.float64] | None = None,
+    ) -> None:
+        """One leader sample: the truth ``(n, 3)``, the leader's estimate ``(2,)``, who led, the
+        slots ``(n, 2)``, who was up ``(n,)`` and, if recorded, the brains' odometry ``(n, 3)``."""
+        if self.size == len(self._t):
+            self._grow()
+        k = self.size
+        self._t[k] = t
+        self._poses[k] = poses
+        self._estimate[k] = estimate
+        self._leaders[k] = leader
+        self._offsets[k] = offsets
+        self._alive[k] = alive
+        if self._odometry is not None:
+            self._odometry[k] = odometry
+        self.size = k + 1
+
+    def _grow(self) -> None:
+        """Double every array, keeping the rows recorded."""
+        for name in ("_t", "_poses", "_estimate", "_leaders", "_offsets", "_alive", "_odometry"):
+            old = getattr(self, name)
+            if old is not None:
+                new = np.empty((2 * len(old), *old.shape[1:]), dtype=old.dtype)
+                new[: len(old)] = old
+                setattr(self, name, new)
+
+    @property
+    def t(self) -> NDArray[np.float64]:
+        """``(T,)`` the leader's sample times."""
+        return self._t[: self.size]
+
+    @property
+    def poses(self) -> NDArray[np.float64]:
+        """``(T, n, 3)`` every robot's true pose."""
+        return self._poses[: self.size]
+
+    @property
+    def estimate(self) -> NDArray[np.float64]:
+        """``(T, 2)`` the leader's estimate of its position, in its start frame."""
+        return self._estimate[: self.size]
+
+    @property
+    def leaders(self) -> NDArray[np.int64]:
+        """``(T,)`` who led at each sample."""
+        return self._leaders[: self.size]
+
+    @property
+    def offsets(self) -> NDArray[np.float64]:
+        """``(T, n, 2)`` every robot's slot in the formation's frame."""
+        return self._offsets[: self.size]
+
+    @property
+    def alive(self) -> NDArray[np.bool_]:
+        """``(T, n)`` who was up."""
+        return self._alive[: self.size]
+
+    @property
+    def odometry(self) -> NDArray[np.float64] | None:
+        """``(T, n, 3)`` the poses the brains had, if recorded."""
+        return None if self._odometry is None else self._odometry[: self.size]
 
     def arrays(self) -> tuple[NDArray, NDArray, NDArray]:
         """``(t (T,), poses (T, n, 3), leader estimate (T, 2))``."""
-        return np.array(self.t), np.array(self.poses), np.array(self.estimate).reshape(-1, 2)
+        return self.t, self.poses, self.estimate
 
 
 class Run:
@@ -219,7 +303,9 @@ class Run:
         if self.flock is not None:
             self.followers += [FlockSeat(self.flock, row) for row in range(len(hosted))]
         self._everyone = np.ones(self.n, dtype=bool)
-        self.trace = Trace()
+        # One leader sample an IMU period (and one more for a handover's): the trace's rows.
+        samples = math.ceil(sc.duration / self.configs[0].period) + 2
+        self.trace = Trace(self.n, samples, odometry=model is not None)
         self.events: list[dict] = []
         self.leadership = Leadership(self) if sc.leadership.enabled else None
         if sc.comms.transport == "zenoh" and not authenticated(self.key):
@@ -374,14 +460,11 @@ class Run:
                 robot = int(samples.robot[k])
                 self.agents[robot].on_imu(float(samples.t[k]), samples.accel[k], float(samples.gyro[k]))
                 if robot == lead:
-                    self.trace.t.append(float(samples.t[k]))
-                    self.trace.poses.append(world.pose.copy())
-                    self.trace.estimate.append(self.agents[robot].estimator.position.copy())
-                    self.trace.leaders.append(robot)
-                    self.trace.offsets.append(self.offsets.copy())
-                    self.trace.alive.append(alive.copy())
-                    if self.odometry.model is not None:
-                        self.trace.odometry.append(self.odometry.poses())
+                    odometry = self.odometry.poses() if self.odometry.model is not None else None
+                    estimate = self.agents[robot].estimator.position
+                    self.trace.record(
+                        float(samples.t[k]), world.pose, estimate, robot, self.offsets, alive, odometry
+                    )
         self.message = None
         for agent in self.agents.values():
             if alive[agent.robot]:
@@ -483,16 +566,17 @@ class Run:
 
     def metrics(self, status: str) -> dict:
         """Every error of the run so far, as written to ``metrics.json``."""
-        t, poses, estimate = self.trace.arrays()
+        trace = self.trace
+        t, poses, estimate = trace.arrays()
         if self.leadership is not None:
             report = base_report(self.scenario, status, self.world)
             if len(t):
                 report["leadership"] = leadership_metrics(
                     t,
                     poses,
-                    np.array(self.trace.leaders),
-                    np.array(self.trace.offsets),
-                    np.array(self.trace.alive),
+                    trace.leaders,
+                    trace.offsets,
+                    trace.alive,
                     self.leadership.handovers.records,
                     self.scenario.leadership.transient_s,
                     self.scenario.leadership.recovery_margin,
@@ -503,10 +587,8 @@ class Run:
             report = run_metrics(
                 self.scenario, status, self.lead, self.offsets, t, poses, estimate, self.followers, self.world
             )
-        if self.trace.odometry and len(t):
-            report["odometry"] = odometry_report(
-                poses, np.array(self.trace.odometry), self.scenario.odometry.preset
-            )
+        if trace.odometry is not None and len(t):
+            report["odometry"] = odometry_report(poses, trace.odometry, self.scenario.odometry.preset)
         report["dropped"] = dropped_report(*self.dropped())
         return report
 
@@ -579,6 +661,89 @@ class StopRequest:
 REFERENCE_EVERY_S = 5.0
 """How often the followers' references go into the log (Foxglove draws the latest)."""
 
+PROGRESS_EVERY_S = 0.1
+"""Simulated seconds between two updates of the progress bar: a bar call a tick would cost more than
+some of the tick's own work, and a tenth of a second is finer than any bar can show."""
+
+
+class Recorder:
+    """What ``swarm run`` does with every tick: step the run, and record what happened.
+
+    Every event goes to ``events.jsonl``; with a log (``swarm.log.runlog.RunLog``)
+    the tick's roles, poses, commands, formation error, IMU samples, symbols,
+    collisions and now and then the followers' references go into it too.
+    :func:`execute` runs it tick by tick, and so does ``swarm bench sim``,
+    which is how the bench times the very path a run takes.
+
+    Args:
+        run: the run to step.
+        events: the open ``events.jsonl`` (the caller closes it).
+        log: the run's log, or ``None`` (``output.log`` off and no live view).
+        live: the live view pacing the run, if any.
+    """
+
+    def __init__(self, run: Run, events: TextIO, log: RunLog | None = None, live: LiveView | None = None):
+        sc = run.scenario
+        self.run, self.events, self.log, self.live = run, events, log, live
+        self.pose_every = max(1, round(1.0 / (sc.output.pose_rate_hz * sc.world.dt)))
+        self.reference_every = max(1, round(REFERENCE_EVERY_S / sc.world.dt))
+        self.radius = np.array([r["radius"] for r in scene_of(sc)[1]])
+        self.roles: tuple | None = None  # (leader, alive) as /roles last drew them
+
+    def record(self, event: dict) -> None:
+        """One event, into ``events.jsonl`` and the log."""
+        self.events.write(json.dumps(event) + "\n")
+        if self.log:
+            details = {k: v for k, v in event.items() if k not in ("t", "kind", "robot")}
+            self.log.event(event["t"], event["kind"], event["robot"], **details)
+
+    def tick(self, i: int) -> None:
+        """Tick ``i`` (from 0): one :meth:`Run.step`, then what it did, recorded."""
+        run, log = self.run, self.log
+        world = run.world
+        run.step()
+        for event in run.events:
+            self.record(event)
+        if run.events:
+            self.events.flush()
+        collisions = world.drain_collisions()
+        if log is None:
+            return
+        t = world.t
+        if self.live is not None:
+            self.live.pace(t)
+        alive = run.leadership.alive if run.leadership is not None else None
+        now = (run.current_leader, None if alive is None else alive.tobytes())
+        if now != self.roles:
+            self.roles = now
+            log.roles(t, now[0], np.ones(run.n, dtype=bool) if alive is None else alive, self.radius)
+        if (i + 1) % self.pose_every == 0:
+            log.poses(t, world.pose, world.velocity)
+            log.commands(t, *run.commands)
+            if run.leadership is not None and (lead := run.current_leader) is not None:
+                now = world.pose[None], np.array([lead]), run.offsets[None], run.leadership.alive[None]
+                log.formation(t, formation_errors(*now)[0])
+        s = run.samples
+        if s is not None:
+            log.imu(t, s.robot, s.t, s.accel, s.gyro, s.true_accel, s.true_gyro)
+        m = run.message
+        if m is not None:
+            log.symbols(
+                t,
+                m.leader,
+                m.term,
+                m.seq,
+                m.symbols.direction.tolist(),
+                m.symbols.level.tolist(),
+                m.symbols.magnitude.tolist(),
+            )
+        for tc, a, b, kind in collisions:
+            term = run.leadership.term if run.leadership else 0
+            self.record({"t": tc, "kind": "collision", "term": term, "robot": a, "other": b, "against": kind})
+        if (i + 1) % self.reference_every == 0:
+            for follower in run.current_followers():
+                log.reference(t, follower.robot, np.array(follower.reference).reshape(-1, 2))
+
 
 def execute(
     run: Run, progress: bool = True, gif: bool | None = None, live: LiveView | None = None, mp4: bool = False
@@ -607,85 +772,31 @@ def execute(
     log = RunLog(log_path, live=live) if log_path is not None or live is not None else None
     world = run.world
     steps = round(sc.duration / sc.world.dt)
-    pose_every = max(1, round(1.0 / (sc.output.pose_rate_hz * sc.world.dt)))
-    reference_every = max(1, round(REFERENCE_EVERY_S / sc.world.dt))
     status = "complete"
     events_file = open(run.out / "events.jsonl", "w")  # noqa: SIM115 (closed in the finally below)
-
-    def record(event: dict) -> None:
-        events_file.write(json.dumps(event) + "\n")
-        if log:
-            details = {k: v for k, v in event.items() if k not in ("t", "kind", "robot")}
-            log.event(event["t"], event["kind"], event["robot"], **details)
-
-    radius = np.array([r["radius"] for r in robots])
-    roles = None  # (leader, alive) as /roles last drew them
-
+    recorder = Recorder(run, events_file, log, live)
     if log:
         log.scene(0.0, sc.world.arena, obstacles, robots)
         log.poses(0.0, world.pose, world.velocity)
-    record({"t": 0.0, "kind": "leader", "term": 0, "robot": run.lead, "reason": "scenario"})
+    recorder.record({"t": 0.0, "kind": "leader", "term": 0, "robot": run.lead, "reason": "scenario"})
+    every = max(1, round(PROGRESS_EVERY_S / sc.world.dt))
+    bar = tqdm(total=steps, desc=sc.name, unit="step", disable=not progress, mininterval=0.5)
     stop = StopRequest()
     try:
         stop.install()
-        for i in tqdm(range(steps), desc=sc.name, unit="step", disable=not progress, mininterval=0.5):
+        for i in range(steps):
             if stop.requested:
                 raise KeyboardInterrupt
-            run.step()
-            for event in run.events:
-                record(event)
-            if run.events:
-                events_file.flush()
-            if log is None:
-                continue
-            t = world.t
-            if live is not None:
-                live.pace(t)
-            alive = run.leadership.alive if run.leadership is not None else None
-            now = (run.current_leader, None if alive is None else alive.tobytes())
-            if now != roles:
-                roles = now
-                log.roles(t, now[0], np.ones(run.n, dtype=bool) if alive is None else alive, radius)
-            if (i + 1) % pose_every == 0:
-                log.poses(t, world.pose, world.velocity)
-                log.commands(t, *run.commands)
-                if run.leadership is not None and (lead := run.current_leader) is not None:
-                    now = world.pose[None], np.array([lead]), run.offsets[None], run.leadership.alive[None]
-                    log.formation(t, formation_errors(*now)[0])
-            s = run.samples
-            if s is not None:
-                log.imu(t, s.robot, s.t, s.accel, s.gyro, s.true_accel, s.true_gyro)
-            m = run.message
-            if m is not None:
-                log.symbols(
-                    t,
-                    m.leader,
-                    m.term,
-                    m.seq,
-                    m.symbols.direction.tolist(),
-                    m.symbols.level.tolist(),
-                    m.symbols.magnitude.tolist(),
-                )
-            for tc, a, b, kind in world.drain_collisions():
-                record(
-                    {
-                        "t": tc,
-                        "kind": "collision",
-                        "term": run.leadership.term if run.leadership else 0,
-                        "robot": a,
-                        "other": b,
-                        "against": kind,
-                    }
-                )
-            if (i + 1) % reference_every == 0:
-                for follower in run.current_followers():
-                    log.reference(t, follower.robot, np.array(follower.reference).reshape(-1, 2))
+            recorder.tick(i)
+            if (i + 1) % every == 0 or i + 1 == steps:
+                bar.update(i + 1 - bar.n)
     except KeyboardInterrupt:
         status = "interrupted"
     finally:
+        bar.close()
         stop.restore()
         for event in run.drop_events(world.t):  # what was dropped since the last look
-            record(event)
+            recorder.record(event)
         events_file.close()
         metrics = run.write_metrics(status)
         run.close()
@@ -699,7 +810,7 @@ def execute(
     if sc.output.plot and len(t):
         from swarm.plots.figures import plot_run  # matplotlib: 1.5 s to import, only for a figure
 
-        leaders = np.array(run.trace.leaders) if run.leadership else None
+        leaders = run.trace.leaders if run.leadership else None
         plot_run(
             run.out / "trajectory.png",
             f"{sc.name}: {sc.description}",
@@ -726,8 +837,8 @@ def execute(
             robots,
             t,
             poses,
-            np.array(trace.leaders),
-            np.array(trace.alive),
+            trace.leaders,
+            trace.alive,
             progress=progress,
         )
     if status == "interrupted":
