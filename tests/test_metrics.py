@@ -96,3 +96,26 @@ def test_shapes_must_match():
         per_axis_deviation(np.zeros((3, 2)), np.zeros((4, 2)))
     with pytest.raises(ValueError, match="non-empty"):
         discrete_frechet(np.zeros((0, 2)), np.zeros((4, 2)))
+
+
+def test_a_handover_in_a_turn_costs_the_heading_step_times_the_distance():
+    """The formation held still and exact around the old leader; the new one stands in its slot but
+    heads 10° more to the left, as a robot on an outer arc does: its transient is all heading step."""
+    from swarm.run.metrics import leadership_metrics
+
+    slots = np.array([[0.0, 0.0], [-1.5, 1.0], [-1.5, -1.0], [-3.0, 0.0]])  # a wedge, robot 0 ahead
+    t = np.arange(0.0, 4.0, 0.1)
+    poses = np.zeros((len(t), 4, 3))
+    poses[..., :2] = slots + np.array([10.0, 5.0])  # at rest, heading 0: exactly in formation around robot 0
+    leaders = np.where(t < 2.0, 0, 1)
+    poses[t >= 2.0, 1, 2] = math.radians(10.0)  # the new leader's heading
+    alive = np.ones((len(t), 4), dtype=bool)
+    handover = {"t": 2.0, "term": 2, "robot": 1, "from": 0, "reason": "schedule"}
+    every = np.broadcast_to(slots, poses[..., :2].shape)
+    report = leadership_metrics(t, poses, leaders, every, alive, [handover], 10.0, 0.1, 0.1, 0.5)
+    h = report["handovers"][0]
+    assert h["heading_step_deg"] == pytest.approx(10.0)
+    # by hand: each of robots 0, 2, 3 is off by the chord 2·sin(5°)·d, d its distance from robot 1's slot
+    chords = [2 * math.sin(math.radians(5.0)) * math.dist(slots[1], slots[i]) for i in (0, 2, 3)]
+    assert h["heading_share_m"] == pytest.approx(np.mean(chords))
+    assert h["transient_m"] == pytest.approx(h["heading_share_m"])  # nothing else moved

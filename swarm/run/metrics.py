@@ -229,6 +229,35 @@ def handover_transients(
     return out
 
 
+def heading_step(
+    t: NDArray[np.float64],
+    poses: NDArray[np.float64],
+    leaders: NDArray[np.int64],
+    slots: NDArray[np.float64],
+    counted: NDArray[np.bool_],
+    at: float,
+) -> dict[str, float]:
+    """How far the new leader's heading is from the old one's at a handover, and what that alone costs.
+
+    The formation error is measured in the frame of the leader's true pose. In
+    a turn, robots at different slots head differently (each drives its own
+    arc), so at a handover the frame turns by ``heading_step_deg`` even if no
+    robot moves: a robot ``d`` from the new leader's slot is then
+    ``2·sin(|Δθ|/2)·d`` off. ``heading_share_m`` is that, averaged over the
+    robots counted just after the handover: the part of its transient that is
+    the frame's turn, not a robot's motion.
+    """
+    after = int(np.searchsorted(t, at))
+    if after == 0 or after >= len(t):
+        return {"heading_step_deg": math.nan, "heading_share_m": math.nan}
+    old, new = leaders[after - 1], leaders[after]
+    step = float(np.angle(np.exp(1j * (poses[after, new, 2] - poses[after - 1, old, 2]))))
+    offsets = slots[after] - slots[after, new]
+    reach = np.hypot(offsets[:, 0], offsets[:, 1])[counted[after]]
+    share = float(np.mean(2.0 * math.sin(abs(step) / 2.0) * reach)) if reach.size else math.nan
+    return {"heading_step_deg": math.degrees(step), "heading_share_m": share}
+
+
 def rejoining(
     t: NDArray[np.float64], err: NDArray[np.float64], alive: NDArray[np.bool_], radius: float
 ) -> tuple[NDArray[np.bool_], list[dict]]:
@@ -284,7 +313,10 @@ def leadership_metrics(
     for i in range(poses.shape[1]):
         e = err[:, i][~np.isnan(err[:, i])]
         per_robot[f"robot_{i}"] = {**_stats(e), "time_as_leader_s": float(np.sum(leaders == i) * period)}
-    transients = handover_transients(t, mean, handovers, window_s, margin)
+    transients = [
+        {**h, **heading_step(t, poses, leaders, slots, ~np.isnan(err), h["t"])}
+        for h in handover_transients(t, mean, handovers, window_s, margin)
+    ]
     valid = mean[~np.isnan(mean)]
     worst = max((h["transient_m"] for h in transients), default=math.nan)
     return {
