@@ -14,6 +14,11 @@ turns with the robot. Two estimators:
   velocity's change over each sample period, so the stream describes the fused
   estimate, and the leader steers its stream onto the fused path.
 
+In the ``odometry`` mode every robot also knows its own pose better than its
+wheels alone do: :meth:`LeaderEstimator.own_pose` is its odometry's travel
+along its gyro's heading (calibrated at rest, :data:`agents.odometry_fusion.GYRO_HEADING`),
+in its odometry frame, the pose a follower tracks its slot from.
+
 Both can first **calibrate**: the leader stands still for ``calibrate_s``
 seconds, the mean of its samples is the sensors' bias (an MPU-6050's zero-g
 offset is up to ±50 mg, which integrated twice is hundreds of metres a minute),
@@ -32,7 +37,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from agents.odometry_fusion import OdometryFusion
+from agents.odometry_fusion import GYRO_HEADING, OdometryFusion
 from agents.reconstruct import VerletStream
 
 MODES = ("paper", "fused", "odometry")
@@ -79,6 +84,7 @@ class LeaderEstimator:
         self.path = VerletStream()
         self.position = np.zeros(2)
         self._fusion: OdometryFusion | None = None  # mode odometry: from the first odometry reading
+        self._own: OdometryFusion | None = None  # mode odometry: its own pose, in its odometry frame
         self._odometry: tuple[float, float, float, float] | None = None  # t, x, y, θ last pushed
         self._fused_velocity = np.zeros(2)
 
@@ -94,13 +100,20 @@ class LeaderEstimator:
         last = self._odometry
         self._odometry = (t, x, y, th)
         if self._fusion is None:  # in the navigation frame: heading 0 where the robot faced at start
-            self._fusion = OdometryFusion((0.0, 0.0, 0.0), t0=t, speed0=float(speed))
+            self._fusion = OdometryFusion((0.0, 0.0, 0.0), t0=t, speed0=float(speed), config=GYRO_HEADING)
+            self._own = OdometryFusion((x, y, th), t0=t, speed0=float(speed), config=GYRO_HEADING)
             return
         if last is None or t <= last[0]:
             return
         mid = 0.5 * (th + last[3])
         forward = (x - last[1]) * math.cos(mid) + (y - last[2]) * math.sin(mid)
         self._fusion.push_odometry(t, forward, th - last[3])
+        self._own.push_odometry(t, forward, th - last[3])
+
+    def own_pose(self) -> NDArray[np.float64] | None:
+        """Mode ``odometry``: the robot's own pose ``(x, y, θ)`` in its odometry frame, its wheels'
+        travel along its gyro's heading; ``None`` in the other modes (and before any odometry)."""
+        return None if self._own is None else self._own.state().pose
 
     def target(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """``(position, velocity)`` of the estimate in the navigation frame: what the stream should follow."""
@@ -141,6 +154,7 @@ class LeaderEstimator:
             a = a - self.accel_bias
             if self.config.mode == "odometry" and self._fusion is not None and not math.isnan(gyro_z):
                 self._fusion.push_imu(t, a, gyro_z - self.gyro_bias)
+                self._own.push_imu(t, a, gyro_z - self.gyro_bias)
                 f = self._fusion.state()
                 self.heading = f.theta
                 velocity = np.array([f.vx, f.vy])
@@ -201,7 +215,9 @@ class LeaderEstimator:
             self.path.restore(t, self.position, velocity, accel)
         if self.config.mode == "odometry" and t is not None and odometry_pose is not None:
             speed = 0.0 if velocity_body is None else float(np.asarray(velocity_body, dtype=np.float64)[0])
-            self._fusion = OdometryFusion((*self.position, self.heading), t0=t, speed0=speed)
+            self._fusion = OdometryFusion(
+                (*self.position, self.heading), t0=t, speed0=speed, config=GYRO_HEADING
+            )
             self._odometry = (t, *(float(v) for v in odometry_pose))
             c, s = math.cos(heading), math.sin(heading)
             self._fused_velocity = np.array([c * speed, s * speed])

@@ -50,6 +50,21 @@ if TYPE_CHECKING:
 MOVING = 0.05
 """m/s: below this the reconstructed leader is taken as standing, its heading kept."""
 
+SEEN_STALE_S = 0.5
+"""s: a follower whose stream has been silent this long takes no sightings (:meth:`FollowerFlock.see`)."""
+
+SEEN_GATE_M = 0.5
+"""m: a robot (but the leader) seen farther than this from where the correction expects it is not drift."""
+
+HEADING_TRAVEL = 0.2
+"""m: the formation's heading follows the reconstructed velocity's direction over about this much
+travel. The codec's velocity is off by up to a sample's quantisation (a few cm/s when the leader
+brakes), which turns a direction read at a low speed by a tenth of a radian; weighted by the
+distance travelled, a braking leader's last samples hardly turn it (a slot 4 m away was off by
+0.6 m for as long as the formation stood), and a moving leader's heading lags by the curvature
+times this travel (0.01 rad on a 20 m turn).
+"""
+
 
 class FollowerFlock:
     """Followers of one leader, hosted together: each tracks its own slot on the one shared stream.
@@ -234,10 +249,15 @@ class FollowerFlock:
         self._into_own = (np.cos(turn), np.sin(turn))
 
     def _add_sample(self, t: float, accel: tuple[float, float]) -> None:
+        last = self._stream.t
         position = self._stream.push(t, accel)
         velocity = self._stream.velocity
-        if self.turn_with_leader and math.hypot(*velocity) > MOVING:
-            self._heading = math.atan2(velocity[1], velocity[0])
+        speed = math.hypot(*velocity)
+        if self.turn_with_leader and speed > MOVING:
+            turn = math.atan2(velocity[1], velocity[0]) - self._heading
+            turn = (turn + math.pi) % (2.0 * math.pi) - math.pi
+            travel = speed * (t - last) if last is not None else HEADING_TRAVEL
+            self._heading += turn * min(travel / HEADING_TRAVEL, 1.0)
         self._record(t, position)
 
     def _record(self, t: float, position: NDArray[np.float64]) -> None:
@@ -260,20 +280,31 @@ class FollowerFlock:
         differs from where it is seen by what drifted: the leader's estimate,
         this robot's odometry, the codec (and, for a neighbour, its own error).
         The slot moves by the mean difference, low-passed over ``tau`` seconds
-        (the sensor is noisy, the drifts are slow).
+        (the sensor is noisy, the drifts are slow). Two things are not drift
+        and are left out: a stream silent for more than :data:`SEEN_STALE_S`
+        (its leader crashed: carried on at its velocity it runs away from the
+        robot standing there), and a robot other than the leader seen more
+        than :data:`SEEN_GATE_M` from where the correction so far expects it
+        (one rejoining after a reboot, or not yet in its slot).
         """
         t = self._stream.t
         seen = np.asarray(seen, dtype=np.float64).reshape(-1, 2)
-        if t is None or self._awaiting or not len(seen):
+        if t is None or self._awaiting or not len(seen) or now - t > SEEN_STALE_S:
             return
         ahead = self._stream.position + self._stream.velocity * max(now - t, 0.0)
-        relative = _turn(np.asarray(slots, dtype=np.float64).reshape(-1, 2) - self.leader_slot, self._heading)
+        slots = np.asarray(slots, dtype=np.float64).reshape(-1, 2)
+        relative = _turn(slots - self.leader_slot, self._heading)
         q = ahead + relative - self.offset[row]
         c, s = self._into_own[0][row], self._into_own[1][row]
         expected = self.start[row, :2] + np.column_stack(
             [c * q[:, 0] - s * q[:, 1], s * q[:, 0] + c * q[:, 1]]
         )
-        error = (seen - expected).mean(axis=0)
+        errors = seen - expected
+        leader = np.all(slots == self.leader_slot, axis=1)
+        near = leader | (np.hypot(*(errors - self.correction[row]).T) < SEEN_GATE_M)
+        if not near.any():
+            return
+        error = errors[near].mean(axis=0)
         dt = now - self._seen_at.get(row, now - 0.1)
         self._seen_at[row] = now
         step = (error - self.correction[row]) * min(max(dt, 0.0) / tau, 1.0)

@@ -64,22 +64,37 @@ class FusionConfig:
     Attributes:
         heading_tau: s; the odometry's heading pulls the gyro's over about this long.
             Longer trusts the gyro more (better through slip), shorter removes bias faster.
+            ``None``: the heading is the gyro's alone (:data:`GYRO_HEADING`).
         speed_tau: s; the odometry's speed pulls the accelerometer's over about this long.
         estimate_gyro_bias: learn the gyro's zero-rate offset (the integral term).
         estimate_accel_bias: learn the accelerometer's forward offset.
     """
 
-    heading_tau: float = 2.0
+    heading_tau: float | None = 2.0
     speed_tau: float = 0.5
     estimate_gyro_bias: bool = True
     estimate_accel_bias: bool = True
 
     def __post_init__(self) -> None:
-        checks.positive("heading_tau", self.heading_tau)
+        if self.heading_tau is not None:
+            checks.positive("heading_tau", self.heading_tau)
         checks.positive("speed_tau", self.speed_tau)
         for name in ("estimate_gyro_bias", "estimate_accel_bias"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name} must be a bool, got {getattr(self, name)!r}")
+
+
+GYRO_HEADING = FusionConfig(heading_tau=None, estimate_gyro_bias=False)
+"""For a robot whose gyro was calibrated at rest: the heading from the gyro alone, the distance and
+speed from the wheels.
+
+Calibrated standing still, an MPU-6050's remaining offset is its noise over the window and its
+bias walk, about 0.01 rad of heading a minute; the wheels' heading is off by 1 % of every turn
+(a diff drive's track width) or, for a car with a 0.5° steering trim, by 0.03 rad every metre,
+and a filter that pulls the gyro toward it (and learns that error as the gyro's bias) inherits
+it. Over minutes the gyro's walk grows as t^1.5 (0.3 rad after ten); nothing absolute corrects
+either.
+"""
 
 
 @dataclass(frozen=True)
@@ -202,7 +217,7 @@ class OdometryFusion:
                 self._carried += self._theta_odo - self._theta
                 self._theta = self._theta_odo
                 self._omega = turn / period
-        else:
+        elif cfg.heading_tau is not None:
             residual = self._theta_odo - self._theta
             self._theta += min(2.0 * period / cfg.heading_tau, 1.0) * residual
             if cfg.estimate_gyro_bias:

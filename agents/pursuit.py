@@ -28,6 +28,12 @@ from dataclasses import dataclass, field, fields
 import numpy as np
 from numpy.typing import NDArray
 
+REVERSE_RADIUS = 1.0
+"""m: a robot this near a slot it has overshot, a slot standing still, backs into it."""
+
+REVERSE_SLOT_SPEED = 0.05
+"""m/s: below this a slot is taken as standing (a formation that has stopped)."""
+
 
 @dataclass(frozen=True)
 class PursuitConfig:
@@ -130,6 +136,17 @@ def pursuit_commands(
         speed = np.where(car_behind, np.maximum(speed, 0.3 * gains.max_speed), speed)
     v = np.where(parked | spin, 0.0, speed)
     omega = np.where(parked, 0.0, np.where(spin, gains.heading_gain * alpha, speed * curvature))
+    # Just past a slot that has stopped (it braked harder than the robot could): back into it,
+    # pure pursuit with the robot's rear as its front, rather than loop or turn round to it.
+    back = behind & ~parked & (np.hypot(vx, vy) < REVERSE_SLOT_SPEED) & (np.hypot(ex, ey) < REVERSE_RADIUS)
+    if back.any():
+        rear = np.arctan2(np.sin(alpha - np.pi), np.cos(alpha - np.pi))
+        reverse = np.maximum(gains.gain * (ex * cos + ey * sin), -gains.max_speed)
+        bend = np.minimum(
+            np.maximum(2.0 * np.sin(rear) / np.maximum(np.hypot(ex, ey), gains.min_lookahead), -limit), limit
+        )
+        v = np.where(back, reverse, v)
+        omega = np.where(back, -reverse * bend, omega)
     return v, omega
 
 

@@ -146,7 +146,10 @@ class RobotAgent:
         self._order_inbox = Inbox(config.key, keys.sender)
         self._dropped: Counter[str] = Counter()  # what its followers of earlier leaders dropped
         self._odometry: tuple[float, NDArray[np.float64], NDArray[np.float64]] | None = None
-        self._at_sample = self._odometry  # the odometry read when its IMU last sampled
+        # When its IMU last sampled: t, where it thought it was (pose), its odometry's reading, velocity.
+        self._at_sample: (
+            tuple[float, NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]] | None
+        ) = None
         self._correction = np.zeros(2)  # its slot's correction from sightings, kept across handovers
         self.role: Role | None = None
         if config.handover is not None:
@@ -202,12 +205,13 @@ class RobotAgent:
         if self._odometry is None:
             self.leader.take_over(c.offset, 0.0)
         else:
-            # From the odometry of its last IMU sample if it has one: a stream's state is at its
-            # samples, and a follower's speed between two samples is anything but steady.
-            odometry = self._at_sample or self._odometry
-            t, pose, velocity = odometry
+            # From where it thought it was at its last IMU sample if it has one (its fused pose with
+            # the odometry estimator): a stream's state is at its samples, and a follower's speed
+            # between two samples is anything but steady.
+            t, odometry, velocity = self._odometry
+            t, pose, odometry, velocity = self._at_sample or (t, self.pose, odometry, velocity)
             position, heading = self.stream_pose(pose)
-            self.leader.take_over(position, heading, velocity, t, pose)
+            self.leader.take_over(position, heading, velocity, t, odometry)
 
     def stream_pose(self, pose: ArrayLike) -> tuple[NDArray[np.float64], float]:
         """Where odometry ``pose`` ``(x, y, θ)`` is in the formation's stream coordinates.
@@ -278,7 +282,7 @@ class RobotAgent:
         if tau is None or follower is None or leader is None or self._odometry is None:
             return
         seen, slots = ahead_sightings(
-            self._odometry[1],
+            self.pose,
             self.robot,
             leader,
             self.config.slots,
@@ -290,14 +294,27 @@ class RobotAgent:
             follower.see_robots(t, seen, slots, tau)
             self._correction = follower.correction[0].copy()
 
+    @property
+    def pose(self) -> NDArray[np.float64] | None:
+        """Where it thinks it is, ``(x, y, θ)`` in its odometry frame: what it tracks its slot from.
+
+        With the ``odometry`` estimator its wheels' travel along its gyro's heading
+        (:meth:`agents.estimator.LeaderEstimator.own_pose`), otherwise its odometry's
+        reading; ``None`` before any odometry.
+        """
+        own = self.estimator.own_pose()
+        if own is not None:
+            return own
+        return None if self._odometry is None else self._odometry[1]
+
     def on_odometry(self, t: float, pose: ArrayLike, velocity_body: ArrayLike) -> None:
         """Take a reading of its wheel odometry: ``(x, y, θ)`` and ``(forward, left)`` m/s, at ``t``."""
         # Copies: a caller may hand in views of arrays it goes on updating (a simulator's poses).
         self._odometry = (t, np.array(pose, dtype=np.float64), np.array(velocity_body, dtype=np.float64))
+        self.estimator.push_odometry(t, self._odometry[1], float(self._odometry[2][0]))
         sampled = self.estimator.last_sample
         if sampled is not None and abs(sampled - t) < 1e-9:
-            self._at_sample = self._odometry
-        self.estimator.push_odometry(t, self._odometry[1], float(self._odometry[2][0]))
+            self._at_sample = (t, self.pose.copy(), self._odometry[1], self._odometry[2])
 
     def decide(
         self, t: float, battery: float, pose: ArrayLike, velocity_body: ArrayLike
@@ -319,7 +336,7 @@ class RobotAgent:
         role = self.role
         if role is None:
             return []
-        events = role.tick(t, battery, self._odometry[1][:2])
+        events = role.tick(t, battery, self.pose[:2])
         elector = role.elector
         if elector.role == LEADER:
             if not self.is_leader:
@@ -343,7 +360,7 @@ class RobotAgent:
         goal = self.role.policy.goal
         if goal is None:
             return None
-        x, y, th = (float(v) for v in self._odometry[1])
+        x, y, th = (float(v) for v in self.pose)
         slots = np.asarray(self.config.slots, dtype=np.float64)
         own = slots[self.robot]
         distances = {}
@@ -423,14 +440,15 @@ class RobotAgent:
             return None
         return self.follower
 
-    def command(self, pose: ArrayLike) -> tuple[float, float] | None:
-        """Read the bus and return the wheel command; ``None`` for a leader, which is driven from outside."""
+    def command(self) -> tuple[float, float] | None:
+        """Read the bus and return the wheel command towards its slot from where it thinks it is
+        (:attr:`pose`); ``None`` for a leader, which is driven from outside."""
         if self.leader is not None:
             return None
         follower = self.tracking()
-        if follower is None:
+        if follower is None or self.pose is None:
             return 0.0, 0.0
-        return follower.command(np.asarray(pose, dtype=np.float64))
+        return follower.command(self.pose)
 
     def publish(self) -> SymbolMessage | None:
         """Send what the leader sampled this tick; the message sent, if any."""

@@ -115,3 +115,135 @@ def test_range_and_bearing_readings_reach_the_followers_in_a_run():
         assert np.abs(run.flock.correction).max() > 0.0  # the hosted followers took their readings
     finally:
         run.close()
+
+
+def test_with_the_gyro_heading_a_wheel_heading_that_is_off_does_not_turn_the_pose():
+    """A car with a steering trim: its wheels say it turns 0.01 rad every step while its gyro (and
+    the truth) say straight. The default filter follows the wheels at low frequency; ``GYRO_HEADING``
+    keeps the gyro's heading, and the pose goes straight on."""
+    from agents.odometry_fusion import GYRO_HEADING, FusionConfig, OdometryFusion
+
+    poses = {}
+    for name, config in (("default", FusionConfig()), ("gyro", GYRO_HEADING)):
+        fusion = OdometryFusion(speed0=0.5, config=config)
+        for k in range(1, 201):  # 20 s at 0.5 m/s
+            fusion.push_odometry(0.1 * k, 0.05, 0.01)
+            fusion.push_imu(0.1 * k, [0.0, 0.0], 0.0)
+        poses[name] = fusion.state().pose
+    assert abs(poses["default"][2]) > 1.0  # it took the wheels' 2 rad
+    assert poses["gyro"].tolist() == pytest.approx([10.0, 0.0, 0.0], abs=1e-3)  # the first step: the wheels'
+    assert poses["gyro"][2] == 0.0
+
+
+def test_with_the_odometry_estimator_followers_track_from_their_wheels_along_their_gyro():
+    """Every follower's pursuit starts from the pose its own brain fused (never the truth, nor its
+    raw odometry), and an Ackermann car's fused heading is far nearer the truth than its wheels'."""
+    seen = []
+    pursuit = runner_module.pursuit_commands
+
+    def spy_pursuit(poses, *args):
+        own = {robot: agent.pose.copy() for robot, agent in run.agents.items() if robot != run.lead}
+        seen.append((np.array(poses, dtype=float), own))
+        return pursuit(poses, *args)
+
+    sc = scenario.load(
+        "wedge", [*SHORT, "imu.preset=datasheet", "odometry.preset=typical", "estimator.mode=odometry"]
+    )
+    run = Run(sc, Path("unused"), duration=20.0)
+    runner_module.pursuit_commands = spy_pursuit
+    try:
+        for _ in range(2000):
+            run.step()
+        tracked, own = seen[-1]
+        odometry = run.odometry.poses()
+        assert len(own) == run.n - 1
+        for robot, pose in own.items():
+            assert np.array_equal(tracked[robot], pose) and not np.array_equal(pose, odometry[robot])
+        cars = [i for i, r in enumerate(sc.expanded_robots()) if r.kind == "ackermann"]
+        truth = run.world.pose
+        for car in cars:
+            fused = abs(run.agents[car].pose[2] - truth[car, 2])
+            wheels = abs(odometry[car, 2] - truth[car, 2])
+            assert fused < 0.02 < 0.1 < wheels
+    finally:
+        runner_module.pursuit_commands = pursuit
+        run.close()
+
+
+def _braking_follower(slot):
+    """A leader that drives straight at 0.5 m/s, brakes to a crawl and gets a sideways kick (what
+    a codec's quantised direction does to a braking stream): its follower in ``slot``."""
+    from agents.eightstar import StarCodec
+    from agents.estimator import EstimatorConfig
+    from agents.follower import FollowerBrain
+    from agents.leader import LeaderBrain, symbols_key
+    from agents.pursuit import PursuitConfig
+    from comms.bus import LocalNetwork
+
+    network = LocalNetwork()
+    codec = StarCodec(feedback=True)
+    leader = LeaderBrain(0, codec, EstimatorConfig("fused", 0.0), network.connect(), "t", period=0.1)
+    follower = FollowerBrain(
+        1, codec, network.connect(), symbols_key("t", 0), (*slot, 0.0), slot, PursuitConfig()
+    )
+    accel = [[0.5, 0.0]] * 10 + [[0.0, 0.0]] * 20 + [[-2.0, 0.0]] * 2 + [[0.0, 1.0]] + [[0.0, 0.0]] * 3
+    for k, a in enumerate(accel, start=1):
+        leader.on_imu(0.1 * k, a, 0.0)
+        leader.tick()
+        follower.receive()
+    return follower
+
+
+def test_a_braking_leader_hardly_turns_the_formation():
+    """The direction of a crawling stream (here 0.12 m/s, 54° off) is mostly the codec's error:
+    weighted by the travel it turns the formation by a fifth of that, and a slot 3 m behind moves
+    half a metre, not 2.7 m as when the formation took the direction whole."""
+    follower = _braking_follower((-3.0, 0.0))
+    assert follower.flock._heading < 0.25
+    assert np.hypot(*(follower.slot[0] - follower.leader_path[-1] - [-3.0, 0.0])) < 1.0
+
+
+def test_a_robot_past_a_slot_that_stopped_backs_into_it():
+    """Overshot by 0.3 m when the formation stopped: a diff drive and a car both reverse into the slot
+    (a car looping round at full lock would swing metres wide), and come to rest in it."""
+    from agents.pursuit import PursuitConfig, pursuit_command
+    from swarm.sim.kinematics import unicycle_step
+
+    for config in (PursuitConfig(), PursuitConfig(max_speed=1.5, min_turning_radius=0.44)):
+        pose = np.array([0.3, 0.05, 0.0])
+        v, _ = pursuit_command(pose, np.zeros(2), np.zeros(2), config)
+        assert v < 0.0
+        worst = 0.0
+        for _ in range(500):  # 5 s at 100 Hz
+            v, w = pursuit_command(pose, np.zeros(2), np.zeros(2), config)
+            pose = unicycle_step(pose, v * 0.01, w * 0.01, 1.0)
+            worst = max(worst, float(np.hypot(*pose[:2])))
+        assert np.hypot(*pose[:2]) < 0.1 and worst < 0.35
+
+
+def test_a_silent_stream_and_a_robot_far_from_where_it_is_expected_are_not_drift():
+    """After the leader's stream stops (a crash), and for a neighbour seen 2 m off (rejoining after a
+    reboot), the correction stays where it was."""
+    from agents.eightstar import StarCodec
+    from agents.estimator import EstimatorConfig
+    from agents.follower import FollowerBrain
+    from agents.leader import LeaderBrain, symbols_key
+    from agents.pursuit import PursuitConfig
+    from comms.bus import LocalNetwork
+
+    network = LocalNetwork()
+    codec = StarCodec(feedback=True)
+    leader = LeaderBrain(0, codec, EstimatorConfig("fused", 0.0), network.connect(), "t", period=0.1)
+    follower = FollowerBrain(
+        1, codec, network.connect(), symbols_key("t", 0), (-1.0, 1.0, 0.0), (-1.0, 1.0), PursuitConfig()
+    )
+    for k in range(1, 11):
+        leader.on_imu(0.1 * k, [0.0, 0.0], 0.0)
+        leader.tick()
+        follower.receive()
+    follower.see_robots(1.0, [[1.0, 0.0]], [[-1.0, 0.0]], tau=0.1)  # a neighbour 2 m off: not drift
+    assert follower.correction[0].tolist() == [0.0, 0.0]
+    follower.see_robots(1.1, [[0.2, 0.0]], [[0.0, 0.0]], tau=0.1)  # near: taken
+    assert follower.correction[0].tolist() == pytest.approx([0.2, 0.0])
+    follower.see_robots(1.7, [[0.4, 0.0]], [[0.0, 0.0]], tau=0.1)  # the stream silent 0.7 s
+    assert follower.correction[0].tolist() == pytest.approx([0.2, 0.0])

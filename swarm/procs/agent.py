@@ -187,7 +187,7 @@ class AgentProcess:
         if (agent.is_leader, agent.following) != was and (agent.is_leader or agent.following is not None):
             role = "leads" if agent.is_leader else f"follows robot {agent.following}"
             self._say(f"{role} in term {agent.term} from t={latest.t:.2f} s")
-        command = agent.command(latest.pose)
+        command = agent.command()
         agent.publish()  # a leader's symbols, straight to the followers
         v, omega = command if command is not None else (0.0, 0.0)
         reason, term = self.handed

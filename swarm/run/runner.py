@@ -275,7 +275,9 @@ class Run:
         # their followers: without leadership one flock for all (agents.flock), with it one flock
         # per group that starts following together (agents.hosting).
         shareable = host_followers and sc.comms.faults == FaultSpec.none()
-        hosted = self._others() if shareable and not sc.leadership.enabled else []
+        # A robot that fuses its odometry with its gyro keeps a pose of its own: it needs a brain.
+        fusing = sc.estimator.mode == "odometry"
+        hosted = self._others() if shareable and not sc.leadership.enabled and not fusing else []
         first = self.configs[0]
         self.host = (
             FlockHost(self.network.connect(), first.codec, first.turn_with_leader, first.key)
@@ -436,9 +438,10 @@ class Run:
         # The robots a policy drives; a crashed one stays put.
         driven = None if drive is None else np.asarray(drive[2], dtype=bool) & alive
         cmd_v, cmd_w = np.zeros(self.n), np.zeros(self.n)
-        if self.leadership is None and lead in self.agents:  # its odometry, for its estimator
-            odometry = self.odometry
-            self.agents[lead].on_odometry(world.t, odometry.poses()[lead], odometry.body_velocity()[lead])
+        if self.leadership is None:  # each brain's odometry, for its estimator
+            pose, body = self.odometry.poses(), self.odometry.body_velocity()
+            for robot, agent in self.agents.items():
+                agent.on_odometry(world.t, pose[robot], body[robot])
         t_move = world.t - self.scenario.leader.warmup
         if lead is not None and t_move >= 0 and not self.motion.done:
             slot = tuple(self.offsets[lead]) if self.leadership else (0.0, 0.0)
@@ -560,9 +563,22 @@ class Run:
             slot[robots], slot_velocity[robots] = flock_of.slot[rows], flock_of.slot_velocity[rows]
         if hosted:
             slot[self._hosted], slot_velocity[self._hosted] = flock.slot, flock.slot_velocity
-        v, w = pursuit_commands(self.odometry.poses(), slot, slot_velocity, self._gains)
+        v, w = pursuit_commands(self._own_poses(), slot, slot_velocity, self._gains)
         np.copyto(cmd_v, v, where=tracks)
         np.copyto(cmd_w, w, where=tracks)
+
+    def _own_poses(self) -> NDArray[np.float64]:
+        """``(n, 3)`` where each robot's brain thinks it is (:attr:`agents.robot.RobotAgent.pose`):
+        its odometry, or with the ``odometry`` estimator that fused with its gyro."""
+        poses = self.odometry.poses()
+        if self.scenario.estimator.mode != "odometry":
+            return poses
+        poses = poses.copy()
+        for robot, agent in self.agents.items():
+            own = agent.pose
+            if own is not None:
+                poses[robot] = own
+        return poses
 
     def metrics(self, status: str) -> dict:
         """Every error of the run so far, as written to ``metrics.json``."""
