@@ -238,6 +238,12 @@ def test_invalid_fleet_and_commands_are_refused():
         fleet.step([0.0, 0.0], [0.0, 0.0], 0.0)
 
 
+# numpy's own tan and arctan are vectorised (AVX-512) versions that differ from the C library's
+# in the last bit of some results; the kernels use the C library's, so the oracle does too.
+libm_tan = np.vectorize(math.tan, otypes=[float])
+libm_atan = np.vectorize(math.atan, otypes=[float])
+
+
 def reference_step(fleet, state, cmd_v, cmd_omega, dt):
     """The drive models in numpy, whole arrays at a time: the oracle the compiled kernel is checked by.
 
@@ -259,7 +265,7 @@ def reference_step(fleet, state, cmd_v, cmd_omega, dt):
     omega_out[diff] = (wheels[diff, 1] - wheels[diff, 0]) / fleet.track_width[diff]
     # cars: steer toward atan(L·ω/v) unless nearly stopped, rate-limit steering and speed
     moving = car & (np.abs(cmd_v) > STEER_HOLD_SPEED)
-    wanted = np.arctan(fleet.wheelbase[moving] * cmd_omega[moving] / cmd_v[moving])
+    wanted = libm_atan(fleet.wheelbase[moving] * cmd_omega[moving] / cmd_v[moving])
     target[moving] = np.clip(wanted, -fleet.max_steer[moving], fleet.max_steer[moving])
     d = fleet.max_steer_rate[car] * dt
     steer[car] = np.minimum(np.maximum(target[car], steer[car] - d), steer[car] + d)
@@ -267,7 +273,7 @@ def reference_step(fleet, state, cmd_v, cmd_omega, dt):
     d = fleet.max_accel[car] * dt
     speed[car] = np.minimum(np.maximum(goal_speed, speed[car] - d), speed[car] + d)
     v_out[car] = speed[car]
-    omega_out[car] = speed[car] * np.tan(steer[car]) / fleet.wheelbase[car]
+    omega_out[car] = speed[car] * libm_tan(steer[car]) / fleet.wheelbase[car]
     return (v_out, omega_out), (wheels, speed, steer, target)
 
 
@@ -277,17 +283,13 @@ def reference_step(fleet, state, cmd_v, cmd_omega, dt):
         lambda lim: st.tuples(st.just(lim), commands(len(lim), st.integers(1, 60)))
     )
 )
-def test_the_compiled_drive_models_equal_the_numpy_reference(case):
-    """Diff drives bit for bit; cars to 1e-15: their tan and atan are the C library's, and numpy's
-    own (AVX-512) versions differ from it in the last bit of some results."""
+def test_the_compiled_drive_models_equal_the_numpy_reference_bit_for_bit(case):
     limits, cmds = case
     fleet = Fleet(limits)
-    car = fleet.is_ackermann
     for cmd_v, cmd_omega in cmds:
         state = (fleet.wheels, fleet.speed, fleet.steer, fleet.steer_target)
         (v_ref, omega_ref), state_ref = reference_step(fleet, state, cmd_v, cmd_omega, DT)
         v, omega = fleet.step(cmd_v, cmd_omega, DT)
-        assert np.array_equal(v[~car], v_ref[~car]) and np.array_equal(omega[~car], omega_ref[~car])
-        assert np.array_equal(fleet.wheels, state_ref[0])
-        for got, want in ((v, v_ref), (omega, omega_ref), (fleet.steer, state_ref[2])):
-            np.testing.assert_allclose(got[car], want[car], rtol=1e-15, atol=1e-300)
+        assert np.array_equal(v, v_ref) and np.array_equal(omega, omega_ref)
+        after = (fleet.wheels, fleet.speed, fleet.steer, fleet.steer_target)
+        assert all(np.array_equal(a, b) for a, b in zip(after, state_ref, strict=True))

@@ -257,3 +257,85 @@ def test_same_seed_same_readings_and_reset():
     odo.step([1.0, 1.0], [0.0, 0.0], 1.0)
     odo.reset([[1.0, 2.0, 3.0], [0.0, 0.0, 0.0]])
     assert np.array_equal(odo.pose, [[1.0, 2.0, 3.0], [0.0, 0.0, 0.0]])
+
+
+# numpy's own tan and arctan are vectorised (AVX-512) versions that differ from the C library's
+# in the last bit of some results; the kernels use the C library's, so the oracle does too.
+libm_tan = np.vectorize(math.tan, otypes=[float])
+libm_atan = np.vectorize(math.atan, otypes=[float])
+
+
+class ReferenceOdometry:
+    """Wheel odometry in numpy, whole arrays at a time: the oracle the compiled kernel is checked by."""
+
+    FIELDS = ("diameter_ratio", "scale", "track_ratio", "wheelbase_ratio", "slip_variance", "tick")
+    FIELDS += ("steer_lsb", "steer_noise", "steer_bias")
+
+    def __init__(self, configs, rng, fleet):
+        self.col = {k: np.array([getattr(c, k) for c in configs], dtype=float) for k in self.FIELDS}
+        self.rng, self.car, self.diff = rng, fleet.is_ackermann, ~fleet.is_ackermann
+        self.track, self.base = fleet.track_width, fleet.wheelbase
+        self.travel = np.zeros((len(configs), 2))  # a diff drive's wheels; a car's rear axle in column 0
+        self.true_steer = np.zeros(len(configs))
+        self.pose = np.zeros((len(configs), 3))
+
+    def encoders(self, rows, ground, z, gain):
+        """The errors of the encoders of ``rows`` (columns of ``ground``) reading travels ``ground``."""
+        slip = np.sqrt(self.col["slip_variance"][rows, None] * np.abs(ground)) * z
+        read = (ground + slip) * gain
+        err = ground * (gain - 1.0) + slip * gain
+        tick = self.col["tick"][rows, None]
+        wheels = slice(0, ground.shape[1])
+        travel = self.travel[rows, wheels]
+        safe = np.where(tick > 0, tick, 1.0)
+        counted = (np.floor((travel + read) / safe) - np.floor(travel / safe)) * safe - read
+        self.travel[rows, wheels] += read
+        return np.where(tick > 0, err + counted, err)
+
+    def step(self, v, omega, dt):
+        col, car, diff = self.col, self.car, self.diff
+        distance, turn = v * dt, omega * dt
+        z = self.rng.standard_normal((len(v), 2))
+        err_d, err_turn, steer = np.zeros(len(v)), np.zeros(len(v)), np.full(len(v), np.nan)
+        # diff drives: both wheels, the turn over the track they believe
+        e_d, e_s, lever = col["diameter_ratio"][diff], col["scale"][diff], 0.5 * self.track[diff]
+        gain = np.stack([(e_d + 1.0) / (2.0 * e_s), (e_d + 1.0) / (2.0 * e_s * e_d)], axis=1)
+        ground = np.stack([distance[diff] + turn[diff] * -lever, distance[diff] + turn[diff] * lever], axis=1)
+        err = self.encoders(diff, ground, z[diff], gain)
+        err_d[diff] = 0.5 * (err[:, 0] + err[:, 1])
+        believed = self.track[diff] / col["track_ratio"][diff]
+        err_turn[diff] = turn[diff] * (col["track_ratio"][diff] - 1.0) + (err[:, 1] - err[:, 0]) / believed
+        # cars: the rear axle, the steering sensor, the turn over the wheelbase they believe
+        moving = car & (np.abs(v) > 1e-3)
+        self.true_steer[moving] = libm_atan(self.base[moving] * omega[moving] / v[moving])
+        err_d[car] = self.encoders(car, distance[car, None], z[car, :1], 1.0 / col["scale"][car, None])[:, 0]
+        sensed = self.true_steer[car] + col["steer_bias"][car] + col["steer_noise"][car] * z[car, 1]
+        lsb = col["steer_lsb"][car]
+        steer[car] = np.where(lsb > 0, np.rint(sensed / np.where(lsb > 0, lsb, 1.0)) * lsb, sensed)
+        implied = (
+            (distance[car] + err_d[car])
+            * libm_tan(steer[car])
+            / (self.base[car] / col["wheelbase_ratio"][car])
+        )
+        err_turn[car] = implied - distance[car] * libm_tan(self.true_steer[car]) / self.base[car]
+        d_forward, d_theta = distance + err_d, turn + err_turn
+        self.pose = unicycle_step(self.pose, d_forward, d_theta, 1.0)
+        return self.pose, d_forward, d_theta, steer
+
+
+def test_the_compiled_odometry_equals_the_numpy_reference_bit_for_bit():
+    fleet = Fleet(
+        [DiffDriveLimits(), AckermannLimits(), DiffDriveLimits(track_width=0.16), AckermannLimits()] * 2
+    )
+    configs = [OdometryConfig.typical(), OdometryConfig.perfect(ticks_per_rev=64)] * 4
+    odo = WheelOdometry.for_fleet(fleet, configs, np.random.default_rng(8))
+    reference = ReferenceOdometry(configs, np.random.default_rng(8), fleet)
+    rng = np.random.default_rng(9)
+    for _ in range(400):
+        v, omega = rng.uniform(-1.0, 1.0, 8), rng.uniform(-2.0, 2.0, 8)
+        v[rng.random(8) < 0.1] = 0.0  # a car held at rest keeps its steering
+        reading = odo.step(v, omega, 0.01)
+        pose, d_forward, d_theta, steer = reference.step(v, omega, 0.01)
+        assert np.array_equal(reading.d_forward, d_forward) and np.array_equal(reading.d_theta, d_theta)
+        assert np.array_equal(reading.steer, steer, equal_nan=True)
+        assert np.array_equal(reading.pose, pose)

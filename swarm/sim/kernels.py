@@ -13,9 +13,11 @@ the same order of operations, and only functions whose results do not depend
 on who computes them (``+ − × ÷``, ``sqrt``, ``floor``, ``rint``, and ``sin``
 and ``cos``, which numpy and numba both take from the C library). ``tan`` and
 ``atan`` are the exceptions: numpy has its own vectorised versions on CPUs with
-AVX-512 that differ from the C library's in the last bit of some results, so on
-such a CPU a car's steering can differ from numpy's by one unit in the last
-place (the tests compare with numpy at ``rtol=1e-15``).
+AVX-512 that differ from the C library's in the last bit of some results (about
+one in 200 for ``tan``, one in 700 for ``atan``), so on such a CPU a car's
+steering and odometry can differ from the numpy code's by one unit in the last
+place. The tests' numpy oracles take ``tan`` and ``atan`` from the C library, as
+the kernels do, and then agree with them bit for bit.
 
 The kernels have explicit signatures, so each is compiled once, when this
 module is first imported, and ``cache=True`` keeps the machine code in
@@ -338,3 +340,138 @@ def imu_sample(
         next_time[i] = t0 + next_index[i] * period[i]
         due_time[i] = next_time[i] - SAMPLE_SLACK
     return next_time.min()
+
+
+@njit(cache=True)
+def count_ticks(travel: float, read: float, tick: float) -> float:
+    """What counting whole encoder ticks adds to the increment ``read`` of a wheel's running ``travel``.
+
+    Ticks are counted over the whole run (``floor(travel / tick)``), so the
+    quantisation error of the total is always under one tick.
+
+    >>> count_ticks(0.0, 0.3, 1.0), count_ticks(0.9, 0.3, 1.0)  # no tick passed; one passed
+    (-0.3, 0.7)
+    """
+    before = math.floor(travel / tick)
+    after = math.floor((travel + read) / tick)
+    return (after - before) * tick - read
+
+
+@njit(cache=True)
+def encoder(
+    ground: float, z: float, gain: float, slip: float, tick: float, travel: float
+) -> tuple[float, float]:
+    """One encoder's reading of its wheel's ground travel ``ground`` this step: ``(error, reading)``.
+
+    The wheel slips by a normal error of variance ``slip·|ground|`` (``z`` the standard
+    normal draw); the encoder reads that travel times its ``gain`` (the nominal over the
+    actual wheel radius) and, if ``tick > 0``, counts it in whole ticks of its running
+    ``travel``. The error is the reading less ``ground``: an exact zero when there is no
+    error of any kind.
+
+    >>> encoder(0.5, 0.0, 1.0, 0.0, 0.0, 0.0)  # perfect
+    (0.0, 0.5)
+    >>> encoder(0.5, 0.0, 1.02, 0.0, 0.0, 0.0)[0] == 0.5 * (1.02 - 1.0)  # a wheel 2 % too small
+    True
+    """
+    slipped = math.sqrt(slip * abs(ground)) * z
+    reading = (ground + slipped) * gain
+    error = ground * (gain - 1.0) + slipped * gain
+    if tick > 0.0:
+        error += count_ticks(travel, reading, tick)
+    return error, reading
+
+
+@njit(
+    void(
+        *(float64, F, F, float64[:, :], boolean, F),  # dt, the twists, z, the true steering if given
+        *(boolean[:], F, F, F, F, float64[:, :], F, F, F, F, F),  # the geometry and the errors
+        *(float64[:, :], F, float64[:, :]),  # state: encoder travel, the cars' steering, pose
+        *(F, F, F, F, F),  # readings
+    ),
+    cache=True,
+)
+def odometry_step(
+    dt: float,
+    v: np.ndarray,
+    omega: np.ndarray,
+    z: np.ndarray,
+    steer_given: bool,
+    given_steer: np.ndarray,
+    is_car: np.ndarray,
+    track: np.ndarray,
+    track_ratio: np.ndarray,
+    wheelbase: np.ndarray,
+    wheelbase_ratio: np.ndarray,
+    gain: np.ndarray,
+    slip: np.ndarray,
+    tick: np.ndarray,
+    steer_lsb: np.ndarray,
+    steer_noise: np.ndarray,
+    steer_bias: np.ndarray,
+    travel: np.ndarray,
+    true_steer: np.ndarray,
+    pose: np.ndarray,
+    speed: np.ndarray,
+    yaw_rate: np.ndarray,
+    d_forward: np.ndarray,
+    d_theta: np.ndarray,
+    steer: np.ndarray,
+) -> None:
+    """Advance every robot's odometry by one step of its wheels' true twist ``(v, omega)`` held for ``dt``.
+
+    Each measured increment is the true one plus an error that is an exact zero when
+    the robot's configuration has none, so a perfect odometer's pose is :func:`unicycle`
+    of the true twists, bit for bit. A diff drive reads both wheels (:func:`encoder`;
+    row ``i`` of ``gain``, ``travel`` and ``z``: left, right) and turns by their
+    difference over the track it believes, ``track / track_ratio``. A car reads its
+    rear axle (column 0) and its steering sensor (bias, white noise ``z[i, 1]``,
+    resolution ``steer_lsb``), and turns by ``d·tan(steer)`` over the wheelbase it
+    believes; its true steering is ``given_steer`` if given, else
+    :func:`ackermann_steer` of the twist, held while ``|v| ≤`` :data:`STEER_HOLD_SPEED`.
+    """
+    n = v.size
+    for i in range(n):
+        if not (math.isfinite(v[i]) and math.isfinite(omega[i])):
+            raise ValueError("v and omega must be finite")
+        if steer_given and is_car[i] and not math.isfinite(given_steer[i]):
+            raise ValueError("steer must be finite")
+    for i in range(n):
+        distance = v[i] * dt
+        turn = omega[i] * dt
+        if is_car[i]:
+            if steer_given:
+                true_steer[i] = given_steer[i]
+            elif abs(v[i]) > STEER_HOLD_SPEED:
+                true_steer[i] = ackermann_steer(v[i], omega[i], wheelbase[i])
+            err_d, reading = encoder(distance, z[i, 0], gain[i, 0], slip[i], tick[i], travel[i, 0])
+            travel[i, 0] += reading
+            sensed = true_steer[i] + steer_bias[i] + steer_noise[i] * z[i, 1]
+            if steer_lsb[i] > 0.0:
+                sensed = np.rint(sensed / steer_lsb[i]) * steer_lsb[i]
+            believed = wheelbase[i] / wheelbase_ratio[i]
+            # the heading change the sensors imply, less the true one
+            implied = (distance + err_d) * math.tan(sensed) / believed
+            err_turn = implied - distance * math.tan(true_steer[i]) / wheelbase[i]
+            steer[i] = sensed
+        else:
+            lever = 0.5 * track[i]
+            err_left, read_left = encoder(
+                distance + turn * -lever, z[i, 0], gain[i, 0], slip[i], tick[i], travel[i, 0]
+            )
+            err_right, read_right = encoder(
+                distance + turn * lever, z[i, 1], gain[i, 1], slip[i], tick[i], travel[i, 1]
+            )
+            travel[i, 0] += read_left
+            travel[i, 1] += read_right
+            err_d = 0.5 * (err_left + err_right)
+            believed = track[i] / track_ratio[i]
+            err_turn = turn * (track_ratio[i] - 1.0) + (err_right - err_left) / believed
+            steer[i] = np.nan
+        d_forward[i] = distance + err_d
+        d_theta[i] = turn + err_turn
+        speed[i] = v[i] + err_d / dt
+        yaw_rate[i] = omega[i] + err_turn / dt
+        pose[i, 0], pose[i, 1], pose[i, 2] = unicycle(
+            pose[i, 0], pose[i, 1], pose[i, 2], d_forward[i], d_theta[i], 1.0
+        )

@@ -69,8 +69,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from comms import checks
-from swarm.sim.kinematics import STEER_HOLD_SPEED, Fleet, unicycle_step
-from swarm.sim.scalars import HALF
+from swarm.sim import kernels
+from swarm.sim.kinematics import Fleet
 
 if TYPE_CHECKING:
     from swarm.sim.world import World
@@ -230,49 +230,31 @@ class WheelOdometry:
         self.configs = tuple(configs)
         self.is_ackermann = car.copy()
         self._rng = rng
-        self._diff = np.flatnonzero(~car)
-        self._car = np.flatnonzero(car)
-        d, c = self._diff, self._car
         track = _array(track_width, (n,), "track_width", finite=False)
         base = _array(wheelbase, (n,), "wheelbase", finite=False)
-        for name, values in (("track_width", track[d]), ("wheelbase", base[c])):
+        for name, values in (("track_width", track[~car]), ("wheelbase", base[car])):
             if not (np.all(np.isfinite(values)) and np.all(values > 0)):
                 raise ValueError(f"{name} must be positive and finite for every robot of its kind")
 
-        def column(attr: str, rows: NDArray[np.int64]) -> FloatArray:
-            return np.array([float(getattr(configs[i], attr)) for i in rows], dtype=np.float64)
+        def column(attr: str) -> FloatArray:
+            return np.array([float(getattr(config, attr)) for config in configs], dtype=np.float64)
 
-        # Diff drives, packed: the true track, the believed one, and per wheel (rows left, right)
-        # the factor from ground travel to what a nominal wheel reads, r_nominal / r_actual.
-        e_d, e_s = column("diameter_ratio", d), column("scale", d)
-        self._track = track[d]
-        self._track_ratio = column("track_ratio", d)
-        self._track_nominal = self._track / self._track_ratio
-        self._wheel_gain = np.stack([(e_d + 1.0) / (2.0 * e_s), (e_d + 1.0) / (2.0 * e_s * e_d)])
-        self._half_track = np.stack([-HALF * self._track, HALF * self._track])  # each wheel's lever
-        self._diff_slip = column("slip_variance", d)
-        self._diff_tick = column("tick", d)
-        self._diff_quantised = self._diff_tick > 0
-        self._diff_counts = _counting(self._diff_quantised)
-        self._wheel_travel = np.zeros((2, d.size))  # what each encoder has turned, in nominal metres
-        # Cars, packed.
-        self._base = base[c]
-        self._base_nominal = self._base / column("wheelbase_ratio", c)
-        self._rear_gain = 1.0 / column("scale", c)
-        self._car_slip = column("slip_variance", c)
-        self._car_tick = column("tick", c)
-        self._car_quantised = self._car_tick > 0
-        self._car_counts = _counting(self._car_quantised)
-        self._rear_travel = np.zeros(c.size)
-        self._steer_lsb = column("steer_lsb", c)
-        self._steer_quantised = self._steer_lsb > 0
-        self._steer_counts = _counting(self._steer_quantised)
-        # A fleet of one kind is stepped through slices: views, not gathered copies.
-        self._diff_rows = slice(None) if d.size == n else d
-        self._car_rows = slice(None) if c.size == n else c
-        self._steer_noise = column("steer_noise", c)
-        self._steer_bias = column("steer_bias", c)
-        self._steer_true = np.zeros(c.size)  # held while a car is too slow to infer its steering
+        # Each robot's true geometry and errors, a row each (what does not apply to its kind is unused).
+        self._track, self._track_ratio = track, column("track_ratio")
+        self._base, self._base_ratio = base, column("wheelbase_ratio")
+        # From ground travel to what a nominal wheel reads, r_nominal / r_actual: a diff drive's
+        # left and right wheels; a car's rear axle in column 0.
+        e_d, e_s = column("diameter_ratio"), column("scale")
+        self._gain = np.where(
+            car[:, None],
+            np.column_stack([1.0 / e_s, np.full(n, np.nan)]),
+            np.column_stack([(e_d + 1.0) / (2.0 * e_s), (e_d + 1.0) / (2.0 * e_s * e_d)]),
+        )
+        self._slip, self._tick = column("slip_variance"), column("tick")
+        self._steer_lsb, self._steer_noise = column("steer_lsb"), column("steer_noise")
+        self._steer_bias = column("steer_bias")
+        self._travel = np.zeros((n, 2))  # what each encoder has turned, in nominal metres
+        self._true_steer = np.zeros(n)  # held while a car is too slow to infer its steering
         self.reset(start_poses)
 
     @classmethod
@@ -327,101 +309,47 @@ class WheelOdometry:
         """
         if not (isinstance(dt, int | float) and math.isfinite(dt) and dt > 0):
             raise ValueError(f"dt must be positive and finite, got {dt!r}")
-        v = _array(v, (self.n,), "v")
-        omega = _array(omega, (self.n,), "omega")
-        distance = v * dt
-        turn = omega * dt
+        v = _array(v, (self.n,), "v", finite=False)  # finite: the kernel checks
+        omega = _array(omega, (self.n,), "omega", finite=False)
+        given = steer is not None
+        steer = _array(steer, (self.n,), "steer", finite=False) if given else self._true_steer
         z = self._rng.standard_normal((self.n, 2))
-        err_d = np.zeros(self.n)
-        err_turn = np.zeros(self.n)
-        measured_steer = np.full(self.n, np.nan)
-        if self._diff.size:
-            i = self._diff_rows
-            err_d[i], err_turn[i] = self._diff_errors(distance[i], turn[i], z[i])
-        if self._car.size:
-            j = self._car_rows
-            true_steer = self._true_steer(v[j], omega[j], steer)
-            err_d[j], err_turn[j], measured_steer[j] = self._car_errors(distance[j], true_steer, z[j])
-        d_forward = distance + err_d
-        d_theta = turn + err_turn
-        self._pose = unicycle_step(self._pose, d_forward, d_theta, 1.0)
+        speed, yaw_rate, d_forward, d_theta, measured_steer = (np.empty(self.n) for _ in range(5))
+        kernels.odometry_step(
+            float(dt),
+            v,
+            omega,
+            z,
+            given,
+            steer,
+            self.is_ackermann,
+            self._track,
+            self._track_ratio,
+            self._base,
+            self._base_ratio,
+            self._gain,
+            self._slip,
+            self._tick,
+            self._steer_lsb,
+            self._steer_noise,
+            self._steer_bias,
+            self._travel,
+            self._true_steer,
+            self._pose,
+            speed,
+            yaw_rate,
+            d_forward,
+            d_theta,
+            measured_steer,
+        )
         return OdometryReading(
             pose=self._pose.copy(),
-            speed=v + err_d / dt,
-            yaw_rate=omega + err_turn / dt,
+            speed=speed,
+            yaw_rate=yaw_rate,
             d_forward=d_forward,
             d_theta=d_theta,
             steer=measured_steer,
         )
-
-    def _diff_errors(
-        self, distance: FloatArray, turn: FloatArray, z: FloatArray
-    ) -> tuple[FloatArray, FloatArray]:
-        """The errors of the diff drives' forward travel and heading change this step."""
-        ground = distance + turn * self._half_track  # true travel of the left, right wheel
-        slip = np.sqrt(self._diff_slip * np.abs(ground)) * z.T
-        gain = self._wheel_gain
-        read = (ground + slip) * gain  # what a nominal wheel that turned as far would have travelled
-        err = ground * (gain - 1.0) + slip * gain
-        if self._diff_counts is not None:
-            err = err + _counted(self._diff_counts, self._wheel_travel, read, self._diff_tick)
-        self._wheel_travel += read
-        err_d = HALF * (err[0] + err[1])
-        err_turn = turn * (self._track_ratio - 1.0) + (err[1] - err[0]) / self._track_nominal
-        return err_d, err_turn
-
-    def _car_errors(
-        self, distance: FloatArray, true_steer: FloatArray, z: FloatArray
-    ) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """The errors of the cars' travel and heading change, and their steering readings."""
-        slip = np.sqrt(self._car_slip * np.abs(distance)) * z[:, 0]
-        gain = self._rear_gain
-        read = (distance + slip) * gain
-        err = distance * (gain - 1.0) + slip * gain
-        if self._car_counts is not None:
-            err = err + _counted(self._car_counts, self._rear_travel, read, self._car_tick)
-        self._rear_travel += read
-        steer = true_steer + self._steer_bias + self._steer_noise * z[:, 1]
-        if self._steer_counts is not None:
-            lsb = np.where(self._steer_quantised, self._steer_lsb, 1.0)
-            rounded = np.rint(steer / lsb) * lsb
-            steer = rounded if self._steer_counts is True else np.where(self._steer_quantised, rounded, steer)
-        measured = distance + err
-        # The heading change the sensors imply, less the true one: an exact zero without error.
-        err_turn = measured * np.tan(steer) / self._base_nominal - distance * np.tan(true_steer) / self._base
-        return err, err_turn, steer
-
-    def _true_steer(self, v: FloatArray, omega: FloatArray, steer: ArrayLike | None) -> FloatArray:
-        if steer is not None:
-            self._steer_true = _array(steer, (self.n,), "steer")[self._car]
-            return self._steer_true
-        moving = np.abs(v) > STEER_HOLD_SPEED
-        safe_v = np.where(moving, v, 1.0)
-        self._steer_true = np.where(moving, np.arctan(self._base * omega / safe_v), self._steer_true)
-        return self._steer_true
-
-
-def _counting(quantised: NDArray[np.bool_]) -> bool | None:
-    """``None`` when no robot counts ticks, ``True`` when all do, ``False`` when some do."""
-    return None if not quantised.any() else bool(quantised.all())
-
-
-def _counted(counts: bool, travel: FloatArray, read: FloatArray, tick: FloatArray) -> FloatArray:
-    """:func:`_count` for the robots whose encoders count ticks (all of them if ``counts``), 0 elsewhere."""
-    added = _count(travel, read, tick)
-    return added if counts else np.where(tick > 0, added, 0.0)
-
-
-def _count(travel: FloatArray, read: FloatArray, tick: FloatArray) -> FloatArray:
-    """What counting whole ticks adds to each increment ``read`` of the running ``travel``.
-
-    Ticks are counted over the whole run (``floor(travel / tick)``), so the
-    quantisation error of the total is always under one tick.
-    """
-    tick = np.where(tick > 0, tick, 1.0)
-    before = np.floor(travel / tick)
-    after = np.floor((travel + read) / tick)
-    return (after - before) * tick - read
 
 
 def umbmark(cw: ArrayLike, ccw: ArrayLike) -> float:
