@@ -475,3 +475,50 @@ def odometry_step(
         pose[i, 0], pose[i, 1], pose[i, 2] = unicycle(
             pose[i, 0], pose[i, 1], pose[i, 2], d_forward[i], d_theta[i], 1.0
         )
+
+
+@njit(void(float64, float64, F, F, float64[:, :], float64[:, :]), cache=True)
+def control_velocities(
+    dt: float, substep: float, v: np.ndarray, omega: np.ndarray, state: np.ndarray, velocities: np.ndarray
+) -> None:
+    """The velocities to write to every body of the world for a step of ``dt`` at twists ``(v, omega)``.
+
+    ``state`` is every body's ``x, y, angle, vx, vy, omega`` as the last step read them
+    (the ``n`` robots first, then their ``n`` control bodies, then the rest); row ``j`` of
+    ``velocities`` is what body ``j`` gets, ``vx, vy, omega``. Every body keeps its
+    velocity but robot ``i``'s control body, which moves along the chord of the arc the
+    twist traces, at speed ``v·sin(h)/h`` with ``h = omega·dt/2``, pointing along the
+    heading the robot has halfway through the window the new velocity acts in: pymunk
+    solves the joints after it moves the bodies, so a velocity acts one ``substep``
+    late, and the heading is ``angle + omega_now·substep + h`` (see
+    :meth:`swarm.sim.world.World.step`).
+    """
+    n = v.size
+    for j in range(state.shape[0]):
+        velocities[j, 0], velocities[j, 1], velocities[j, 2] = state[j, 3], state[j, 4], state[j, 5]
+    for i in range(n):
+        half = omega[i] * (0.5 * dt)
+        heading = state[i, 2] + state[i, 5] * substep + half
+        speed = v[i] * (math.sin(half) / half if half != 0.0 else 1.0)
+        velocities[n + i, 0] = speed * math.cos(heading)
+        velocities[n + i, 1] = speed * math.sin(heading)
+        velocities[n + i, 2] = omega[i]
+
+
+@njit(void(float64[:], int64[:], float64[:, :], float64[:, :], float64[:, :]), cache=True)
+def read_bodies(
+    raw: np.ndarray, columns: np.ndarray, state: np.ndarray, pose: np.ndarray, velocity: np.ndarray
+) -> None:
+    """Unpack pymunk's bulk read ``raw`` (one record of ``stride`` floats per body) into ``state``.
+
+    ``columns[k]`` is where field ``k`` of ``x, y, angle, vx, vy, omega`` lies in a record;
+    the robots' rows (the first ``len(pose)``) are also copied into ``pose`` and ``velocity``.
+    """
+    stride = raw.size // state.shape[0]
+    for j in range(state.shape[0]):
+        for k in range(6):
+            state[j, k] = raw[j * stride + columns[k]]
+    for i in range(pose.shape[0]):
+        for k in range(3):
+            pose[i, k] = state[i, k]
+            velocity[i, k] = state[i, 3 + k]

@@ -42,6 +42,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from agents.eightstar import STANDARD_GRAVITY
 from comms import checks
+from swarm.sim import kernels
 from swarm.sim.kinematics import Fleet
 
 ROBOT, WALL, OBSTACLE = 1, 2, 3
@@ -201,8 +202,6 @@ class World:
         self.fleet.reset()
         self.dt = float(dt)
         self.substeps = substeps
-        # As 0-d arrays, for advance() (why: swarm.sim.scalars).
-        self._half_dt, self._substep = np.array(0.5 * self.dt), np.array(self.dt / substeps)
         self.friction = float(friction)
         self._steps = 0
         self._event_time = 0.0
@@ -232,18 +231,18 @@ class World:
             raise RuntimeError("pymunk's body order is not robots, controls, static; the bulk API changed")
         self._records = len(order)
         layout = batch.get_body_layout(_READ)
-        cols = [layout[f][0] + i for f, size in _fields(layout) for i in range(size)]
-        self._cols = None if cols == list(range(layout.float_stride)) else cols  # None: the rows as read
+        self._columns = np.array([layout[f][0] + i for f, size in _fields(layout) for i in range(size)])
         self._stride = layout.float_stride
         self._read_buffer = batch.Buffer()
         self._write_rows = np.zeros((self._records, batch.get_body_layout(_WRITE).float_stride))
         self._write_buffer = batch.Buffer()
         self._write_buffer.set_float_buf(self._write_rows)  # a view: filled in place each step
 
+        self._state = np.zeros((self._records, 6))  # every body's x, y, angle, vx, vy, omega, as last read
         self.pose = np.zeros((n, 3))
         self.velocity = np.zeros((n, 3))
         self._drive = (np.zeros(n), np.zeros(n))  # v, omega the drives delivered in the last step
-        self._update_state(self._read())
+        self._read()
 
     @property
     def n(self) -> int:
@@ -290,24 +289,15 @@ class World:
         what any pymunk world of these bodies must pay, whatever drives them (the
         floor ``swarm bench sim`` measures).
         """
-        n, dt = self.n, self.dt
-        rows = self._rows  # the state the last step read: nothing moved the bodies since
-        half = omega * self._half_dt
-        heading = rows[:n, 2] + rows[:n, 5] * self._substep + half
-        speed = v * _sinc(half)
-        out = self._write_rows
-        out[:] = rows[:, 3:6]  # every other body keeps its velocity exactly
-        control = out[n : 2 * n]
-        control[:, 0] = speed * np.cos(heading)
-        control[:, 1] = speed * np.sin(heading)
-        control[:, 2] = omega
+        h = self.dt / self.substeps
+        # From the state the last step read: nothing moved the bodies since.
+        kernels.control_velocities(self.dt, h, v, omega, self._state, self._write_rows)
         batch.set_space_bodies(self.space, _WRITE, self._write_buffer)
-        h = dt / self.substeps
         for k in range(self.substeps):
-            self._event_time = (self._steps + (k + 1) / self.substeps) * dt
+            self._event_time = (self._steps + (k + 1) / self.substeps) * self.dt
             self.space.step(h)
         self._steps += 1
-        self._update_state(self._read())
+        self._read()
 
     def drain_collisions(self) -> list[Collision]:
         """Return the collision events since the last drain, oldest first, and forget them.
@@ -321,22 +311,14 @@ class World:
         events, self._events = self._events, []
         return events
 
-    def _read(self) -> NDArray[np.float64]:
-        """All bodies' ``x, y, angle, vx, vy, omega`` as a ``(records, 6)`` array, in one call."""
+    def _read(self) -> None:
+        """Every body's state in one bulk read: :attr:`pose`, :attr:`velocity`, all the next step needs."""
         self._read_buffer.clear()
         batch.get_space_bodies(self.space, _READ, self._read_buffer)
-        flat = np.frombuffer(self._read_buffer.float_buf(), dtype=np.float64)
-        if flat.size != self._records * self._stride:
+        raw = np.frombuffer(self._read_buffer.float_buf(), dtype=np.float64)
+        if raw.size != self._records * self._stride:
             raise RuntimeError("bodies were added to or removed from World.space; the bulk layout is broken")
-        rows = flat.reshape(self._records, self._stride)
-        # A copy either way: the buffer's memory is pymunk's, reused by the next read.
-        return rows.copy() if self._cols is None else rows[:, self._cols]
-
-    def _update_state(self, rows: NDArray[np.float64]) -> None:
-        self._rows = rows
-        n = self.n
-        self.pose[:] = rows[:n, :3]
-        self.velocity[:] = rows[:n, 3:]
+        kernels.read_bodies(raw, self._columns, self._state, self.pose, self.velocity)
 
     def _begin(self, arbiter: pymunk.Arbiter, space: pymunk.Space, kind: str) -> None:
         a, b = arbiter.shapes
@@ -421,17 +403,9 @@ class World:
                 raise ValueError(f"robot {i} starts overlapping {what}")
 
 
-def _sinc(x: NDArray[np.float64]) -> NDArray[np.float64]:
-    """``sin(x)/x``, 1 at 0; one plain division when no element is 0 (``np.sinc`` and a masked
-    division cost two to three times as much on a few robots)."""
-    if np.count_nonzero(x) == x.size:
-        return np.sin(x) / x
-    return np.divide(np.sin(x), x, out=np.ones(x.shape), where=x != 0.0)
-
-
 def _fields(layout: batch.Layout) -> list[tuple[batch.BodyFields, int]]:
-    """The read fields in the order :meth:`World._read` returns them: position, angle, velocity, omega
-    (the robots' rows are then their pose and their velocity, each one slice)."""
+    """The read fields in the order :meth:`World._read` keeps them: position, angle, velocity, omega
+    (a robot's row is then its pose and its velocity)."""
     order = (
         batch.BodyFields.POSITION,
         batch.BodyFields.ANGLE,
