@@ -29,7 +29,9 @@ def test_with_typical_odometry_every_brain_input_is_odometry_and_drifts_from_the
 
     monkeypatch.setattr(RobotAgent, "decide", spy_decide)
     monkeypatch.setattr(runner_module, "pursuit_commands", spy_pursuit)
-    sc = scenario.load("relay", [*SHORT, "odometry.preset=typical", "leadership.crashes=[]"])
+    # estimator fused: every brain's pose is its odometry's (with odometry, its own fused pose: below)
+    overrides = ["odometry.preset=typical", "estimator.mode=fused", "leadership.crashes=[]"]
+    sc = scenario.load("relay", [*SHORT, *overrides])
     run = Run(sc, Path("unused"), duration=12.0)
     try:
         while run.world.t < 12.0 - 1e-9:
@@ -50,7 +52,7 @@ def test_with_typical_odometry_every_brain_input_is_odometry_and_drifts_from_the
 
 
 def test_perfect_odometry_is_the_truth_and_reports_nothing():
-    sc = scenario.load("relay", [*SHORT, "leadership.crashes=[]"])
+    sc = scenario.load("relay", [*SHORT, "odometry.preset=perfect", "leadership.crashes=[]"])
     run = Run(sc, Path("unused"), duration=3.0)
     try:
         for _ in range(300):
@@ -106,7 +108,10 @@ def test_a_follower_that_sees_its_leader_elsewhere_moves_its_slot_by_the_differe
 
 
 def test_range_and_bearing_readings_reach_the_followers_in_a_run():
-    sc = scenario.load("wedge", [*SHORT, "follower.correction=range_bearing", "odometry.preset=typical"])
+    hosted = ["estimator.mode=fused"]  # followers that do not fuse their own pose are hosted together
+    sc = scenario.load(
+        "wedge", [*SHORT, "follower.correction=range_bearing", "odometry.preset=typical", *hosted]
+    )
     run = Run(sc, Path("unused"), duration=8.0)
     try:
         for _ in range(800):

@@ -195,8 +195,9 @@ def test_run_command_end_to_end(tmp_path, capsys):
 
 @pytest.mark.parametrize("name", ["wedge", "experiment2"])
 def test_hosted_followers_equal_a_brain_each(name: str) -> None:
-    """Followers sharing one host and one decoded stream do exactly what a brain each does."""
-    sc = scenario.load(name, ["comms.transport=local"])
+    """Followers sharing one host and one decoded stream do exactly what a brain each does (robots
+    that do not fuse their own pose: one that does needs a brain of its own, and is not hosted)."""
+    sc = scenario.load(name, ["comms.transport=local", "estimator.mode=fused"])
     runs = [Run(sc, Path("unused"), duration=8.0, host_followers=hosted) for hosted in (True, False)]
     try:
         assert runs[0].flock is not None and runs[1].flock is None
@@ -236,7 +237,8 @@ def test_hosted_followers_through_handovers_and_a_crash_equal_a_brain_each() -> 
 def test_follower_brains_list_every_follower_once_hosted_or_not() -> None:
     """One entry per brain: a hosted flock with all its rows, or a robot's own flock of one; no leader."""
     for hosted in (True, False):
-        run = Run(scenario.load("wedge", ["comms.transport=local"]), Path("unused"), host_followers=hosted)
+        sc = scenario.load("wedge", ["comms.transport=local", "estimator.mode=fused"])  # hosted: no fusing
+        run = Run(sc, Path("unused"), host_followers=hosted)
         try:
             brains = run.follower_brains()
             robots = np.concatenate([np.arange(run.n)[view.robots] for view in brains])

@@ -238,10 +238,10 @@ class OdometrySpec:
     localisation drifts as a real one's does.
 
     Args:
-        preset: ``perfect`` (the true pose) or ``typical`` (modelled wheel odometry).
+        preset: ``typical`` (modelled wheel odometry, the default) or ``perfect`` (the true pose).
     """
 
-    preset: str = "perfect"
+    preset: str = "typical"
 
     def __post_init__(self) -> None:
         if self.preset not in ("perfect", "typical"):
@@ -299,12 +299,14 @@ class EstimatorSpec:
     all but its last sample period.
 
     Args:
-        mode: ``fused`` (rotated by the gyro-integrated heading), ``paper`` (body frame as measured),
-            or ``odometry`` (a wheeled leader's odometry fused with its gyro and accelerometer).
+        mode: ``odometry`` (the default: a wheeled robot's odometry fused with its gyro and
+            accelerometer, and its own pose its wheels' travel along its gyro's heading),
+            ``fused`` (rotated by the gyro-integrated heading; a leader with no wheels, a person)
+            or ``paper`` (body frame as measured).
         calibrate_s: the at-rest window in which the leader estimates its IMU's biases, s.
     """
 
-    mode: str = "fused"
+    mode: str = "odometry"
     calibrate_s: float = 1.9
 
     def __post_init__(self) -> None:
