@@ -39,6 +39,7 @@ import numpy as np
 import pymunk
 import pymunk.batch as batch
 from numpy.typing import ArrayLike, NDArray
+from pymunk._chipmunk_cffi import ffi, lib
 
 from agents.eightstar import STANDARD_GRAVITY
 from comms import checks
@@ -229,16 +230,11 @@ class World:
         expected = [b.id for b in robots] + [b.id for b in controls] + [self.space.static_body.id]
         if order != expected:
             raise RuntimeError("pymunk's body order is not robots, controls, static; the bulk API changed")
-        self._records = len(order)
         layout = batch.get_body_layout(_READ)
         self._columns = np.array([layout[f][0] + i for f, size in _fields(layout) for i in range(size)])
-        self._stride = layout.float_stride
-        self._read_buffer = batch.Buffer()
-        self._write_rows = np.zeros((self._records, batch.get_body_layout(_WRITE).float_stride))
-        self._write_buffer = batch.Buffer()
-        self._write_buffer.set_float_buf(self._write_rows)  # a view: filled in place each step
-
-        self._state = np.zeros((self._records, 6))  # every body's x, y, angle, vx, vy, omega, as last read
+        self._write_rows = np.zeros((len(order), batch.get_body_layout(_WRITE).float_stride))
+        self._bulk = _BulkIO(self.space, len(order), layout.float_stride, self._write_rows)
+        self._state = np.zeros((len(order), 6))  # every body's x, y, angle, vx, vy, omega, as last read
         self.pose = np.zeros((n, 3))
         self.velocity = np.zeros((n, 3))
         self._drive = (np.zeros(n), np.zeros(n))  # v, omega the drives delivered in the last step
@@ -292,7 +288,7 @@ class World:
         h = self.dt / self.substeps
         # From the state the last step read: nothing moved the bodies since.
         kernels.control_velocities(self.dt, h, v, omega, self._state, self._write_rows)
-        batch.set_space_bodies(self.space, _WRITE, self._write_buffer)
+        self._bulk.write()
         for k in range(self.substeps):
             self._event_time = (self._steps + (k + 1) / self.substeps) * self.dt
             self.space.step(h)
@@ -313,12 +309,7 @@ class World:
 
     def _read(self) -> None:
         """Every body's state in one bulk read: :attr:`pose`, :attr:`velocity`, all the next step needs."""
-        self._read_buffer.clear()
-        batch.get_space_bodies(self.space, _READ, self._read_buffer)
-        raw = np.frombuffer(self._read_buffer.float_buf(), dtype=np.float64)
-        if raw.size != self._records * self._stride:
-            raise RuntimeError("bodies were added to or removed from World.space; the bulk layout is broken")
-        kernels.read_bodies(raw, self._columns, self._state, self.pose, self.velocity)
+        kernels.read_bodies(self._bulk.read(), self._columns, self._state, self.pose, self.velocity)
 
     def _begin(self, arbiter: pymunk.Arbiter, space: pymunk.Space, kind: str) -> None:
         a, b = arbiter.shapes
@@ -401,6 +392,67 @@ class World:
                 else:
                     what = "an obstacle"
                 raise ValueError(f"robot {i} starts overlapping {what}")
+
+
+class _BulkIO:
+    """One bulk write of every body's velocity and one bulk read of every body's state, as pymunk.batch.
+
+    ``pymunk.batch.set_space_bodies`` and ``get_space_bodies`` build a request and
+    look up pymunk's C iterator on every call, 3–4 µs each in Python: four times
+    what the C loop over ten bodies costs, and then the read's buffer is wrapped
+    again. Here the two requests are built once, from the same fields and buffers,
+    and each step calls the same C function pymunk.batch calls. That reaches into
+    pymunk 7's cffi layer (``pymunk._chipmunk_cffi``, ``Space._space``, a
+    ``Buffer``'s arrays), all in this class: a pymunk that changes them fails the
+    world's tests at once.
+
+    Args:
+        space: the world's space; its bodies must not change from now on.
+        records: how many bodies it holds.
+        stride: floats per body in a read (:data:`_READ`'s layout).
+        velocities: ``(records, 3)`` the velocities to write, filled in place before :meth:`write`.
+    """
+
+    def __init__(
+        self, space: pymunk.Space, records: int, stride: int, velocities: NDArray[np.float64]
+    ) -> None:
+        self._space = space._space
+        self._write_buffer = batch.Buffer()
+        self._write_buffer.set_float_buf(velocities)  # a view: the caller fills it in place
+        self._write_floats = velocities.size
+        self._write_request = self._request(_WRITE, self._write_buffer)
+        self._read_buffer = batch.Buffer()
+        self._read_request = self._request(_READ, self._read_buffer)
+        self._set = ffi.addressof(lib, "pmSpaceBodySetIteratorFuncBatched")
+        self._get = ffi.addressof(lib, "pmSpaceBodyGetIteratorFuncBatched")
+        self._read_floats = records * stride
+        batch.get_space_bodies(space, _READ, self._read_buffer)  # sizes pymunk's read array once
+        self._read_array = self._read_buffer._float_arr
+        self._read_address = self._read_array.arr  # where pymunk keeps it while the bodies stay
+        self._state = np.frombuffer(self._read_buffer.float_buf(), dtype=np.float64)
+
+    @staticmethod
+    def _request(fields: batch.BodyFields, buffer: batch.Buffer) -> object:
+        request = ffi.new("pmBatchedData *")
+        request.fields = fields.value
+        request.floatArray = buffer._float_arr
+        request.intArray = buffer._int_arr
+        return request
+
+    def write(self) -> None:
+        """Give every body its row of the velocities (pymunk.batch.set_space_bodies)."""
+        floats = self._write_buffer._float_arr
+        floats.num = 0  # the C iterator reads from the start
+        lib.cpSpaceEachBody(self._space, self._set, self._write_request)
+        floats.num = self._write_floats
+
+    def read(self) -> NDArray[np.float64]:
+        """Every body's state, one record after another (pymunk.batch.get_space_bodies); pymunk's memory."""
+        self._read_array.num = 0
+        lib.cpSpaceEachBody(self._space, self._get, self._read_request)
+        if self._read_array.num != self._read_floats or self._read_array.arr != self._read_address:
+            raise RuntimeError("bodies were added to or removed from World.space; the bulk layout is broken")
+        return self._state
 
 
 def _fields(layout: batch.Layout) -> list[tuple[batch.BodyFields, int]]:
