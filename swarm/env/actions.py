@@ -26,7 +26,6 @@ from numpy.typing import NDArray
 
 from swarm.run.indexing import as_rows
 from swarm.sim.kinematics import STEER_HOLD_SPEED, AckermannLimits, Fleet
-from swarm.sim.scalars import MINUS_ONE, ONE, ZERO
 
 FloatArray = NDArray[np.float64]
 
@@ -83,9 +82,9 @@ def to_twist(actions: FloatArray, scale: ActionScale, clipped: bool = False) -> 
     back to exactly that angle. Values outside ``[-1, 1]`` are clipped, unless
     ``clipped`` says they are in it already (the environment's are).
     """
-    a = actions if clipped else np.minimum(np.maximum(actions, MINUS_ONE), ONE)
+    a = actions if clipped else np.clip(actions, -1.0, 1.0)
     speed, turn = a[:, 0], a[:, 1]
-    v = speed * np.where(speed >= ZERO, scale.v_max, scale.v_reverse)
+    v = speed * np.where(speed >= 0.0, scale.v_max, scale.v_reverse)
     car_omega = v * np.tan(turn * scale.max_steer) / scale.wheelbase
     return v, np.where(scale.is_ackermann, car_omega, turn * scale.yaw_max)
 
@@ -128,7 +127,7 @@ class ActionReader:
             TypeError: ``actions`` is not a mapping.
             ValueError: an unknown agent, or an action that is not two finite numbers.
         """
-        if type(actions) is not dict and not isinstance(actions, Mapping):  # a dict: no ABC check's cost
+        if not isinstance(actions, Mapping):
             raise TypeError(
                 f"actions must be a mapping of agent names to actions, got {type(actions).__name__}"
             )
@@ -151,7 +150,7 @@ class ActionReader:
             )
             raise ValueError(f"the action of {bad!r} must be two finite numbers, got {actions[bad]!r}")
         rows = self.rows if everyone else self.robots[[self.index[name] for name in names]]
-        action[rows] = np.minimum(np.maximum(values, MINUS_ONE, out=values), ONE, out=values)  # the box
+        action[rows] = np.clip(values, -1.0, 1.0)  # the box
         if everyone:
             return action, self.everyone
         given = np.zeros(self.n, dtype=bool)

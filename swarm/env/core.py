@@ -32,7 +32,6 @@ from swarm.scenario.configs import scene_of
 from swarm.scenario.grow import grown
 from swarm.scenario.spec import Scenario, load, robot_limits
 from swarm.sim.kinematics import Fleet
-from swarm.sim.scalars import HALF, ZERO32
 from swarm.sim.world import Collision
 
 VERSION = 0
@@ -202,14 +201,14 @@ class SwarmEnv(ParallelEnv, EzPickle):
         observed = self._observe(situation)
         error = self._formation_error(situation)
         # v_forward / max_speed, as observed: a leader's progress (masks multiply: both terms are ≥ 0)
-        progress = np.maximum(observed[:, 0], ZERO32) * situation.is_leader
-        effort = (action * action).sum(axis=1) * (HALF * drive)
+        progress = np.maximum(observed[:, 0], 0.0) * situation.is_leader
+        effort = (action * action).sum(axis=1) * (0.5 * drive)
         ledger = self._ledger(situation, role, (error, progress, collisions, effort))
         ended = self._ended(error)
         truncated = not ended and self._steps >= self.max_cycles
         infos = self._infos(ledger, ended)
         obs = self._split(observed)
-        reward = np.add.reduce(ledger[:, 4:8], axis=1)  # the four terms (ndarray.sum without its wrapper)
+        reward = ledger[:, 4:8].sum(axis=1)  # the four terms
         rewards = dict(zip(self.agents, reward[self._rows].tolist(), strict=True))
         terminations = dict.fromkeys(self.agents, bool(ended))
         truncations = dict.fromkeys(self.agents, truncated)

@@ -17,7 +17,6 @@ from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
 from swarm.env.actions import ActionScale
-from swarm.sim.scalars import MINUS_I, MINUS_ONE32, ONE32
 
 FloatArray = NDArray[np.float64]
 ComplexArray = NDArray[np.complex128]
@@ -216,7 +215,6 @@ class Observer:
         self.constant = np.zeros((n, self.size), dtype=np.float32)
         self.constant[:, 2 * self.vectors + 6] = scale.is_ackermann
         self.constant[:, 2 * self.vectors + 7 : 2 * self.vectors + 7 + self.near] = 1.0
-        self._last: tuple | None = None  # the arrays of the last situation, and views of them
 
     def __call__(self, s: Situation) -> NDArray[np.float32]:
         """The observations of ``s``, one row per robot, float32.
@@ -233,7 +231,7 @@ class Observer:
         vectors[:, 1] = slot - here
         vectors[:, 2] = slot_velocity
         vectors[:, 3 : 3 + w] = path - here[:, None]
-        turn = np.exp(MINUS_I * heading)  # multiplying by it turns a world vector into the robot's frame
+        turn = np.exp(-1j * heading)  # multiplying by it turns a world vector into the robot's frame
         own = 3 + w
         if near:
             vectors[:, own : own + near] = nearest(there, near)[1]
@@ -241,7 +239,7 @@ class Observer:
             vectors *= turn[:, None] * self.factor
         else:
             vectors[:, :own] *= turn[:, None] * self.factor[:, :own]
-            vectors[:, own:] *= np.exp(MINUS_I * facing)[:, None] * self.factor[:, own:]
+            vectors[:, own:] *= np.exp(-1j * facing)[:, None] * self.factor[:, own:]
         out = self.constant.copy()
         out[:, : 2 * v] = vectors.view(np.float64)
         out[:, 2 * v] = yaw_rate * self.inverse_yaw
@@ -250,22 +248,18 @@ class Observer:
         out[:, 2 * v + 3] = s.is_leader
         out[:, 2 * v + 4] = s.is_controlled
         out[:, 2 * v + 5] = s.is_alive
-        return np.minimum(np.maximum(out, MINUS_ONE32, out=out), ONE32, out=out)
+        return np.clip(out, -1.0, 1.0, out=out)
 
-    def _views(self, s: Situation) -> tuple[NDArray, ...]:
-        """``s``'s positions and velocities as complex numbers, its headings and yaw rates: views.
+    @staticmethod
+    def _views(s: Situation) -> tuple[NDArray, ...]:
+        """``s``'s positions and velocities as complex numbers, its headings and yaw rates.
 
-        Kept while ``s`` holds the same arrays as the last time (an environment's
-        situations are views of its live state, the same arrays every step), so
-        they are made once per episode, not every step. Arrays not laid out in C
-        order are copied first, and then nothing is kept: a copy would go stale.
+        Views where the arrays are laid out in C order (an environment's are), copies otherwise.
         """
-        sources = (s.odometry_pose, s.odometry_velocity, s.slot, s.slot_velocity, s.path, s.pose)
-        last = self._last
-        if last is not None and all(a is b for a, b in zip(last[0], sources, strict=True)):
-            return last[1]
-        arrays = tuple(np.ascontiguousarray(a, dtype=np.float64) for a in sources)
-        pose, velocity, slot, slot_velocity, path, true_pose = arrays
+        pose, velocity, slot, slot_velocity, path, true_pose = (
+            np.ascontiguousarray(a, dtype=np.float64)
+            for a in (s.odometry_pose, s.odometry_velocity, s.slot, s.slot_velocity, s.path, s.pose)
+        )
         views = (
             _complex(pose),
             pose[:, 2],
@@ -275,10 +269,7 @@ class Observer:
             _complex(slot_velocity),
             path.view(np.complex128)[..., 0],
         )
-        views += views[:2] if true_pose is pose else (_complex(true_pose), true_pose[:, 2])
-        if all(a is b for a, b in zip(sources, arrays, strict=True)):
-            self._last = (sources, views)
-        return views
+        return views + (views[:2] if true_pose is pose else (_complex(true_pose), true_pose[:, 2]))
 
 
 def _complex(xy: FloatArray) -> ComplexArray:
