@@ -38,10 +38,6 @@ from numba.types import boolean, float64, int64, void
 F = float64[:]
 """A 1-d float64 array, any layout (the kernels also take views such as a column of a table)."""
 
-STEER_HOLD_SPEED = 1e-3
-"""m/s; below this commanded speed a car cannot infer a steering angle from the twist
-(``atan(L·ω/v)`` is undefined at ``v = 0``), so it holds its previous steering target."""
-
 
 @njit(cache=True)
 def clip(x: float, low: float, high: float) -> float:
@@ -117,7 +113,7 @@ def ackermann_steer(v: float, omega: float, wheelbase: float) -> float:
     """The steering angle ``atan(wheelbase·omega/v)`` that gives the twist's curvature.
 
     Reversing (``v < 0``) flips the sign, as in a real car. Undefined at ``v = 0``:
-    a car holds its previous target there (:data:`STEER_HOLD_SPEED`).
+    a car holds its previous target there (:data:`swarm.sim.kinematics.STEER_HOLD_SPEED`).
 
     >>> round(ackermann_steer(1.0, 2.0, 0.5), 6), round(ackermann_steer(-1.0, 2.0, 0.5), 6)
     (0.785398, -0.785398)
@@ -136,11 +132,12 @@ def ackermann_yaw_rate(speed: float, steer: float, wheelbase: float) -> float:
 
 
 @njit(
-    void(float64, F, F, boolean[:], F, F, F, F, F, F, F, F, F, float64[:, :], F, F, F, F, F),
+    void(float64, float64, F, F, boolean[:], F, F, F, F, F, F, F, F, F, float64[:, :], F, F, F, F, F),
     cache=True,
 )
 def drive_step(
     dt: float,
+    hold_speed: float,
     cmd_v: np.ndarray,
     cmd_omega: np.ndarray,
     is_car: np.ndarray,
@@ -164,7 +161,7 @@ def drive_step(
 
     A diff drive moves its wheels (row ``i`` of ``wheels``: left, right) by
     :func:`limit_wheels`. A car steers toward :func:`ackermann_steer` (its target held
-    while ``|v| ≤`` :data:`STEER_HOLD_SPEED`), clipped to ``±max_steer`` and rate-limited,
+    while ``|v| ≤ hold_speed``), clipped to ``±max_steer`` and rate-limited,
     changes ``speed`` within ``max_accel`` inside ``[min_speed, max_speed]``, and turns at
     :func:`ackermann_yaw_rate`. The state arrays are updated in place; each robot uses
     the parameters and state of its own kind only.
@@ -176,7 +173,7 @@ def drive_step(
     for i in range(n):
         v, omega = cmd_v[i], cmd_omega[i]
         if is_car[i]:
-            if abs(v) > STEER_HOLD_SPEED:
+            if abs(v) > hold_speed:
                 steer_target[i] = clip(ackermann_steer(v, omega, wheelbase[i]), -max_steer[i], max_steer[i])
             steer[i] = toward(steer[i], steer_target[i], max_steer_rate[i] * dt)
             speed[i] = toward(speed[i], clip(v, min_speed[i], max_speed[i]), max_accel[i] * dt)
@@ -339,7 +336,10 @@ def imu_sample(
         next_index[i] = math.floor((t - t0 + SAMPLE_SLACK) / period[i]) + 1
         next_time[i] = t0 + next_index[i] * period[i]
         due_time[i] = next_time[i] - SAMPLE_SLACK
-    return next_time.min()
+    soonest = math.inf
+    for i in range(next_time.size):
+        soonest = min(soonest, next_time[i])
+    return soonest
 
 
 @njit(cache=True)
@@ -384,7 +384,7 @@ def encoder(
 
 @njit(
     void(
-        *(float64, F, F, float64[:, :], boolean, F),  # dt, the twists, z, the true steering if given
+        *(float64, float64, F, F, float64[:, :], boolean, F),  # dt, hold speed, twists, z, true steering
         *(boolean[:], F, F, F, F, float64[:, :], F, F, F, F, F),  # the geometry and the errors
         *(float64[:, :], F, float64[:, :]),  # state: encoder travel, the cars' steering, pose
         *(F, F, F, F, F),  # readings
@@ -393,6 +393,7 @@ def encoder(
 )
 def odometry_step(
     dt: float,
+    hold_speed: float,
     v: np.ndarray,
     omega: np.ndarray,
     z: np.ndarray,
@@ -428,7 +429,7 @@ def odometry_step(
     rear axle (column 0) and its steering sensor (bias, white noise ``z[i, 1]``,
     resolution ``steer_lsb``), and turns by ``d·tan(steer)`` over the wheelbase it
     believes; its true steering is ``given_steer`` if given, else
-    :func:`ackermann_steer` of the twist, held while ``|v| ≤`` :data:`STEER_HOLD_SPEED`.
+    :func:`ackermann_steer` of the twist, held while ``|v| ≤ hold_speed``.
     """
     n = v.size
     for i in range(n):
@@ -442,7 +443,7 @@ def odometry_step(
         if is_car[i]:
             if steer_given:
                 true_steer[i] = given_steer[i]
-            elif abs(v[i]) > STEER_HOLD_SPEED:
+            elif abs(v[i]) > hold_speed:
                 true_steer[i] = ackermann_steer(v[i], omega[i], wheelbase[i])
             err_d, reading = encoder(distance, z[i, 0], gain[i, 0], slip[i], tick[i], travel[i, 0])
             travel[i, 0] += reading

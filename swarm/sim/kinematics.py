@@ -32,15 +32,13 @@ its limit and turns at ``0.5/0.524`` rad/s instead.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from comms import checks
-from swarm.sim import kernels
-from swarm.sim.kernels import STEER_HOLD_SPEED
 
 __all__ = [
     "STEER_HOLD_SPEED",
@@ -56,6 +54,10 @@ __all__ = [
 ]
 
 FloatArray = NDArray[np.float64]
+
+STEER_HOLD_SPEED = 1e-3
+"""m/s; below this commanded speed a car cannot infer a steering angle from the twist
+(``atan(L·ω/v)`` is undefined at ``v = 0``), so it holds its previous steering target."""
 
 
 @dataclass(frozen=True)
@@ -134,17 +136,16 @@ class AckermannLimits:
 Limits = DiffDriveLimits | AckermannLimits
 
 
-def _elementwise(relation: Callable[..., object], outputs: int = 1) -> np.vectorize:
-    """``relation`` (a scalar kernel of :mod:`swarm.sim.kernels`) applied element by element with
-    numpy's broadcasting: the same arithmetic as the fleet's kernels, for scripts and tests."""
-    return np.vectorize(relation, otypes=[np.float64] * outputs)
+def _elementwise(name: str, outputs: int = 1) -> np.vectorize:
+    """The kernel ``name`` of :mod:`swarm.sim.kernels` applied element by element with numpy's
+    broadcasting: the fleet's own arithmetic, for scripts and tests.
 
+    The kernels are imported here, not with this module: the scenario files import it
+    for the limits alone, and numba takes a good part of a second to import.
+    """
+    from swarm.sim import kernels
 
-_wheels = _elementwise(kernels.diff_drive_wheels, 2)
-_twist = _elementwise(kernels.diff_drive_twist, 2)
-_yaw_rate = _elementwise(kernels.ackermann_yaw_rate)
-_steer = _elementwise(kernels.ackermann_steer)
-_unicycle = _elementwise(kernels.unicycle, 3)
+    return np.vectorize(getattr(kernels, name), otypes=[np.float64] * outputs)
 
 
 def diff_drive_wheels(
@@ -158,7 +159,7 @@ def diff_drive_wheels(
     >>> float(left), float(right)
     (0.5, 1.0)
     """
-    return _wheels(v, omega, track_width)
+    return _elementwise("diff_drive_wheels", 2)(v, omega, track_width)
 
 
 def diff_drive_twist(
@@ -170,7 +171,7 @@ def diff_drive_twist(
     >>> v.tolist(), np.round(omega, 4).tolist()
     ([0.75, 0.0], [1.6667, 6.6667])
     """
-    return _twist(left, right, track_width)
+    return _elementwise("diff_drive_twist", 2)(left, right, track_width)
 
 
 def unicycle_step(pose: ArrayLike, v: ArrayLike, omega: ArrayLike, dt: float) -> FloatArray:
@@ -185,7 +186,8 @@ def unicycle_step(pose: ArrayLike, v: ArrayLike, omega: ArrayLike, dt: float) ->
     [1.0, 1.0, 1.570796326795]
     """
     pose = np.asarray(pose, dtype=np.float64)
-    return np.stack(_unicycle(pose[..., 0], pose[..., 1], pose[..., 2], v, omega, dt), axis=-1)
+    parts = _elementwise("unicycle", 3)(pose[..., 0], pose[..., 1], pose[..., 2], v, omega, dt)
+    return np.stack(parts, axis=-1)
 
 
 def ackermann_yaw_rate(speed: ArrayLike, steer: ArrayLike, wheelbase: ArrayLike) -> FloatArray:
@@ -194,7 +196,7 @@ def ackermann_yaw_rate(speed: ArrayLike, steer: ArrayLike, wheelbase: ArrayLike)
     >>> round(float(ackermann_yaw_rate(1.0, np.pi / 4, 0.5)), 12)  # 45°: tan = 1
     2.0
     """
-    return _yaw_rate(speed, steer, wheelbase)
+    return _elementwise("ackermann_yaw_rate")(speed, steer, wheelbase)
 
 
 def ackermann_steer(v: ArrayLike, omega: ArrayLike, wheelbase: ArrayLike) -> FloatArray:
@@ -208,7 +210,7 @@ def ackermann_steer(v: ArrayLike, omega: ArrayLike, wheelbase: ArrayLike) -> Flo
     >>> round(float(ackermann_steer(-1.0, 2.0, 0.5)), 6)
     -0.785398
     """
-    return _steer(v, omega, wheelbase)
+    return _elementwise("ackermann_steer")(v, omega, wheelbase)
 
 
 class Fleet:
@@ -253,6 +255,9 @@ class Fleet:
         self.min_turning_radius = np.array(
             [item.min_turning_radius for item in self.limits], dtype=np.float64
         )
+        from swarm.sim.kernels import drive_step  # with the first fleet: see _elementwise
+
+        self._drive_step = drive_step
         self.reset()
 
     @property
@@ -308,8 +313,9 @@ class Fleet:
         if not (math.isfinite(dt) and dt > 0):
             raise ValueError(f"dt must be positive and finite, got {dt}")
         v, omega = np.empty(self.n), np.empty(self.n)
-        kernels.drive_step(
+        self._drive_step(
             dt,
+            STEER_HOLD_SPEED,
             self._command("cmd_v", cmd_v),
             self._command("cmd_omega", cmd_omega),
             self.is_ackermann,

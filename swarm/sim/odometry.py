@@ -70,7 +70,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from comms import checks
 from swarm.sim import kernels
-from swarm.sim.kinematics import Fleet
+from swarm.sim.kinematics import STEER_HOLD_SPEED, Fleet
 
 if TYPE_CHECKING:
     from swarm.sim.world import World
@@ -317,6 +317,7 @@ class WheelOdometry:
         speed, yaw_rate, d_forward, d_theta, measured_steer = (np.empty(self.n) for _ in range(5))
         kernels.odometry_step(
             float(dt),
+            STEER_HOLD_SPEED,
             v,
             omega,
             z,
