@@ -104,6 +104,24 @@ def test_frames_round_trip():
         read_drive(sensor_frame(1, sensor))
 
 
+def test_range_and_bearing_readings_reach_each_agent_and_move_its_slot(swarms, tmp_path):
+    """With the correction on, the world sends every robot its own sensor's readings in its SENSOR
+    frames (10 Hz), and each follower's brain moves its slot by what it sees."""
+    sensor = Sensor(1.5, readings=((2, 1.25, -0.5), (0, 3.0, 3.1)))
+    assert read_sensor(sensor_frame(150, sensor)).readings == sensor.readings
+    s = swarms(tmp_path, "experiment1", 3, 5, [*THREE, "follower.correction=range_bearing"])
+    metrics = s.finish()
+    assert metrics["status"] == "complete"
+    pattern = r"(\d+) range-and-bearing readings \(slot moved ([-+.\d]+), ([-+.\d]+) m\)"
+    for robot in (1, 2):
+        found = re.search(pattern, s.output(f"agent{robot}"))
+        assert found, s.output(f"agent{robot}")
+        readings, dx, dy = int(found[1]), float(found[2]), float(found[3])
+        assert readings > 40  # two robots in view, 10 Hz, for most of 5 s (5 % lost)
+        assert (dx, dy) != (0.0, 0.0) and np.hypot(dx, dy) < 0.3
+    assert metrics["formation"]["robot_1"]["rms_m"] < 0.3
+
+
 def test_the_follower_follows_a_leader_in_another_process(swarms, tmp_path):
     s = swarms(tmp_path, "experiment1", 2, 6)  # the 2 s warm-up, then 4 s on the route
     metrics = s.finish()

@@ -111,6 +111,7 @@ class AgentProcess:
         self.booted = False
         self.frames = 0
         self.drives = 0
+        self.sightings = 0  # range-and-bearing readings handed to its brain
         self._seq = 0
         self._dropped: Counter[str] = Counter()  # before the run is known, and earlier boots' brains
 
@@ -187,6 +188,13 @@ class AgentProcess:
         if (agent.is_leader, agent.following) != was and (agent.is_leader or agent.following is not None):
             role = "leads" if agent.is_leader else f"follows robot {agent.following}"
             self._say(f"{role} in term {agent.term} from t={latest.t:.2f} s")
+        seen = [sensor for sensor in batch if sensor.readings is not None]
+        if seen:  # its range-and-bearing sensor's latest cycle, read where it now thinks it is
+            readings = np.array(seen[-1].readings, dtype=np.float64).reshape(-1, 3)
+            agent.on_range_bearing(
+                seen[-1].t, readings[:, 0].astype(np.int64), readings[:, 1], readings[:, 2]
+            )
+            self.sightings += len(readings)
         command = agent.command()
         agent.publish()  # a leader's symbols, straight to the followers
         v, omega = command if command is not None else (0.0, 0.0)
@@ -259,7 +267,14 @@ class AgentProcess:
         finally:
             self.network.close()
         dropped = ", ".join(f"{reason} {count}" for reason, count in sorted(self.dropped().items())) or "none"
-        self._say(f"{why}: {self.frames} sensor frames, {self.drives} drives sent; dropped: {dropped}")
+        seen = ""
+        if self.sightings:
+            follower = None if self.agent is None else self.agent.follower
+            shift = (
+                "" if follower is None else " (slot moved {:+.3f}, {:+.3f} m)".format(*follower.correction[0])
+            )
+            seen = f", {self.sightings} range-and-bearing readings{shift}"
+        self._say(f"{why}: {self.frames} sensor frames, {self.drives} drives sent{seen}; dropped: {dropped}")
         return code
 
     def _loop(self) -> str:

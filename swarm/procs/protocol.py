@@ -22,7 +22,12 @@ brain is down until a frame without it), ``f64 t`` (the tick time), ``f64 x, y,
 ``f64 vx, vy, ω`` (its velocity in its body frame, from wheel odometry), ``f64
 t, ax, ay, gyro`` (the IMU sample, NaN when there is none; gyro NaN when the IMU
 has none), ``f64 battery`` (its battery gauge, a fraction), ``u32 echo`` (the
-epoch of the robot's latest DRIVE the world accepted; 0 before one).
+epoch of the robot's latest DRIVE the world accepted; 0 before one), then
+``u16 k`` and ``k`` range-and-bearing readings of this robot's sensor, each
+``u16 target, f64 range, f64 bearing`` (bearing in its body frame; flag bit 3:
+its sensor read this tick, so that reading nobody differs from not reading;
+``k = 0`` otherwise). The world sends readings only with
+``follower.correction = "range_bearing"``, at ``range_bearing.rate_hz``.
 
 **DRIVE** (sender the robot, term the robot's term, stamp the SENSOR time it
 answers, seq a millisecond clock of that time, :func:`drive_seq`, epoch the
@@ -58,9 +63,10 @@ from comms.wire import RESERVED_SENDER, Frame, Kind
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 
-_SENSOR = struct.Struct(">Bd3d3d4ddI")
+_SENSOR = struct.Struct(">Bd3d3d4ddIH")
+_READING = struct.Struct(">Hdd")
 _DRIVE = struct.Struct(">BBdd")
-IMU_SAMPLE, END_OF_RUN, POWERED_OFF = 0x01, 0x02, 0x04
+IMU_SAMPLE, END_OF_RUN, POWERED_OFF, RANGE_BEARING = 0x01, 0x02, 0x04, 0x08
 HANDOVER_REASONS = ("", "schedule", "battery", "command", "goal")
 """What a DRIVE frame's ``handed`` byte indexes: the trigger of the robot's last handover."""
 LEADING, CALIBRATING = 0x01, 0x02
@@ -79,6 +85,8 @@ class Sensor:
         echo: the epoch of the robot's latest DRIVE frame the world accepted (0: none yet).
         battery: its battery gauge, a fraction.
         powered: false while the world has it crashed.
+        readings: ``(target, range m, bearing rad)`` of each robot its range-and-bearing
+            sensor read this tick, if it read this tick (``None``: it did not).
     """
 
     t: float
@@ -89,6 +97,7 @@ class Sensor:
     echo: int = 0
     battery: float = 1.0
     powered: bool = True
+    readings: tuple[tuple[int, float, float], ...] | None = None
 
 
 def sensor_frame(robot_seq: int, sensor: Sensor, epoch: int = 0) -> Frame:
@@ -96,13 +105,18 @@ def sensor_frame(robot_seq: int, sensor: Sensor, epoch: int = 0) -> Frame:
 
     >>> s = Sensor(0.5, (1.0, 2.0, 0.1), (0.3, 0.0, 0.0), (0.5, 0.01, -0.02, math.nan))
     >>> back = read_sensor(sensor_frame(50, s))
-    >>> back.pose, back.imu[:3]
-    ((1.0, 2.0, 0.1), (0.5, 0.01, -0.02))
+    >>> back.pose, back.imu[:3], back.readings
+    ((1.0, 2.0, 0.1), (0.5, 0.01, -0.02), None)
+    >>> read_sensor(sensor_frame(50, Sensor(0.5, readings=((3, 1.5, -0.25),)))).readings
+    ((3, 1.5, -0.25),)
     """
     imu = sensor.imu if sensor.imu is not None else (math.nan,) * 4
+    readings = sensor.readings or ()
     flags = (IMU_SAMPLE if sensor.imu is not None else 0) | (END_OF_RUN if sensor.end else 0)
-    flags |= 0 if sensor.powered else POWERED_OFF
-    payload = _SENSOR.pack(flags, sensor.t, *sensor.pose, *sensor.velocity, *imu, sensor.battery, sensor.echo)
+    flags |= (0 if sensor.powered else POWERED_OFF) | (RANGE_BEARING if sensor.readings is not None else 0)
+    payload = _SENSOR.pack(
+        flags, sensor.t, *sensor.pose, *sensor.velocity, *imu, sensor.battery, sensor.echo, len(readings)
+    ) + b"".join(_READING.pack(*reading) for reading in readings)
     return Frame(Kind.SENSOR, 0, RESERVED_SENDER, robot_seq, sensor.t, payload, epoch=epoch)
 
 
@@ -110,17 +124,31 @@ def read_sensor(frame: Frame) -> Sensor:
     """The :class:`Sensor` of a SENSOR frame.
 
     Raises:
-        ValueError: not a SENSOR frame, or a payload of the wrong size.
+        ValueError: not a SENSOR frame, a payload of the wrong size, or non-finite readings.
     """
-    if frame.kind != Kind.SENSOR or len(frame.payload) != _SENSOR.size:
-        raise ValueError(f"not a sensor frame: {frame.kind.name}, {len(frame.payload)} bytes")
-    flags, t, *rest, battery, echo = _SENSOR.unpack(frame.payload)
+    payload = frame.payload
+    if frame.kind != Kind.SENSOR or len(payload) < _SENSOR.size:
+        raise ValueError(f"not a sensor frame: {frame.kind.name}, {len(payload)} bytes")
+    flags, t, *rest, battery, echo, k = _SENSOR.unpack_from(payload)
+    if len(payload) != _SENSOR.size + k * _READING.size:
+        raise ValueError(f"a sensor frame of {len(payload)} bytes announcing {k} readings")
     imu = tuple(rest[6:10]) if flags & IMU_SAMPLE else None
     if not math.isfinite(battery):
         raise ValueError("a sensor frame with a non-finite battery")
+    readings = tuple(_READING.iter_unpack(payload[_SENSOR.size :]))
+    if not all(math.isfinite(d) and math.isfinite(b) for _, d, b in readings):
+        raise ValueError("a sensor frame with a non-finite range or bearing")
     powered = not flags & POWERED_OFF
     return Sensor(
-        t, tuple(rest[0:3]), tuple(rest[3:6]), imu, bool(flags & END_OF_RUN), echo, battery, powered
+        t,
+        tuple(rest[0:3]),
+        tuple(rest[3:6]),
+        imu,
+        bool(flags & END_OF_RUN),
+        echo,
+        battery,
+        powered,
+        readings if flags & RANGE_BEARING else None,
     )
 
 

@@ -72,6 +72,7 @@ from swarm.sim.battery import Batteries
 from swarm.sim.imu import ImuSamples
 from swarm.sim.odometry import OdometryConfig, OdometryReadout, WheelOdometry
 from swarm.sim.plant import Plant, with_overrides
+from swarm.sim.range_bearing import Obstacles, RangeBearingConfig, RangeBearingReadings, sense
 
 if TYPE_CHECKING:
     from swarm.log.live import LiveView
@@ -172,6 +173,14 @@ class WorldProcess:
             rng = np.random.Generator(np.random.PCG64([sc.seed, 0x0D0]))
             model = WheelOdometry.for_fleet(self.world.fleet, config, rng, self.plant.poses0)
         self.odometry = OdometryReadout(self.world, model)
+        # Every robot's range-and-bearing sensor, read only when the followers close the loop with it.
+        self.sensor: RangeBearingConfig | None = None
+        if sc.follower.correction == "range_bearing":
+            self.sensor = RangeBearingConfig.preset(sc.range_bearing.preset)
+            self._sensor_rng = np.random.Generator(np.random.PCG64([sc.seed, 0x4B]))
+            self._sensor_every = max(1, round(1.0 / (sc.range_bearing.rate_hz * sc.world.dt)))
+            self._radii = np.array([r.radius for r in sc.expanded_robots()])
+            self._occluders = Obstacles.from_shapes(self.world.obstacles)
 
     # -- the network -------------------------------------------------------------------------------
 
@@ -238,7 +247,7 @@ class WorldProcess:
             self.agents[i]["answers"] += 1
             self.agents[i]["lag"].append(t - drive.t)
 
-    def _publish(self, samples: ImuSamples | None) -> None:
+    def _publish(self, samples: ImuSamples | None, readings: RangeBearingReadings | None) -> None:
         world, sc = self.world, self.scenario
         imu: dict[int, tuple[float, float, float, float]] = {}
         if samples is not None:
@@ -250,6 +259,12 @@ class WorldProcess:
         pose, body, yaw_rate = odometry.poses(), odometry.body_velocity(), odometry.yaw_rate()
         tick = round(world.t / world.dt)
         for i in range(self.n):
+            seen = None
+            if readings is not None and self.powered[i]:
+                mine = readings.of(i)
+                seen = tuple(
+                    zip(mine.target.tolist(), mine.range.tolist(), mine.bearing.tolist(), strict=True)
+                )
             sensor = Sensor(
                 world.t,
                 tuple(pose[i].tolist()),
@@ -258,6 +273,7 @@ class WorldProcess:
                 echo=self.echo[i],
                 battery=float(self.batteries.charge[i]),
                 powered=bool(self.powered[i]),
+                readings=seen,
             )
             frame = sensor_frame(tick, sensor, self.epoch)
             self.bus.publish(keys.sensor(sc.swarm, i), encode(frame, self.key))
@@ -322,8 +338,11 @@ class WorldProcess:
         world.step(v, w)
         self.odometry.step()
         self.distance += np.hypot(*(world.pose[:, :2] - before).T)
+        readings = None
+        if self.sensor is not None and round(world.t / world.dt) % self._sensor_every == 0:
+            readings = sense(self.sensor, world.pose, self._radii, self._sensor_rng, self._occluders)
         samples = plant.imu.update(world.t, world.velocity[:, :2], world.pose[:, 2], world.velocity[:, 2])
-        self._publish(samples)
+        self._publish(samples, readings)
         self._record(samples, v, w, driven)
 
     def _choose_leader(self, t: float, driven: NDArray[np.bool_]) -> None:
