@@ -523,3 +523,19 @@ def read_bodies(
         for k in range(3):
             pose[i, k] = state[i, k]
             velocity[i, k] = state[i, 3 + k]
+
+
+@njit(void(float64[:, :], float64[:, :], float64[:, :]), cache=True)
+def body_velocities(pose: np.ndarray, velocity: np.ndarray, out: np.ndarray) -> None:
+    """Every robot's world velocity ``(vx, vy)`` in its body frame, ``(forward, left)``: rotated by −theta.
+
+    >>> out = np.empty((1, 2))
+    >>> body_velocities(np.array([[0.0, 0.0, math.pi / 2]]), np.array([[0.0, 2.0, 0.0]]), out)
+    >>> np.round(out, 12).tolist()
+    [[2.0, 0.0]]
+    """
+    for i in range(pose.shape[0]):
+        c, s = math.cos(pose[i, 2]), math.sin(pose[i, 2])
+        vx, vy = velocity[i, 0], velocity[i, 1]
+        out[i, 0] = c * vx + s * vy
+        out[i, 1] = -s * vx + c * vy

@@ -406,10 +406,9 @@ class OdometryReadout:
         if self.model is not None:
             speed = np.zeros(self.model.n) if self._reading is None else self._reading.speed
             return np.column_stack([speed, np.zeros(len(speed))])
-        pose, velocity = self.world.pose, self.world.velocity
-        c, s = np.cos(pose[:, 2]), np.sin(pose[:, 2])
-        vx, vy = velocity[:, 0], velocity[:, 1]
-        return np.column_stack([c * vx + s * vy, -s * vx + c * vy])
+        out = np.empty((self.world.n, 2))
+        kernels.body_velocities(self.world.pose, self.world.velocity, out)
+        return out
 
     def yaw_rate(self) -> FloatArray:
         """``(n,)`` every robot's yaw rate as its odometry says."""
