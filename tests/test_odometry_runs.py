@@ -252,3 +252,24 @@ def test_a_silent_stream_and_a_robot_far_from_where_it_is_expected_are_not_drift
     assert follower.correction[0].tolist() == pytest.approx([0.2, 0.0])
     follower.see_robots(1.7, [[0.4, 0.0]], [[0.0, 0.0]], tau=0.1)  # the stream silent 0.7 s
     assert follower.correction[0].tolist() == pytest.approx([0.2, 0.0])
+
+
+def test_a_robot_with_no_wheel_odometry_estimates_from_its_imu_alone():
+    """experiment2's person has no wheels: its estimator is ``fused`` while its car fuses its
+    wheels with its gyro, and only the car's brain keeps a pose of its own."""
+    from swarm.scenario.configs import agent_configs
+
+    sc = scenario.load("experiment2", [*SHORT, "imu.preset=datasheet"])
+    assert sc.estimator.mode == "odometry" and [r.odometry for r in sc.expanded_robots()] == [False, True]
+    run = Run(sc, Path("unused"), duration=4.0)
+    try:
+        assert [c.estimator.mode for c in agent_configs(sc, run.world.fleet, run.poses0, run.offsets)] == [
+            "fused",
+            "odometry",
+        ]
+        for _ in range(400):
+            run.step()
+        person, car = run.agents[0], run.agents[1]
+        assert person.estimator.own_pose() is None and car.estimator.own_pose() is not None
+    finally:
+        run.close()

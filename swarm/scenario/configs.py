@@ -29,7 +29,12 @@ def agent_configs(
     codec = star_codec(sc)
     slots = tuple((float(x), float(y)) for x, y in offsets)
     lead = sc.leadership
-    kinds = [r.kind for r in sc.expanded_robots()]
+    robots = sc.expanded_robots()
+    kinds = [r.kind for r in robots]
+    # A robot with no wheel odometry (a person) fuses what it has: its accelerometer and gyro.
+    modes = [
+        "fused" if sc.estimator.mode == "odometry" and not r.odometry else sc.estimator.mode for r in robots
+    ]
     policies = [
         HandoverPolicy(
             election=lead.election,
@@ -49,7 +54,7 @@ def agent_configs(
             leader=sc.leader.robot,
             swarm=sc.swarm,
             codec=codec,
-            estimator=EstimatorConfig(sc.estimator.mode, sc.estimator.calibrate_s),
+            estimator=EstimatorConfig(modes[i], sc.estimator.calibrate_s),
             pursuit=PursuitConfig(
                 lookahead_s=follow.lookahead_s,
                 min_lookahead=follow.min_lookahead,

@@ -128,6 +128,8 @@ class RobotSpec:
         radius: the robot's disc, m.
         mass: the robot's mass, kg.
         limits: the kind's kinematic limits (the ``robots[].limits`` tables below).
+        odometry: whether its brain has wheel odometry (false: a person carrying the IMU; with
+            ``estimator.mode = "odometry"`` its estimator is then ``fused``, the IMU alone).
     """
 
     kind: str = "diff"
@@ -137,6 +139,7 @@ class RobotSpec:
     radius: float = 0.2
     mass: float = 5.0
     limits: dict = field(default_factory=dict)
+    odometry: bool = True
 
     def __post_init__(self) -> None:
         if self.kind not in KINDS:
@@ -149,6 +152,8 @@ class RobotSpec:
             raise ValueError(f"radius and mass must be at least {MIN_SIZE:g} (MIN_SIZE)")
         if self.count > 1 and self.start is not None:
             raise ValueError("robots with count > 1 cannot share one start pose")
+        if not isinstance(self.odometry, bool):
+            raise ValueError(f"odometry must be true or false, got {self.odometry!r}")
 
 
 @dataclass(frozen=True)
