@@ -43,8 +43,9 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from agents.eightstar import STANDARD_GRAVITY as G
-from swarm.sim import kernels
-from swarm.sim.kernels import SAMPLE_SLACK as _EPS
+
+_EPS = 1e-9
+"""Seconds of slack when comparing a step time with a sample time (sums of dt round)."""
 
 NOISE_TERMS = (
     "accel_noise_density",
@@ -213,10 +214,11 @@ def digitise(x: ArrayLike, full_scale: ArrayLike, bits: ArrayLike) -> NDArray[np
     >>> (digitise([0.4 * lsb, 0.6 * lsb, -1.0, 3 * G, -3 * G], 2 * G, 16) / lsb).round(6).tolist()
     [0.0, 1.0, -1671.0, 32767.0, -32768.0]
     """
-    return _digitise(x, full_scale, np.asarray(bits, dtype=np.float64), True)
+    from swarm.sim.kernels import digitise as relation  # numba only where sensors are simulated
 
-
-_digitise = np.vectorize(kernels.digitise, otypes=[np.float64])
+    return np.vectorize(relation, otypes=[np.float64])(
+        x, full_scale, np.asarray(bits, dtype=np.float64), True
+    )
 
 
 class ImuArray:
@@ -257,6 +259,9 @@ class ImuArray:
             raise ValueError(f"need one ImuConfig per robot: {n} robots, {len(configs)} configs")
         if not all(isinstance(c, ImuConfig) for c in configs):
             raise TypeError("configs must be ImuConfig instances")
+        from swarm.sim.kernels import imu_sample  # numba only where sensors are simulated (kinematics)
+
+        self._sample = imu_sample
         self.configs = tuple(configs)
         self.n = n
         self.t0 = float(t0)
@@ -349,9 +354,10 @@ class ImuArray:
         z = self._rng.standard_normal((due.size, 6))
         accel, true_accel = np.empty((due.size, 2)), np.empty((due.size, 2))
         gyro, true_gyro = np.empty(due.size), np.empty(due.size)
-        self._soonest = kernels.imu_sample(
+        self._soonest = self._sample(
             t,
             self.t0,
+            _EPS,
             due,
             v,
             h,

@@ -20,8 +20,12 @@ place. The tests' numpy oracles take ``tan`` and ``atan`` from the C library, as
 the kernels do, and then agree with them bit for bit.
 
 The kernels have explicit signatures, so each is compiled once, when this
-module is first imported, and ``cache=True`` keeps the machine code in
-``__pycache__``: later processes load it instead of compiling again.
+module is first imported (by the first fleet, IMU array, odometry or world of a
+process; never by reading a scenario), and ``cache=True`` keeps the machine code
+in ``__pycache__`` beside this file: later processes load it instead of compiling
+again. Compiling them all takes about 5 s (10 s on a busy 2-core machine), once
+per checkout and after every edit of this file; loading them, with numba's own
+start-up, about 1 s.
 
 The small relations are kept as functions of their own, doctested against
 hand-computed answers; they are compiled into the kernels that call them.
@@ -243,15 +247,12 @@ def digitise(x: float, full_scale: float, bits: float, quantise: bool) -> float:
     return min(max(np.rint(x / lsb), -half), half - 1.0) * lsb
 
 
-SAMPLE_SLACK = 1e-9
-"""Seconds of slack when comparing a step time with a sample time (sums of dt round)."""
-
 TWO_PI = 2.0 * math.pi
 
 
 @njit(
     float64(
-        *(float64, float64, int64[:], float64[:, :], F, F, float64[:, :]),  # t, t0, due, inputs, z
+        *(float64, float64, float64, int64[:], float64[:, :], F, F, float64[:, :]),  # t, t0, slack, due, …
         *(F, F, F, F, F, boolean[:], boolean[:], F, F, F, F),  # configuration
         *(F, float64[:, :], F, F, float64[:, :], F, int64[:], F, F),  # state
         *(float64[:, :], F, float64[:, :], F),  # readings
@@ -261,6 +262,7 @@ TWO_PI = 2.0 * math.pi
 def imu_sample(
     t: float,
     t0: float,
+    slack: float,
     due: np.ndarray,
     velocity: np.ndarray,
     heading: np.ndarray,
@@ -301,7 +303,8 @@ def imu_sample(
     integral of ``omega`` (so a wrapped heading reads as well as an unwrapped one).
     Each bias walks by ``walk·√(t − t_ref)``; white noise is added, and the reading
     saturated and digitised (:func:`digitise`). The robots' references and next sample
-    times ``t0 + k·period`` are updated in place.
+    times ``t0 + k·period`` are updated in place; a robot is due from ``slack`` seconds
+    before its sample time (sums of time steps round).
     """
     for i in range(heading.size):
         finite = math.isfinite(velocity[i, 0]) and math.isfinite(velocity[i, 1])
@@ -333,9 +336,9 @@ def imu_sample(
         t_ref[i] = t
         v_ref[i, 0], v_ref[i, 1] = velocity[i, 0], velocity[i, 1]
         h_ref[i], w_ref[i] = heading[i], omega[i]
-        next_index[i] = math.floor((t - t0 + SAMPLE_SLACK) / period[i]) + 1
+        next_index[i] = math.floor((t - t0 + slack) / period[i]) + 1
         next_time[i] = t0 + next_index[i] * period[i]
-        due_time[i] = next_time[i] - SAMPLE_SLACK
+        due_time[i] = next_time[i] - slack
     soonest = math.inf
     for i in range(next_time.size):
         soonest = min(soonest, next_time[i])

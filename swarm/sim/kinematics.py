@@ -32,7 +32,7 @@ its limit and turns at ``0.5/0.524`` rad/s instead.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -255,9 +255,7 @@ class Fleet:
         self.min_turning_radius = np.array(
             [item.min_turning_radius for item in self.limits], dtype=np.float64
         )
-        from swarm.sim.kernels import drive_step  # with the first fleet: see _elementwise
-
-        self._drive_step = drive_step
+        self._drive_step: Callable[..., None] | None = None  # the kernel, with the first step
         self.reset()
 
     @property
@@ -312,6 +310,10 @@ class Fleet:
         """
         if not (math.isfinite(dt) and dt > 0):
             raise ValueError(f"dt must be positive and finite, got {dt}")
+        if self._drive_step is None:  # a fleet built for its limits alone never loads numba (_elementwise)
+            from swarm.sim.kernels import drive_step
+
+            self._drive_step = drive_step
         v, omega = np.empty(self.n), np.empty(self.n)
         self._drive_step(
             dt,

@@ -69,7 +69,6 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from comms import checks
-from swarm.sim import kernels
 from swarm.sim.kinematics import STEER_HOLD_SPEED, Fleet
 
 if TYPE_CHECKING:
@@ -226,6 +225,9 @@ class WheelOdometry:
             raise ValueError(f"need one OdometryConfig per robot: {n} robots, {len(configs)} configs")
         if not all(isinstance(c, OdometryConfig) for c in configs):
             raise TypeError("configs must be OdometryConfig instances")
+        from swarm.sim.kernels import odometry_step  # numba only where sensors are simulated (kinematics)
+
+        self._step = odometry_step
         self.n = n
         self.configs = tuple(configs)
         self.is_ackermann = car.copy()
@@ -315,7 +317,7 @@ class WheelOdometry:
         steer = _array(steer, (self.n,), "steer", finite=False) if given else self._true_steer
         z = self._rng.standard_normal((self.n, 2))
         speed, yaw_rate, d_forward, d_theta, measured_steer = (np.empty(self.n) for _ in range(5))
-        kernels.odometry_step(
+        self._step(
             float(dt),
             STEER_HOLD_SPEED,
             v,
@@ -386,6 +388,9 @@ class OdometryReadout:
     """
 
     def __init__(self, world: World, model: WheelOdometry | None = None) -> None:
+        from swarm.sim.kernels import body_velocities  # numba only where sensors are simulated
+
+        self._body_velocities = body_velocities
         self.world = world
         self.model = model
         self._reading: OdometryReading | None = None
@@ -407,7 +412,7 @@ class OdometryReadout:
             speed = np.zeros(self.model.n) if self._reading is None else self._reading.speed
             return np.column_stack([speed, np.zeros(len(speed))])
         out = np.empty((self.world.n, 2))
-        kernels.body_velocities(self.world.pose, self.world.velocity, out)
+        self._body_velocities(self.world.pose, self.world.velocity, out)
         return out
 
     def yaw_rate(self) -> FloatArray:

@@ -43,7 +43,6 @@ from pymunk._chipmunk_cffi import ffi, lib
 
 from agents.eightstar import STANDARD_GRAVITY
 from comms import checks
-from swarm.sim import kernels
 from swarm.sim.kinematics import Fleet
 
 ROBOT, WALL, OBSTACLE = 1, 2, 3
@@ -199,6 +198,9 @@ class World:
             raise ValueError(f"substeps must be a positive integer, got {substeps}")
         if not (math.isfinite(friction) and friction > 0):
             raise ValueError(f"friction must be positive and finite (robots drive by it), got {friction}")
+        from swarm.sim import kernels  # numba only where the world is simulated (see kinematics)
+
+        self._kernels = kernels
         self.fleet = fleet
         self.fleet.reset()
         self.dt = float(dt)
@@ -287,7 +289,7 @@ class World:
         """
         h = self.dt / self.substeps
         # From the state the last step read: nothing moved the bodies since.
-        kernels.control_velocities(self.dt, h, v, omega, self._state, self._write_rows)
+        self._kernels.control_velocities(self.dt, h, v, omega, self._state, self._write_rows)
         self._bulk.write()
         for k in range(self.substeps):
             self._event_time = (self._steps + (k + 1) / self.substeps) * self.dt
@@ -309,7 +311,7 @@ class World:
 
     def _read(self) -> None:
         """Every body's state in one bulk read: :attr:`pose`, :attr:`velocity`, all the next step needs."""
-        kernels.read_bodies(self._bulk.read(), self._columns, self._state, self.pose, self.velocity)
+        self._kernels.read_bodies(self._bulk.read(), self._columns, self._state, self.pose, self.velocity)
 
     def _begin(self, arbiter: pymunk.Arbiter, space: pymunk.Space, kind: str) -> None:
         a, b = arbiter.shapes
