@@ -175,3 +175,22 @@ def test_specs_are_validated():
 def test_bad_worlds_are_refused(kwargs, match):
     with pytest.raises(ValueError, match=match):
         make(kwargs.pop("poses"), **kwargs)
+
+
+def test_the_control_bodies_get_the_numpy_reference_velocities_bit_for_bit():
+    """The compiled control-velocity kernel against the relation in numpy (World.step's docstring)."""
+    limits = [DiffDriveLimits(), AckermannLimits(), DiffDriveLimits()]
+    world = make([[1.0, 1.0, 0.0], [3.0, 2.0, 1.0], [5.0, 3.0, -2.0]], limits=limits, substeps=3)
+    controls = [
+        next(c.a for c in body.constraints if isinstance(c, pymunk.PivotJoint)) for body in world.robot_bodies
+    ]
+    for step in range(300):
+        pose, velocity = world.pose.copy(), world.velocity.copy()  # what the step starts from
+        world.step([0.6, 0.8, 0.0 if step < 100 else -0.3], [1.2 * math.sin(step / 30), -0.7, 0.5])
+        v, omega = world.drive_twist.T
+        half = omega * (0.5 * world.dt)
+        heading = pose[:, 2] + velocity[:, 2] * (world.dt / world.substeps) + half
+        speed = v * np.divide(np.sin(half), half, out=np.ones(3), where=half != 0.0)
+        for i, control in enumerate(controls):
+            want = (speed[i] * np.cos(heading[i]), speed[i] * np.sin(heading[i]), omega[i])
+            assert (*control.velocity, control.angular_velocity) == want
