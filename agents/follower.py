@@ -11,7 +11,8 @@ slot at time ``t`` is
 
 where ``P_L`` is the position of the leader followed (slot ``o_L``) in stream
 coordinates, reconstructed from the symbols, and ``ψ_L`` its heading, taken as
-the direction of its reconstructed velocity while it moves (or held at zero
+the direction of its reconstructed velocity while it moves, weighted by the
+distance travelled (``agents.flock.HEADING_TRAVEL``; or held at zero
 when the formation does not turn with the leader: the follower then replays
 the leader's path shifted by its offset, as in the reference paper). This holds
 wherever the leader starts, beside, ahead or behind, and through handovers: a
