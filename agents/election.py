@@ -107,10 +107,12 @@ from __future__ import annotations
 import math
 import secrets
 import struct
+from collections import Counter
 from collections.abc import Collection
 from dataclasses import dataclass, field
 
 import numpy as np
+from numpy.typing import NDArray
 
 from comms import checks, keys
 from comms.bus import Bus
@@ -271,6 +273,10 @@ class Elector:
             it saved before a restart (it learns more from what it hears).
         quiet: seconds after its first tick during which it neither votes nor
             campaigns; for a robot that restarted without its saved state.
+        host: the :class:`ElectionHost` of the computer it runs on with others,
+            if any: then its frames come decoded from the host's one
+            subscription, and it tells the host when its timers next need it
+            (:attr:`next_wake`), so the host ticks it only when it has work.
     """
 
     def __init__(
@@ -286,6 +292,7 @@ class Elector:
         voted_for: int | None = None,
         roster: Collection[int] = (),
         quiet: float = 0.0,
+        host: ElectionHost | None = None,
     ) -> None:
         if not _is_id(robot):
             raise ValueError(f"robot must be an id in 0..65535, got {robot!r}")
@@ -310,9 +317,10 @@ class Elector:
         self._key = key
         self._own_key = election_key(swarm, robot)
         self._direct: dict[int, str] = {}
-        self._sub = bus.subscribe(election_pattern(swarm))
+        self._host = host
+        self._sub = bus.subscribe(election_pattern(swarm)) if host is None else None
         self._mine = f"/election/{robot}"
-        self.inbox = Inbox(key, keys.sender)
+        self.inbox = Inbox(key, keys.sender)  # hosted: only what it drops itself (the host accepts)
         self._epoch = secrets.randbits(32)  # this stream's: not from rng, which times the election
         self._trust_presence = not authenticated(key)
         self._lo, self._hi = config.election_timeout
@@ -354,6 +362,8 @@ class Elector:
             Kind.VOTE: self._on_vote,
             Kind.TRANSFER: self._on_transfer,
         }
+        if host is not None:
+            host.join(self)
 
     # -- what the caller reads -------------------------------------------------------------------
 
@@ -388,6 +398,20 @@ class Elector:
         return self._roster
 
     @property
+    def next_wake(self) -> float:
+        """When its timers next need a tick if no frame arrives and the membership stands still.
+
+        A tick before then, with nothing arrived and the same membership, does
+        nothing: so a host need not tick it (``-inf``: every tick, as a
+        leader, a robot transferring the lead, or one never ticked yet).
+        """
+        if self._deadline is None or self._role == LEADER or self._transfer is not None:
+            return -math.inf
+        if self._prevoting or self._role == CANDIDATE:
+            return min(self._deadline, self._next_retry - _EPS)
+        return self._deadline
+
+    @property
     def saved(self) -> tuple[int, int | None]:
         """``(term, voted_for)``: what Raft keeps on stable storage across a restart (and :attr:`roster`)."""
         return self._term, self._voted_for
@@ -414,14 +438,7 @@ class Elector:
             self._reset_timer()
         if members is not self._members_seen or not isinstance(members, frozenset):
             self._update_members(members)
-        own, mine, accept = self._own_key, self._mine, self.inbox.accept
-        for message in self._sub.drain():
-            key = message.key
-            if key == own or not (key.endswith("/election") or key.endswith(mine)):
-                continue  # its own broadcast, or an answer meant for another robot
-            frame = accept(message.payload, key)
-            if frame is None or frame.sender == self.robot:
-                continue
+        for frame in self._receive() if self._host is None else self._host.mail(self.robot):
             handler = self._handlers.get(frame.kind)
             if handler is None:
                 self.inbox.dropped["wrong_kind"] += 1  # authentic, but not election traffic
@@ -449,7 +466,22 @@ class Elector:
                 self._request()  # a lost request or answer costs a heartbeat period, not a whole timeout
         if self._transfer is not None:
             self._check_transfer()
+        if self._host is not None:
+            self._host.wake_at(self.robot, self.next_wake)
         return events
+
+    def _receive(self) -> list[Frame]:
+        """What arrived on its own subscription for it: authentic, new, from another robot."""
+        own, mine, accept = self._own_key, self._mine, self.inbox.accept
+        frames = []
+        for message in self._sub.drain():
+            key = message.key
+            if key == own or not (key.endswith("/election") or key.endswith(mine)):
+                continue  # its own broadcast, or an answer meant for another robot
+            frame = accept(message.payload, key)
+            if frame is not None and frame.sender != self.robot:
+                frames.append(frame)
+        return frames
 
     def transfer(self, t: float, successor: int, reason: str) -> list[ElectionEvent]:
         """Hand leadership to ``successor``: it starts an election in the next term at once.
@@ -480,8 +512,11 @@ class Elector:
         return events
 
     def close(self) -> None:
-        """Close the elector's subscription (the bus is the caller's)."""
-        self._sub.close()
+        """Close the elector's subscription, or leave its host (the bus is the caller's)."""
+        if self._host is not None:
+            self._host.leave(self)
+        else:
+            self._sub.close()
 
     # -- state changes ---------------------------------------------------------------------------
 
@@ -785,3 +820,107 @@ class Elector:
             self._enter_term(frame.term, "transfer", frame.sender)
         if self._role != LEADER and self._t >= self._quiet_until:
             self._start_election(forced=True)
+
+
+class ElectionHost:
+    """The electors of the robots one computer hosts, on one connection: each frame decoded once.
+
+    An elector of its own drains its own subscription and decodes every frame
+    (HMAC and all) itself, and its robot ticks it every cycle. Robots hosted
+    together (the simulator, a base station) hear the same frames on one
+    connection: the host drains it once a cycle (:meth:`collect`), before any
+    elector ticks, accepts each frame once (one replay guard serves them all,
+    since they all see every sender's frames in the same order), and hands a
+    broadcast to every hosted elector but its sender's and an answer to its
+    target alone. Each elector, after its tick, tells the host when its timers
+    next need it (:attr:`Elector.next_wake`); :meth:`due` is then an array
+    compare, and a follower whose leader's heartbeats arrive costs one tick per
+    heartbeat instead of one per cycle. Hosted electors elect exactly as they
+    would each on a connection of its own (a test runs both).
+
+    Args:
+        bus: the host's connection.
+        swarm: the swarm's name.
+        key: the swarm's key.
+    """
+
+    def __init__(self, bus: Bus, swarm: str, key: Key = None) -> None:
+        self._sub = bus.subscribe(election_pattern(swarm))
+        self.inbox = Inbox(key, keys.sender)
+        self._electors: dict[int, Elector] = {}
+        self._mail: dict[int, list[Frame]] = {}
+        self._wake = np.full(0, np.inf)  # by robot id: when its elector next needs a tick
+        self._counted: Counter[str] = Counter()  # the inbox's drops handed on to the electors
+
+    def join(self, elector: Elector) -> None:
+        """Host ``elector`` (a rebooted robot's replaces its old one); it is due at once."""
+        robot = elector.robot
+        if robot >= len(self._wake):
+            grown = np.full(max(robot + 1, 2 * len(self._wake)), np.inf)
+            grown[: len(self._wake)] = self._wake
+            self._wake = grown
+        self._electors[robot] = elector
+        self._mail[robot] = []
+        self._wake[robot] = -math.inf
+
+    def leave(self, elector: Elector) -> None:
+        """``elector`` is closed: what it had not read yet is dropped with it."""
+        robot = elector.robot
+        if self._electors.get(robot) is elector:
+            del self._electors[robot], self._mail[robot]
+            self._wake[robot] = math.inf
+
+    def collect(self) -> None:
+        """Drain the connection once: every frame accepted once, handed to the electors it is for.
+
+        A frame dropped (forged, replayed, ...) is counted in the inbox of every
+        elector it was for, as each would have counted it on a connection of its own.
+        """
+        electors, mail, dropped = self._electors, self._mail, self.inbox.dropped
+        for message in self._sub.drain():
+            key = message.key
+            head, _, last = key.rpartition("/")
+            if last == "election":  # a broadcast: for everyone but its sender
+                sender = keys.robot_of(key)
+                targets = [robot for robot in electors if robot != sender]
+            elif head.endswith("/election") and last.isdigit() and int(last) in electors:
+                targets = [int(last)]
+            else:
+                continue  # an answer for a robot not hosted here
+            before = sum(dropped.values())
+            frame = self.inbox.accept(message.payload, key)
+            if frame is None:
+                if sum(dropped.values()) > before:
+                    reason = next(r for r, count in dropped.items() if count > self._counted[r])
+                    self._counted[reason] += 1
+                    for robot in targets:
+                        electors[robot].inbox.dropped[reason] += 1
+                continue
+            for robot in targets:
+                if robot != frame.sender:
+                    mail[robot].append(frame)
+
+    def mail(self, robot: int) -> list[Frame]:
+        """What arrived for ``robot``'s elector since it last looked (it looks in its tick)."""
+        frames = self._mail[robot]
+        if frames:
+            self._mail[robot] = []
+        return frames
+
+    def wake_at(self, robot: int, t: float) -> None:
+        """``robot``'s elector next needs a tick at ``t`` (its :attr:`Elector.next_wake`)."""
+        self._wake[robot] = t
+
+    def due(self, t: float, n: int) -> NDArray[np.bool_]:
+        """``(n,)`` which of robots ``0..n-1`` have an elector with frames to read or a timer due at ``t``."""
+        wake = self._wake[:n]
+        due = np.zeros(n, dtype=bool)
+        due[: len(wake)] = wake <= t
+        for robot, frames in self._mail.items():
+            if frames and robot < n:
+                due[robot] = True
+        return due
+
+    def close(self) -> None:
+        """Stop listening (the bus is the caller's)."""
+        self._sub.close()

@@ -1,4 +1,5 @@
-"""Follower brains hosted on one computer: robots that start following together share a flock.
+"""Brains hosted on one computer: robots that start following together share a flock, and
+their electors share one connection and are ticked only when they have work.
 
 When several robots' brains run on one computer (the simulator, or a base
 station driving them) and hear the same frames on one connection, every robot
@@ -12,32 +13,50 @@ brain (:class:`agents.robot.RobotAgent`) does not know it is hosted.
 "At the same moment" is one control cycle (:meth:`FlockHost.next_cycle`),
 before the flock has drained anything: a robot that comes later gets a flock
 of its own. The host drains each flock once per cycle, whichever seat asks.
+
+Given the swarm's name, the host also hosts its robots' electors
+(:class:`agents.election.ElectionHost`: every election frame decoded once) and
+says which robots have anything to decide in a cycle (:meth:`FlockHost.due`):
+a follower whose leader is alive and heard has nothing to do between two
+heartbeats, and its brain (:meth:`agents.robot.RobotAgent.decide`) need not run.
 """
 
 from __future__ import annotations
 
 from collections import Counter
 
-from numpy.typing import ArrayLike
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 from agents.eightstar import StarCodec
+from agents.election import ElectionHost
 from agents.flock import FlockSeat, FollowerFlock
 from agents.pursuit import PursuitConfig
+from comms import keys
 from comms.bus import Bus
 from comms.wire import Key
 
 
 class FlockHost:
-    """The follower flocks of the robots one computer hosts, on one connection.
+    """The follower flocks (and, with ``swarm``, the electors) of the robots one computer hosts, on one
+    connection.
 
     Args:
         bus: the host's connection (all its robots hear the same frames on it).
         codec: the swarm's codec.
         turn_with_leader: as :class:`agents.flock.FollowerFlock` takes it.
         key: the swarm's key.
+        swarm: the swarm's name, to host the robots' electors too (``None``: flocks only).
     """
 
-    def __init__(self, bus: Bus, codec: StarCodec, turn_with_leader: bool = True, key: Key = None):
+    def __init__(
+        self,
+        bus: Bus,
+        codec: StarCodec,
+        turn_with_leader: bool = True,
+        key: Key = None,
+        swarm: str | None = None,
+    ):
         self.bus = bus
         self.codec = codec
         self.turn_with_leader = turn_with_leader
@@ -47,12 +66,37 @@ class FlockHost:
         self._drained: set[FollowerFlock] = set()  # the flocks drained this cycle
         self._flocks: list[FollowerFlock] = []  # the flocks some robot still follows through
         self._dropped: Counter[str] = Counter()  # what the flocks no one follows any more dropped
+        self.elections = None if swarm is None else ElectionHost(bus, swarm, key)
+        # Doorbells: a presence token coming or going, an operator's order for one of its robots.
+        self._presence = None if swarm is None else bus.watch(keys.presence(swarm, "*"))
+        self._orders = None if swarm is None else bus.subscribe(keys.command(swarm, "*"))
 
     def next_cycle(self) -> None:
-        """A new control cycle: flocks may drain again, and no robot joins an older flock."""
+        """A new control cycle: flocks may drain again, no robot joins an older flock, and the
+        electors' frames of the last cycle are collected (before a robot boots or crashes in this one)."""
         self.cycle += 1
         self._open.clear()
         self._drained.clear()
+        if self.elections is not None:
+            self.elections.collect()
+
+    def due(self, t: float, n: int) -> NDArray[np.bool_]:
+        """``(n,)`` the robots ``0..n-1`` whose brain has something to decide at ``t``.
+
+        Those whose elector has frames to read or a timer due (leaders: every
+        cycle), everyone when a presence token came or went (each robot's own
+        watch then has news), and a robot an operator sent an order. For any
+        other robot :meth:`agents.robot.RobotAgent.decide` would do nothing.
+        Call it once a cycle, after the world's events (crashes, reboots).
+        """
+        due = self.elections.due(t, n)
+        if self._presence.drain():
+            due[:] = True
+        for message in self._orders.drain():
+            robot = keys.robot_of(message.key)
+            if robot is not None and robot < n:
+                due[robot] = True
+        return due
 
     def seat(
         self,

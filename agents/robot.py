@@ -168,6 +168,7 @@ class RobotAgent:
                 term=saved[0],
                 voted_for=saved[1],
                 quiet=quiet,
+                host=None if host is None else host.elections,
             )
         if rejoin:
             return  # a reboot: it waits to hear who leads before it leads or follows
@@ -306,6 +307,13 @@ class RobotAgent:
         if own is not None:
             return own
         return None if self._odometry is None else self._odometry[1]
+
+    @property
+    def reads_odometry_every_cycle(self) -> bool:
+        """Whether its brain uses every odometry reading, not only the one it decides from and the one
+        at its IMU samples (a new leader's stream opens there): it fuses odometry with its gyro
+        (``estimator.mode`` ``odometry``), or places its sightings by its pose (``correction_tau``)."""
+        return self.config.estimator.mode == "odometry" or self.config.correction_tau is not None
 
     def on_odometry(self, t: float, pose: ArrayLike, velocity_body: ArrayLike) -> None:
         """Take a reading of its wheel odometry: ``(x, y, θ)`` and ``(forward, left)`` m/s, at ``t``."""

@@ -36,7 +36,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike
 
-from agents.election import LEADER, ElectionConfig, ElectionEvent, Elector
+from agents.election import LEADER, ElectionConfig, ElectionEvent, ElectionHost, Elector
 from agents.leadership_score import leadership_score
 from comms import checks, keys
 from comms.bus import Bus
@@ -89,6 +89,7 @@ class Role:
         designated: the robot the mission names to lead first (it scores highest until then).
         start_xy: where the robot started, in its odometry frame (the scale of its goal nearness).
         term, voted_for, quiet: what a restart passes back (see :class:`agents.election.Elector`).
+        host: the computer's :class:`agents.election.ElectionHost`, if it hosts the robot with others.
     """
 
     def __init__(
@@ -106,6 +107,7 @@ class Role:
         term: int = 0,
         voted_for: int | None = None,
         quiet: float = 0.0,
+        host: ElectionHost | None = None,
     ) -> None:
         self.robot = robot
         self.policy = policy
@@ -122,6 +124,7 @@ class Role:
             voted_for=voted_for,
             roster=self.roster,
             quiet=quiet,
+            host=host,
         )
         self._presence = bus.watch(keys.presence(swarm, "*"))
         self._members: set[int] = set()

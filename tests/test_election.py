@@ -7,16 +7,19 @@ its seed, and also checks that no term had two leaders.
 
 import json
 import math
+import struct
 
 import numpy as np
 import pytest
 
 from agents.election import (
+    ANSWER,
     EVENT_KINDS,
     HEARTBEAT,
     LEADER,
     ElectionConfig,
     ElectionEvent,
+    ElectionHost,
     Elector,
     election_key,
 )
@@ -433,3 +436,70 @@ def test_stress_report_and_cli(capsys):
     assert report.p99 >= report.median > 0
     assert cli(["--runs", "2", "--seed", "1", "--duration", "8"]) == 0
     assert "re-election" in capsys.readouterr().out
+
+
+# -- electors hosted together ------------------------------------------------------------------
+
+
+def _electors(
+    hosted: bool, n: int = 5, seed: int = 4
+) -> tuple[LocalNetwork, list[Elector], ElectionHost | None]:
+    """``n`` electors on one in-process network: each on its own bus, or all on one host's."""
+    network = LocalNetwork(lockstep=True)
+    host = ElectionHost(network.connect(), "h", None) if hosted else None
+    rngs = np.random.default_rng(seed).spawn(n)
+    electors = [
+        Elector(i, network.connect(), "h", CONFIG, rngs[i], roster=range(n), host=host) for i in range(n)
+    ]
+    return network, electors, host
+
+
+def _run_electors(hosted: bool, scores: list[float]) -> tuple[list[dict], int]:
+    """Electors ticked for 8 s; the leader crashes at 3 s. Hosted ones are ticked only when due.
+
+    Returns every event and how many elector ticks there were.
+    """
+    network, electors, host = _electors(hosted)
+    members = frozenset(range(len(electors)))
+    events, ticks, crashed = [], 0, None
+    for k in range(800):
+        t = k * 0.01
+        if k == 300:
+            crashed = next(e.robot for e in electors if e.role == LEADER)
+            electors[crashed].close()
+            members = members - {crashed}
+        if host is not None:
+            host.collect()
+            due = host.due(t, len(electors))
+        for e in electors:
+            if e.robot == crashed or (host is not None and not due[e.robot] and k != 300):
+                continue  # the membership changed at 300: everyone looks
+            ticks += 1
+            events += [event.as_dict() for event in e.tick(t, members, scores[e.robot])]
+        network.settle()
+    return events, ticks
+
+
+def test_hosted_electors_woken_by_their_deadlines_elect_as_electors_ticked_every_cycle():
+    """One decoded copy of each frame and a tick only when due: the same terms, votes, leaders, times."""
+    scores = [0.9, 0.5, 0.6, 0.5, 0.7]
+    alone, every_tick = _run_electors(False, scores)
+    hosted, woken = _run_electors(True, scores)
+    assert hosted == alone
+    assert [e["kind"] for e in alone].count("leader") == 2  # elected, then again after the crash
+    assert woken < 0.3 * every_tick  # the leader every cycle; a follower about once per heartbeat
+
+
+def test_an_elector_host_hands_a_broadcast_to_all_but_its_sender_and_an_answer_to_its_target():
+    network, _, host = _electors(True, n=3)
+    outsider = network.connect()  # a robot hosted elsewhere, answering robot 1
+    frame = Frame(Kind.VOTE, 1, 7, 1, 0.0, ANSWER.pack(1, 1, 1) + struct.pack(">HHHHH", 4, 0, 1, 2, 7))
+    outsider.publish(election_key("h", 7) + "/1", encode(frame))
+    heartbeat = Frame(Kind.HEARTBEAT, 1, 0, 2, 0.0, HEARTBEAT.pack(0.5) + struct.pack(">HHHH", 3, 0, 1, 2))
+    network.connect().publish(election_key("h", 0), encode(heartbeat))
+    network.settle()
+    host.collect()
+    assert [f.kind for f in host.mail(1)] == [Kind.VOTE, Kind.HEARTBEAT]
+    assert [f.kind for f in host.mail(2)] == [Kind.HEARTBEAT]
+    assert host.mail(0) == []  # its own heartbeat
+    assert host.inbox.dropped == {}

@@ -213,17 +213,28 @@ def test_hosted_followers_equal_a_brain_each(name: str) -> None:
 
 
 @pytest.mark.slow
-def test_hosted_followers_through_handovers_and_a_crash_equal_a_brain_each() -> None:
-    """With leadership, robots that start following together share a flock (agents.hosting): same run."""
+@pytest.mark.parametrize(
+    "brains",
+    [[], ["odometry.preset=perfect", "estimator.mode=fused", "follower.correction=none"]],
+    ids=["shipped", "idle-between-heartbeats"],
+)
+def test_hosted_followers_through_handovers_and_a_crash_equal_a_brain_each(brains: list[str]) -> None:
+    """With leadership, robots that start following together share a flock, and their electors one
+    connection, each woken only when it has work (agents.hosting): the same run, event for event.
+
+    Brains that use only the odometry of their IMU samples skip whole cycles between heartbeats."""
     # relay's events brought forward, so that 15 s hold them all (45 s as shipped)
     soon = ["leadership.rotate_every=6.0", "leadership.crashes=[{t = 10.0, robot = -1, restart = 3.0}]"]
-    sc = scenario.load("relay", ["comms.transport=local", *soon])
+    sc = scenario.load("relay", ["comms.transport=local", *soon, *brains])
     runs = [Run(sc, Path("unused"), duration=15.0, host_followers=hosted) for hosted in (True, False)]
     try:
         assert runs[0].host is not None and runs[1].host is None
+        events: list[list[dict]] = [[], []]
         for _ in range(1500):  # the handover at 6.6 s, the leader's crash at 10 s, its reboot at 13 s
-            for run in runs:
+            for run, seen in zip(runs, events, strict=True):
                 run.step()
+                seen += run.events
+        assert events[0] == events[1] and any(e["kind"] == "vote" for e in events[0])
         assert np.array_equal(runs[0].world.pose, runs[1].world.pose)
         shared, own = (r.metrics("complete")["leadership"] for r in runs)
         assert shared == own and len(shared["handovers"]) == 2

@@ -279,15 +279,20 @@ class Run:
         fusing = sc.estimator.mode == "odometry"
         hosted = self._others() if shareable and not sc.leadership.enabled and not fusing else []
         first = self.configs[0]
+        # In process the host also hosts the robots' electors (agents.election.ElectionHost); over Zenoh
+        # each keeps its own subscription, so that what the transport drops is counted per robot.
+        elections = sc.swarm if sc.comms.transport == "local" else None
         self.host = (
-            FlockHost(self.network.connect(), first.codec, first.turn_with_leader, first.key)
+            FlockHost(self.network.connect(), first.codec, first.turn_with_leader, first.key, elections)
             if shareable and sc.leadership.enabled
             else None
         )
+        self.samples = None  # the IMU samples of the last tick
         self.agents: dict[int, RobotAgent] = {}
         for c in self.configs:
             if c.robot not in hosted:
                 self.agents[c.robot] = self.boot(c.robot)
+        self._odometry_every_cycle = any(agent.reads_odometry_every_cycle for agent in self.agents.values())
         self._flock_bus: Bus | None = None
         self.flock = self._flock(hosted) if hosted else None
         self._gains = PursuitGains.stack([c.pursuit for c in self.configs])
@@ -480,16 +485,42 @@ class Run:
         """The world's events, then every robot's own decision (:meth:`RobotAgent.decide`), as events.
 
         Each robot reads its own battery gauge and its odometry
-        (:class:`swarm.sim.odometry.OdometryReadout`).
+        (:class:`swarm.sim.odometry.OdometryReadout`). Robots the run hosts
+        decide only in the cycles they have work in (:meth:`agents.hosting.FlockHost.due`:
+        frames, a timer, presence, an order), in id order as all of them would;
+        a follower hearing its leader's heartbeats decides once per heartbeat.
         """
         leadership = self.leadership
         events = leadership.world_events(t)
         pose, body = self.odometry.poses(), self.odometry.body_velocity()
+        up = leadership.alive & self._has_brain
+        deciding = up
+        if self.host is not None and self.host.elections is not None:  # then only when there is work
+            deciding = up & self.host.due(t, self.n)
+            self._read_odometry(t, up & ~deciding, pose, body)
         robot_events = []
-        for robot in np.flatnonzero(leadership.alive & self._has_brain).tolist():
+        for robot in np.flatnonzero(deciding).tolist():
             decided = self.agents[robot].decide(t, leadership.charge(robot), pose[robot], body[robot])
             robot_events += [event.as_dict() for event in decided]
         return events + robot_events + leadership.record(t, robot_events)
+
+    def _read_odometry(
+        self, t: float, idle: NDArray[np.bool_], pose: NDArray[np.float64], body: NDArray[np.float64]
+    ) -> None:
+        """The robots ``idle`` this cycle (nothing to decide) still take the odometry their brains keep.
+
+        :meth:`RobotAgent.decide` hands a brain its odometry first thing; a
+        brain that does not decide keeps the reading of its last IMU sample
+        (where it would open a stream from, should it lead) and, if it reads
+        every cycle (:attr:`RobotAgent.reads_odometry_every_cycle`), every one.
+        """
+        if not self._odometry_every_cycle:
+            sampled = np.zeros(self.n, dtype=bool)
+            if self.samples is not None:
+                sampled[self.samples.robot] = True
+            idle = idle & sampled
+        for robot in np.flatnonzero(idle).tolist():
+            self.agents[robot].on_odometry(t, pose[robot], body[robot])
 
     def _sense(self, alive: NDArray[np.bool_]) -> None:
         """Every robot's range-and-bearing readings, each robot's handed to its own brain."""
