@@ -23,9 +23,9 @@ The kernels have explicit signatures, so each is compiled once, when this
 module is first imported (by the first fleet, IMU array, odometry or world of a
 process; never by reading a scenario), and ``cache=True`` keeps the machine code
 in ``__pycache__`` beside this file: later processes load it instead of compiling
-again. Compiling them all takes about 5 s (10 s on a busy 2-core machine), once
-per checkout and after every edit of this file; loading them, with numba's own
-start-up, about 1 s.
+again. Compiling them all took 7–10 s on the shared 2-core development machine,
+once per checkout and after every edit of this file; loading them, with numba's
+own start-up, about 1 s (docs/benchmarks.md, Compiled kernels).
 
 The small relations are kept as functions of their own, doctested against
 hand-computed answers; they are compiled into the kernels that call them.
