@@ -94,6 +94,8 @@ def test_sim_bench_refuses_a_size_of_zero(capsys):
 def test_sim_bench_over_zenoh_and_its_growth_plot(tmp_path, capsys):
     out, plot = tmp_path / "sim.json", tmp_path / "growth.png"
     argv = ["bench", "sim", "--sizes", "2,4", "--zenoh-sizes", "3", "--steps", "5", "--warmup", "5"]
+    # followers share a host only when none fuses a pose of its own (the odometry estimator's)
+    argv += ["--set", "estimator.mode=fused"]
     assert bench([*argv, "--json", str(out), "--plot", str(plot)]) == 0
     assert "over Zenoh on loopback" in capsys.readouterr().out
     result = json.loads(out.read_text())

@@ -678,6 +678,7 @@ def to_toml(scenario: Scenario) -> str:
     radius = 0.2
     mass = 5.0
     limits = {}
+    odometry = true
     <BLANKLINE>
     >>> load(tomllib.loads(to_toml(sc))) == sc
     True
