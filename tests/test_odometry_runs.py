@@ -14,12 +14,14 @@ SHORT = ["comms.transport=local", "output.log=false", "output.plot=false", "imu.
 
 
 def test_with_typical_odometry_every_brain_input_is_odometry_and_drifts_from_the_truth(monkeypatch):
-    seen = {"decide": [], "pursuit": []}
-    decide = RobotAgent.decide
+    """Every odometry reading a brain takes (deciding, or between decisions) and every pose the
+    pursuit tracks from is that tick's odometry, never the truth."""
+    seen = {"odometry": [], "pursuit": []}
+    on_odometry = RobotAgent.on_odometry
 
-    def spy_decide(self, t, battery, pose, velocity_body):
-        seen["decide"].append((self.robot, np.array(pose, dtype=float)))
-        return decide(self, t, battery, pose, velocity_body)
+    def spy_odometry(self, t, pose, velocity_body):
+        seen["odometry"].append((self.robot, np.array(pose, dtype=float)))
+        return on_odometry(self, t, pose, velocity_body)
 
     pursuit = runner_module.pursuit_commands
 
@@ -27,24 +29,28 @@ def test_with_typical_odometry_every_brain_input_is_odometry_and_drifts_from_the
         seen["pursuit"].append(np.array(poses, dtype=float))
         return pursuit(poses, *args)
 
-    monkeypatch.setattr(RobotAgent, "decide", spy_decide)
+    monkeypatch.setattr(RobotAgent, "on_odometry", spy_odometry)
     monkeypatch.setattr(runner_module, "pursuit_commands", spy_pursuit)
     # estimator fused: every brain's pose is its odometry's (with odometry, its own fused pose: below)
     overrides = ["odometry.preset=typical", "estimator.mode=fused", "leadership.crashes=[]"]
     sc = scenario.load("relay", [*SHORT, *overrides])
     run = Run(sc, Path("unused"), duration=12.0)
+    readings, differed = set(), False
     try:
         while run.world.t < 12.0 - 1e-9:
-            seen["decide"].clear()
+            seen["odometry"].clear()
             seen["pursuit"].clear()
             odometry, truth = run.odometry.poses().copy(), run.world.pose.copy()  # what this tick starts at
             run.step()
+            for robot, pose in seen["odometry"]:
+                assert np.array_equal(pose, odometry[robot])
+                readings.add(robot)
+                differed |= not np.array_equal(pose, truth[robot])
+            for tracked in seen["pursuit"]:
+                assert np.array_equal(tracked, odometry)
         assert np.abs(odometry[:, :2] - truth[:, :2]).max() > 0.01  # the odometry has left the truth
-        assert len(seen["decide"]) == run.n and seen["pursuit"]
-        for robot, pose in seen["decide"]:
-            assert np.array_equal(pose, odometry[robot]) and not np.array_equal(pose, truth[robot])
-        tracked = seen["pursuit"][-1]
-        assert np.array_equal(tracked, odometry) and not np.array_equal(tracked, truth)
+        assert readings == set(range(run.n)) and differed and seen["pursuit"]
+        assert not np.array_equal(seen["pursuit"][-1], truth)
         report = run.metrics("complete")["odometry"]
         assert report["preset"] == "typical" and report["rms_m"] > 0.0
     finally:
