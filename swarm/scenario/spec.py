@@ -330,7 +330,8 @@ class FollowerSpec:
         correction: ``none`` (the paper's open loop: the slot from the symbols alone) or
             ``range_bearing`` (the slot moved by where the follower's range-and-bearing sensor
             sees its leader, against where the symbols say it is).
-        correction_tau: how slowly that correction follows the readings, s.
+        correction_tau: how slowly that correction follows the readings, s (5: a follower's own
+            pose drifts by centimetres a minute, a UWB bearing is 5° off each reading).
     """
 
     lookahead_s: float = 0.8
@@ -338,7 +339,7 @@ class FollowerSpec:
     gain: float = 1.0
     heading_gain: float = 2.0
     correction: str = "none"
-    correction_tau: float = 2.0
+    correction_tau: float = 5.0
 
     def __post_init__(self) -> None:
         if self.correction not in ("none", "range_bearing"):
