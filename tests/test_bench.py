@@ -10,6 +10,7 @@ from swarm.bench import add_bench_commands
 from swarm.bench.comms_bench import bench_comms
 from swarm.bench.link import CommsPlan
 from swarm.bench.sim_bench import scaled_scenario
+from swarm.bench.startup_bench import format_startup, launch
 from swarm.run.runner import Run
 from swarm.scenario import spec as scenario
 
@@ -104,3 +105,11 @@ def test_sim_bench_over_zenoh_and_its_growth_plot(tmp_path, capsys):
     assert (hosted["sessions"], hosted["hosted"]) == (2, True)  # the leader's, and the followers' host
     assert all(r["floor_in_lockstep"] for r in result["zenoh"])
     assert plot.stat().st_size > 10_000
+
+
+def test_startup_bench_times_a_launch_to_its_first_step_and_prints_cold_and_warm() -> None:
+    marks = launch("experiment1", ("comms.transport=local",), kernel_cache=None)
+    assert 0.0 < marks["imported"] < marks["built"] < marks["stepped"] < 120.0
+    result = {"scenario": "experiment1", "overrides": [], "runs": 1, "python": "3.11", "cold": marks}
+    text = format_startup({**result, "warm": marks})
+    assert "to first step s" in text and f"{marks['stepped']:.2f}" in text
