@@ -113,3 +113,13 @@ def test_startup_bench_times_a_launch_to_its_first_step_and_prints_cold_and_warm
     result = {"scenario": "experiment1", "overrides": [], "runs": 1, "python": "3.11", "cold": marks}
     text = format_startup({**result, "warm": marks})
     assert "to first step s" in text and f"{marks['stepped']:.2f}" in text
+
+
+def test_env_bench_leaves_vmas_out_in_one_line_when_it_is_not_installed(monkeypatch):
+    from swarm.bench import env_bench
+
+    monkeypatch.setattr(env_bench, "vmas_module", lambda: None)
+    result = env_bench.bench_env((3,), seconds=0.05, vmas_envs=(1, 4))
+    assert result["vmas"] is None and result["sizes"][0]["vmas"] == []
+    assert "VMAS not installed (pip install '.[vmas]'): left out" in env_bench.format_env(result)
+    assert result["sizes"][0]["ticks"] == 10  # the headline at MPE's dt

@@ -26,6 +26,15 @@ Ours is also split into :meth:`swarm.run.runner.Run.step` (the simulator: brains
 IMUs, bus, physics) and the environment's own code (actions in, observations,
 rewards and dicts out), to show where the time goes. mpe2 is not a dependency
 of the package: ``pip install '.[bench]'``.
+
+If VMAS is installed (``pip install '.[vmas]'``: it brings torch, which is
+large, so it is an extra of its own and not in the test extra), its
+``simple_spread`` with N agents is timed beside them as well, on the CPU with
+torch on one thread, continuous actions drawn beforehand, in batches of
+``--vmas-envs`` copies stepped together (VMAS's own way to be fast): its rate
+is in env-steps per second (batches × copies), and its ratio to ours is at
+equal simulated time too (its ``dt`` is read from its world, 0.1 s). Without
+VMAS the bench says so in one line and leaves it out.
 """
 
 from __future__ import annotations
@@ -43,6 +52,7 @@ from swarm.bench.report import sizes_type, table, write_json
 from swarm.scenario.spec import MAX_STEPS
 
 DEFAULT_SIZES = (3, 10, 30, 100)
+DEFAULT_VMAS_ENVS = (1, 256)
 TURN_S = 0.1
 """Seconds of stepping per turn, before the other env's turn."""
 
@@ -98,6 +108,55 @@ class _Timed:
         return self.steps / (self.ns * 1e-9)
 
 
+def vmas_module() -> Any | None:
+    """VMAS if it is installed (the ``vmas`` extra), else ``None``: the bench then leaves it out."""
+    try:
+        import vmas
+    except ImportError:
+        return None
+    return vmas
+
+
+class _TimedVmas:
+    """VMAS's ``simple_spread``, ``envs`` copies stepped together through pre-drawn random actions.
+
+    Its ``steps`` count env-steps (a batch step is ``envs`` of them), so that
+    :attr:`rate` compares with one env of ours or MPE's stepped alone.
+    """
+
+    def __init__(self, vmas: Any, n: int, envs: int, pool: int, seed: int) -> None:
+        import torch
+
+        torch.set_num_threads(1)  # as ours and MPE's: one core
+        self.env = vmas.make_env(
+            "simple_spread", num_envs=envs, device="cpu", continuous_actions=True, n_agents=n, seed=seed
+        )
+        self.env.reset()
+        self.envs = envs
+        self.dt = float(self.env.world.dt)
+        self.actions = [[self.env.get_random_action(a) for a in self.env.agents] for _ in range(pool)]
+        self.steps = 0
+        self.ns = 0
+
+    def turn(self, seconds: float) -> None:
+        """Step for about ``seconds`` (at least one batch)."""
+        end = time.perf_counter_ns() + int(seconds * 1e9)
+        k = 0
+        while True:
+            began = time.perf_counter_ns()
+            self.env.step(self.actions[k % len(self.actions)])
+            now = time.perf_counter_ns()
+            self.ns += now - began
+            self.steps += self.envs
+            k += 1
+            if now >= end:
+                return
+
+    @property
+    def rate(self) -> float:
+        return self.steps / (self.ns * 1e-9)
+
+
 def _ours(scenario: str, n: int, ticks: int) -> Any:
     from swarm.env import parallel_env
 
@@ -111,13 +170,23 @@ def _ours(scenario: str, n: int, ticks: int) -> Any:
     )
 
 
-def bench_size(n: int, scenario: str, seconds: float, ticks: int | None = None, seed: int = 0) -> dict:
+def bench_size(
+    n: int,
+    scenario: str,
+    seconds: float,
+    ticks: int | None = None,
+    seed: int = 0,
+    vmas_envs: tuple[int, ...] = (),
+) -> dict:
     """Time our env and mpe2's ``simple_spread`` at ``n`` robots/agents for about ``seconds`` each.
 
     Three envs in alternating turns: ours holding each action for ``ticks``
     ticks (by default as many as make MPE's ``dt``: equal simulated time per
-    step, the headline), ours at one tick a step (the simulator's own rate) and MPE.
+    step, the headline), ours at one tick a step (the simulator's own rate) and
+    MPE; and, if VMAS is installed, its ``simple_spread`` in batches of each
+    of ``vmas_envs`` copies.
     """
+    vmas = vmas_module() if vmas_envs else None
     simple_spread = simple_spread_module()
     mpe_env = simple_spread.parallel_env(N=n, max_cycles=10**9, continuous_actions=True)
     mpe_dt = float(mpe_env.unwrapped.world.dt)
@@ -132,6 +201,7 @@ def bench_size(n: int, scenario: str, seconds: float, ticks: int | None = None, 
             _Timed(tick_env, 16, seed),
             _Timed(mpe_env, 16, seed),
         )
+        batches = [] if vmas is None else [_TimedVmas(vmas, n, envs, 16, seed) for envs in vmas_envs]
         run = ours_env.run
         inner = run.step
         sim_ns = [0]
@@ -142,10 +212,9 @@ def bench_size(n: int, scenario: str, seconds: float, ticks: int | None = None, 
             sim_ns[0] += time.perf_counter_ns() - began
 
         run.step = timed_step  # this run only: the bench's own clock round the simulator
-        while min(ours.ns, per_tick.ns, mpe.ns) < seconds * 1e9:
-            ours.turn(TURN_S)
-            per_tick.turn(TURN_S)
-            mpe.turn(TURN_S)
+        while min(timed.ns for timed in (ours, per_tick, mpe, *batches)) < seconds * 1e9:
+            for timed in (ours, per_tick, mpe, *batches):
+                timed.turn(TURN_S)
         agents = len(ours_env.possible_agents)
     finally:
         ours_env.close()
@@ -153,6 +222,16 @@ def bench_size(n: int, scenario: str, seconds: float, ticks: int | None = None, 
         mpe_env.close()
     step_us = ours.ns / ours.steps * 1e-3
     sim_us = sim_ns[0] / ours.steps * 1e-3
+    vmas_rows = [
+        {
+            "envs": b.envs,
+            "dt": b.dt,
+            "env_steps": b.steps,
+            "env_steps_per_s": b.rate,
+            "ratio": ours.rate * ticks * dt / (b.rate * b.dt),
+        }
+        for b in batches
+    ]
     return {
         "n": n,
         "agents": agents,
@@ -167,6 +246,7 @@ def bench_size(n: int, scenario: str, seconds: float, ticks: int | None = None, 
         "run_step_us": sim_us,
         "env_us": step_us - sim_us,
         "env_share": (step_us - sim_us) / step_us,
+        "vmas": vmas_rows,
     }
 
 
@@ -175,8 +255,9 @@ def bench_env(
     scenario: str = "wedge",
     seconds: float = 2.0,
     ticks: int | None = None,
+    vmas_envs: tuple[int, ...] = DEFAULT_VMAS_ENVS,
 ) -> dict:
-    """Every size of ``sizes`` timed (see :func:`bench_size`)."""
+    """Every size of ``sizes`` timed (see :func:`bench_size`); VMAS in ``vmas_envs`` batches if installed."""
     if not seconds > 0:
         raise ValueError(f"seconds must be positive, got {seconds}")
     if ticks is not None and ticks < 1:
@@ -184,11 +265,13 @@ def bench_env(
     from importlib.metadata import version
 
     mpe = simple_spread_module()  # fails early, naming the extra, if mpe2 is missing
+    vmas = vmas_module() if vmas_envs else None
     return {
         "scenario": scenario,
         "mpe": {"module": mpe.__name__, "version": version("mpe2")},
+        "vmas": None if vmas is None else {"version": version("vmas"), "torch": version("torch")},
         "seconds": seconds,
-        "sizes": [bench_size(n, scenario, seconds, ticks) for n in sizes],
+        "sizes": [bench_size(n, scenario, seconds, ticks, vmas_envs=vmas_envs) for n in sizes],
     }
 
 
@@ -208,32 +291,55 @@ def format_env(result: dict) -> str:
         ]
         for r in result["sizes"]
     ]
-    return "\n".join(
-        [
-            f"swarm bench env: {result['scenario']} grown to N robots (followers driven by random actions), "
-            f"beside {result['mpe']['module']} (mpe2 {result['mpe']['version']}) with N agents "
-            "(continuous random actions; v3 and v4 share physics, dt and observation size)",
-            "ours/MPE compares equal simulated time: our step holds its action for `ticks` ticks, as many "
-            "as make MPE's dt; per tick, one 10 ms tick against MPE's 0.1 s (unlike steps, for reference)",
-            f"about {result['seconds']:g} s of stepping each env, in alternating turns; actions sampled "
-            "beforehand; Run.step µs and env share: of our step at equal time",
+    lines = [
+        f"swarm bench env: {result['scenario']} grown to N robots (followers driven by random actions), "
+        f"beside {result['mpe']['module']} (mpe2 {result['mpe']['version']}) with N agents "
+        "(continuous random actions; v3 and v4 share physics, dt and observation size)",
+        "ours/MPE compares equal simulated time: our step holds its action for `ticks` ticks, as many "
+        "as make MPE's dt; per tick, one 10 ms tick against MPE's 0.1 s (unlike steps, for reference)",
+        f"about {result['seconds']:g} s of stepping each env, in alternating turns; actions sampled "
+        "beforehand; Run.step µs and env share: of our step at equal time",
+        "",
+        table(
+            [
+                "N",
+                "ticks",
+                "ours steps/s",
+                "MPE steps/s",
+                "ours/MPE",
+                "ours ticks/s",
+                "per tick",
+                "Run.step µs",
+                "env share",
+            ],
+            rows,
+        ),
+    ]
+    vmas = result.get("vmas")
+    if vmas is None:
+        lines += ["", "VMAS not installed (pip install '.[vmas]'): left out"]
+    else:
+        lines += [
             "",
+            f"beside VMAS {vmas['version']} (torch {vmas['torch']}, CPU, one thread) simple_spread, "
+            "N agents, B copies stepped together; env-steps/s = batch steps × B; "
+            "ours/VMAS at equal simulated time",
             table(
+                ["N", "B", "VMAS env-steps/s", "ours steps/s", "ours/VMAS"],
                 [
-                    "N",
-                    "ticks",
-                    "ours steps/s",
-                    "MPE steps/s",
-                    "ours/MPE",
-                    "ours ticks/s",
-                    "per tick",
-                    "Run.step µs",
-                    "env share",
+                    [
+                        f"{r['n']:,}",
+                        f"{v['envs']:,}",
+                        f"{v['env_steps_per_s']:,.1f}",
+                        f"{r['ours']['steps_per_s']:,.0f}",
+                        f"{v['ratio']:,.2f}×",
+                    ]
+                    for r in result["sizes"]
+                    for v in r["vmas"]
                 ],
-                rows,
             ),
         ]
-    )
+    return "\n".join(lines)
 
 
 _sizes = sizes_type(2, "3,10,100")
@@ -259,12 +365,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=int,
         help="ticks per step of ours (default: as many as make MPE's dt, equal simulated time)",
     )
+    parser.add_argument(
+        "--vmas-envs",
+        type=sizes_type(1, "1,256"),
+        default=DEFAULT_VMAS_ENVS,
+        metavar="B,B,...",
+        help="if VMAS is installed, time it in batches of these many copies (default 1,256)",
+    )
     parser.add_argument("--json", type=Path, help="also write the results to this JSON file")
 
 
 def cmd_env(args: argparse.Namespace) -> int:
     """Run ``swarm bench env`` as ``args`` say, print the table, write the JSON if asked."""
-    result = bench_env(args.sizes, args.scenario, args.seconds, args.ticks)
+    result = bench_env(args.sizes, args.scenario, args.seconds, args.ticks, args.vmas_envs)
     print(format_env(result))
     if args.json is not None:
         print(f"wrote {write_json(args.json, result)}")
