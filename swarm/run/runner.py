@@ -474,7 +474,12 @@ class Run:
                         float(samples.t[k]), world.pose, estimate, robot, self.offsets, alive, odometry
                     )
         self.message = None
-        for agent in self.agents.values():
+        # Only a leader's brain publishes, and with leadership on a leader decides every cycle: the
+        # robots that did not decide this one (hosted followers between heartbeats) need not be asked.
+        speakers = self.agents.values()
+        if self.leadership is not None:
+            speakers = [self.agents[robot] for robot in np.flatnonzero(self._deciding).tolist()]
+        for agent in speakers:
             if alive[agent.robot]:
                 message = agent.publish()
                 if agent.robot == lead:
@@ -498,6 +503,7 @@ class Run:
         if self.host is not None and self.host.elections is not None:  # then only when there is work
             deciding = up & self.host.due(t, self.n)
             self._read_odometry(t, up & ~deciding, pose, body)
+        self._deciding = deciding
         robot_events = []
         for robot in np.flatnonzero(deciding).tolist():
             decided = self.agents[robot].decide(t, leadership.charge(robot), pose[robot], body[robot])
