@@ -29,7 +29,6 @@ from numpy.typing import ArrayLike, NDArray
 
 from comms import checks
 from swarm.sim import patterns
-from swarm.sim.scalars import ONE, ZERO
 
 
 @runtime_checkable
@@ -200,7 +199,7 @@ class RouteFollower:
         dx, dy = self._dx[first:last], self._dy[first:last]
         rx, ry = x - self._ax[first:last], y - self._ay[first:last]
         u = (rx * dx + ry * dy) / self._len2[first:last]
-        u = np.minimum(np.maximum(u, ZERO), ONE)
+        u = np.clip(u, 0.0, 1.0)
         # Only the first segment can hold ``since`` inside it: none of the route behind that counts.
         u[0] = max(float(u[0]), min(max((since - self._starts[first]) / self._lens[first], 0.0), 1.0))
         best = int(np.hypot(u * dx - rx, u * dy - ry).argmin())
