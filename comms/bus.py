@@ -235,7 +235,7 @@ class LocalNetwork:
         self._subscriptions: list[_LocalSubscription] = []
         self._routes: dict[str, list[_LocalSubscription]] = {}  # key → its subscribers, until one changes
         self._present: dict[str, int] = {}
-        self._presence_changes = 0  # tokens declared or withdrawn: a watch has news only when it moved
+        self._presence_log: list[str] = []  # every key that became present or absent, in order
         self._buses: list[LocalBus] = []
         self._next_id = 0
         self._closed = False
@@ -291,8 +291,10 @@ class LocalNetwork:
         self._changes += 1
 
     def _presence(self, key: str, delta: int) -> None:
-        after = self._present.get(key, 0) + delta
-        self._presence_changes += 1
+        before = self._present.get(key, 0)
+        after = before + delta
+        if bool(before) != bool(after):
+            self._presence_log.append(key)
         if after:
             self._present[key] = after
         else:
@@ -336,14 +338,19 @@ class _LocalWatch:
         self._network = network
         self._reported: set[str] = set()
         self._closed = False
-        self._seen = -1  # the network's presence count at the last drain
+        self._seen = 0  # how much of the network's presence log it has read
 
     def drain(self) -> list[tuple[str, bool]]:
-        if self._closed or self._seen == self._network._presence_changes:
-            return []  # no token came or went since the last drain (most ticks): nothing changed
-        self._seen = self._network._presence_changes
-        present = {key for key in self._network._present if key_matches(self.pattern, key)}
-        out, self._reported = presence_changes(self._reported, present), present
+        log = self._network._presence_log
+        if self._closed or self._seen == len(log):
+            return []  # no key came or went since the last drain (most ticks): nothing changed
+        # Only the keys that came or went since the last drain can have changed: O(changes), not O(tokens).
+        touched = {key for key in log[self._seen :] if key_matches(self.pattern, key)}
+        self._seen = len(log)
+        present = {key for key in touched if key in self._network._present}
+        reported = touched & self._reported
+        out = presence_changes(reported, present)
+        self._reported = (self._reported - touched) | present
         return out
 
     def close(self) -> None:

@@ -234,3 +234,23 @@ def test_in_lockstep_a_tick_reads_only_what_was_settled(transport):
             assert sub.drain() == []  # published in this tick: not before the barrier
             network.settle()
             assert payloads(sub) == [bytes([tick])]
+
+
+def test_an_in_process_watch_reports_what_changed_since_its_last_drain_and_nothing_else():
+    """Read from the network's log of keys that came and went, it reports as comparing every token would."""
+    network = LocalNetwork()
+    watcher, other = network.connect(), network.connect()
+    watch = watcher.watch("swarm/s/presence/*")
+    tokens = {i: other.announce(f"swarm/s/presence/{i}") for i in range(5)}
+    other.announce("swarm/t/presence/9")  # another swarm's: not this pattern
+    assert watch.drain() == [(f"swarm/s/presence/{i}", True) for i in range(5)]
+    assert watch.drain() == []
+    tokens[3].close()
+    brief = other.announce("swarm/s/presence/7")
+    brief.close()  # came and went between two drains: no news
+    twice = other.announce("swarm/s/presence/1")  # a second token on a present key
+    assert watch.drain() == [("swarm/s/presence/3", False)]
+    tokens[1].close()
+    assert watch.drain() == []  # still present through its second token
+    twice.close()
+    assert watch.drain() == [("swarm/s/presence/1", False)]
