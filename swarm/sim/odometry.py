@@ -373,7 +373,7 @@ def _array(x: ArrayLike, shape: tuple[int, ...], name: str, finite: bool = True)
     a = np.asarray(x, dtype=np.float64)
     if a.shape != shape:
         raise ValueError(f"{name} must have shape {shape}, got {a.shape}")
-    if finite and np.count_nonzero(np.isfinite(a)) != a.size:
+    if finite and not np.isfinite(a).all():
         raise ValueError(f"{name} must be finite")
     return a
 
