@@ -155,7 +155,7 @@ class Role:
             nearness = max(0.0, 1.0 - d / self._goal_scale)
         elif self.elector.term == 0 and self.robot == self.designated:
             nearness = 1.0
-        return float(leadership_score(battery, nearness, self.policy.suitability))
+        return leadership_score(battery, nearness, self.policy.suitability)
 
     def tick(self, t: float, battery: float, position: ArrayLike) -> list[ElectionEvent]:
         """Read presence and the election's traffic, fire its timers; what the elector did."""
