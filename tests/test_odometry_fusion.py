@@ -17,8 +17,9 @@ def arc_pose(pose0, v, omega, t):
     """The true pose after ``t`` s on the arc ``(v, omega)`` from ``pose0`` (the arc's exact chord)."""
     x, y, h = pose0
     turn = omega * t
-    chord = v * t * (math.sin(turn / 2) / (turn / 2) if turn else 1.0)
-    return np.array([x + chord * math.cos(h + turn / 2), y + chord * math.sin(h + turn / 2), h + turn])
+    half = turn / 2  # zero for a subnormal turn too (5e-324 / 2): then the chord is the arc
+    chord = v * t * (math.sin(half) / half if half else 1.0)
+    return np.array([x + chord * math.cos(h + half), y + chord * math.sin(h + half), h + turn])
 
 
 def imu_sample(pose0, v, omega, t_prev, t):
