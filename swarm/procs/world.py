@@ -72,7 +72,7 @@ from swarm.sim.battery import Batteries
 from swarm.sim.imu import ImuSamples
 from swarm.sim.odometry import OdometryConfig, OdometryReadout, WheelOdometry
 from swarm.sim.plant import Plant, with_overrides
-from swarm.sim.range_bearing import Obstacles, RangeBearingConfig, RangeBearingReadings, sense
+from swarm.sim.range_bearing import Obstacles, RangeBearingConfig, RangeBearingReadings, RangeBearingSensors
 
 if TYPE_CHECKING:
     from swarm.log.live import LiveView
@@ -174,13 +174,16 @@ class WorldProcess:
             model = WheelOdometry.for_fleet(self.world.fleet, config, rng, self.plant.poses0)
         self.odometry = OdometryReadout(self.world, model)
         # Every robot's range-and-bearing sensor, read only when the followers close the loop with it.
-        self.sensor: RangeBearingConfig | None = None
+        self.sensors: RangeBearingSensors | None = None
         if sc.follower.correction == "range_bearing":
-            self.sensor = RangeBearingConfig.preset(sc.range_bearing.preset)
-            self._sensor_rng = np.random.Generator(np.random.PCG64([sc.seed, 0x4B]))
-            self._sensor_every = max(1, round(1.0 / (sc.range_bearing.rate_hz * sc.world.dt)))
-            self._radii = np.array([r.radius for r in sc.expanded_robots()])
-            self._occluders = Obstacles.from_shapes(self.world.obstacles)
+            self.sensors = RangeBearingSensors(
+                RangeBearingConfig.preset(sc.range_bearing.preset),
+                [r.radius for r in sc.expanded_robots()],
+                Obstacles.from_shapes(self.world.obstacles),
+                sc.range_bearing.rate_hz,
+                sc.world.dt,
+                np.random.Generator(np.random.PCG64([sc.seed, 0x4B])),
+            )
 
     # -- the network -------------------------------------------------------------------------------
 
@@ -338,9 +341,7 @@ class WorldProcess:
         world.step(v, w)
         self.odometry.step()
         self.distance += np.hypot(*(world.pose[:, :2] - before).T)
-        readings = None
-        if self.sensor is not None and round(world.t / world.dt) % self._sensor_every == 0:
-            readings = sense(self.sensor, world.pose, self._radii, self._sensor_rng, self._occluders)
+        readings = None if self.sensors is None else self.sensors.read(world.t, world.pose)
         samples = plant.imu.update(world.t, world.velocity[:, :2], world.pose[:, 2], world.velocity[:, 2])
         self._publish(samples, readings)
         self._record(samples, v, w, driven)

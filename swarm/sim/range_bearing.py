@@ -271,6 +271,51 @@ def line_of_sight(
     return _visible(xy, r, obstacles, max_range, robots_occlude)
 
 
+class RangeBearingSensors:
+    """Every robot's sensor in a run, read on the world's clock at the sensor's rate.
+
+    What ``swarm run`` and ``swarm world`` both do each tick: after the physics
+    step, if this tick is one of the sensor's (every ``round(1 / (rate_hz·dt))``
+    ticks), :func:`sense` from the true poses with the run's occluders.
+
+    Args:
+        config: the sensor (one for all robots).
+        radii: ``(n,)`` the robots' disc radii, m.
+        obstacles: the fixed occluders.
+        rate_hz: readings per second, at most one a tick.
+        dt: the world's tick, s.
+        rng: the generator of these readings alone.
+
+    >>> sensors = RangeBearingSensors(RangeBearingConfig.perfect(), [0.2, 0.2], Obstacles(), 10.0, 0.01,
+    ...                               np.random.default_rng(0))
+    >>> poses = np.array([[0.0, 0.0, 0.0], [2.0, 0.0, 0.0]])
+    >>> sensors.read(0.05, poses) is None, sensors.read(0.1, poses).range.tolist()
+    (True, [2.0, 2.0])
+    """
+
+    def __init__(
+        self,
+        config: RangeBearingConfig,
+        radii: ArrayLike,
+        obstacles: Obstacles,
+        rate_hz: float,
+        dt: float,
+        rng: np.random.Generator,
+    ) -> None:
+        self.config = config
+        self.radii = np.asarray(radii, dtype=np.float64)
+        self.obstacles = obstacles
+        self.dt = dt
+        self.every = max(1, round(1.0 / (rate_hz * dt)))
+        self.rng = rng
+
+    def read(self, t: float, poses: ArrayLike) -> RangeBearingReadings | None:
+        """The readings of the tick ending at ``t``, from the true ``poses``; ``None`` off its ticks."""
+        if round(t / self.dt) % self.every:
+            return None
+        return sense(self.config, poses, self.radii, self.rng, self.obstacles)
+
+
 def sense(
     config: RangeBearingConfig,
     poses: ArrayLike,
