@@ -19,8 +19,14 @@ import numbers
 
 
 def number(name: str, value: object, *, finite: bool = True) -> float:
-    """``value`` as a float: a real number, not NaN, and finite unless ``finite=False``."""
-    if isinstance(value, bool) or not isinstance(value, numbers.Real) or math.isnan(value):
+    """``value`` as a float: a real number, not NaN, and finite unless ``finite=False``.
+
+    A float (numpy's float64 is one) is checked without asking the ``numbers.Real`` ABC: brains check
+    their sensors' readings every tick, and the ABC's check costs ten times the rest.
+    """
+    if not isinstance(value, float) and (isinstance(value, bool) or not isinstance(value, numbers.Real)):
+        raise ValueError(f"{name} must be a number, got {value!r}")
+    if math.isnan(value):
         raise ValueError(f"{name} must be a number, got {value!r}")
     if finite and math.isinf(value):
         raise ValueError(f"{name} must be finite, got {value!r}")

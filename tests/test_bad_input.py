@@ -14,8 +14,10 @@ import signal
 import socket
 import types
 import typing
+from fractions import Fraction
 from pathlib import Path
 
+import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -503,3 +505,21 @@ def test_a_partition_may_last_for_ever(tiny):
     partition = "[{start = 1.0, end = inf, groups = [[0], [1, 2]]}]"
     scenario = spec.load(tiny, [f"comms.faults.partitions={partition}"])
     assert scenario.comms.faults.partitions[0].end == math.inf
+
+
+@pytest.mark.parametrize("value", [1.5, np.float64(-2.0), np.float32(0.25), 3, np.int64(4), Fraction(1, 3)])
+def test_a_number_is_any_real_as_a_float(value):
+    from comms.checks import number
+
+    assert number("x", value) == float(value) and type(number("x", value)) is float
+
+
+@pytest.mark.parametrize("value", [True, np.bool_(True), "1", None, 1j, math.nan, np.float64(math.nan)])
+def test_what_is_not_a_real_number_is_refused_by_name(value):
+    from comms.checks import number
+
+    with pytest.raises(ValueError, match="x must be a number"):
+        number("x", value)
+    with pytest.raises(ValueError, match="x must be finite"):
+        number("x", math.inf)
+    assert number("x", -math.inf, finite=False) == -math.inf
