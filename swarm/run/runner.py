@@ -62,7 +62,7 @@ from swarm.scenario.configs import agent_configs, scene_of
 from swarm.scenario.spec import Scenario, zenoh_config
 from swarm.sim.odometry import OdometryConfig, OdometryReadout, WheelOdometry
 from swarm.sim.plant import Plant, with_overrides
-from swarm.sim.range_bearing import Obstacles, RangeBearingConfig, RangeBearingReadings, sense
+from swarm.sim.range_bearing import Obstacles, RangeBearingConfig, RangeBearingReadings, RangeBearingSensors
 
 if TYPE_CHECKING:
     from swarm.log.live import LiveView
@@ -251,18 +251,15 @@ class Run:
             model = WheelOdometry.for_fleet(self.world.fleet, config, self.rng.spawn(1)[0], self.poses0)
         self.odometry = OdometryReadout(self.world, model)
         # The range-and-bearing sensors, read only when the followers close the loop with them.
-        self.sensor: RangeBearingConfig | None = None
+        self.sensors: RangeBearingSensors | None = None
         if sc.follower.correction == "range_bearing":
-            self.sensor = RangeBearingConfig.preset(sc.range_bearing.preset)
-            self._sensor_rng = self.rng.spawn(1)[0]
-            self._sensor_every = max(1, round(1.0 / (sc.range_bearing.rate_hz * sc.world.dt)))
-            self._radii = np.array([r.radius for r in sc.expanded_robots()])
-            obstacles = sc.world.obstacles
-            self._occluders = Obstacles(
-                circles=np.array([(o.x, o.y, o.radius) for o in obstacles if o.kind == "circle"]).reshape(
-                    -1, 3
-                ),
-                polygons=[o.vertices for o in obstacles if o.kind == "polygon"],
+            self.sensors = RangeBearingSensors(
+                RangeBearingConfig.preset(sc.range_bearing.preset),
+                [r.radius for r in sc.expanded_robots()],
+                Obstacles.from_shapes(self.world.obstacles),
+                sc.range_bearing.rate_hz,
+                sc.world.dt,
+                self.rng.spawn(1)[0],
             )
         self.readings: RangeBearingReadings | None = None
         self.configs = [
@@ -458,8 +455,9 @@ class Run:
         self.commands = (cmd_v, cmd_w)
         world.step(cmd_v, cmd_w)
         self.odometry.step()
-        if self.sensor is not None and round(world.t / world.dt) % self._sensor_every == 0:
-            self._sense(alive)
+        readings = None if self.sensors is None else self.sensors.read(world.t, world.pose)
+        if readings is not None:
+            self._sense(readings, alive)
         samples = self.imu.update(world.t, world.velocity[:, :2], world.pose[:, 2], world.velocity[:, 2])
         self.samples = samples
         if samples is not None:
@@ -528,10 +526,10 @@ class Run:
         for robot in np.flatnonzero(idle).tolist():
             self.agents[robot].on_odometry(t, pose[robot], body[robot])
 
-    def _sense(self, alive: NDArray[np.bool_]) -> None:
-        """Every robot's range-and-bearing readings, each robot's handed to its own brain."""
+    def _sense(self, r: RangeBearingReadings, alive: NDArray[np.bool_]) -> None:
+        """Every robot's range-and-bearing readings ``r``, each robot's handed to its own brain."""
         world = self.world
-        self.readings = r = sense(self.sensor, world.pose, self._radii, self._sensor_rng, self._occluders)
+        self.readings = r
         bounds = np.searchsorted(r.observer, np.arange(self.n + 1))
         tau = self.scenario.follower.correction_tau
         for observer in np.flatnonzero((bounds[1:] > bounds[:-1]) & alive).tolist():
