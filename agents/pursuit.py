@@ -11,7 +11,10 @@ A follower's reference is its formation slot, a point that moves with the
 * an Ackermann robot's curvature is clipped to ``1/min_turning_radius``
   (it loops round to a point it cannot turn to); a differential robot turns
   in place when the target is more than ``turn_in_place`` radians off its
-  heading.
+  heading;
+* a robot just past a slot that has stopped (a leader that braked harder than
+  the robot can) backs into it, steering its rear by pure pursuit, within
+  :data:`REVERSE_RADIUS` of it.
 
 >>> cfg = PursuitConfig(max_speed=1.0)
 >>> v, w = pursuit_command(np.array([0.0, 0.0, 0.0]), np.array([1.0, 0.0]), np.array([0.5, 0.0]), cfg)
