@@ -849,6 +849,7 @@ class ElectionHost:
         self.inbox = Inbox(key, keys.sender)
         self._electors: dict[int, Elector] = {}
         self._mail: dict[int, list[Frame]] = {}
+        self._unread: set[int] = set()  # the robots with frames in their mail
         self._wake = np.full(0, np.inf)  # by robot id: when its elector next needs a tick
         self._counted: Counter[str] = Counter()  # the inbox's drops handed on to the electors
 
@@ -868,6 +869,7 @@ class ElectionHost:
         robot = elector.robot
         if self._electors.get(robot) is elector:
             del self._electors[robot], self._mail[robot]
+            self._unread.discard(robot)
             self._wake[robot] = math.inf
 
     def collect(self) -> None:
@@ -899,12 +901,14 @@ class ElectionHost:
             for robot in targets:
                 if robot != frame.sender:
                     mail[robot].append(frame)
+                    self._unread.add(robot)
 
     def mail(self, robot: int) -> list[Frame]:
         """What arrived for ``robot``'s elector since it last looked (it looks in its tick)."""
         frames = self._mail[robot]
         if frames:
             self._mail[robot] = []
+            self._unread.discard(robot)
         return frames
 
     def wake_at(self, robot: int, t: float) -> None:
@@ -916,9 +920,8 @@ class ElectionHost:
         wake = self._wake[:n]
         due = np.zeros(n, dtype=bool)
         due[: len(wake)] = wake <= t
-        for robot, frames in self._mail.items():
-            if frames and robot < n:
-                due[robot] = True
+        unread = [robot for robot in self._unread if robot < n]
+        due[unread] = True
         return due
 
     def close(self) -> None:
