@@ -598,13 +598,17 @@ class Run:
             slot[robots], slot_velocity[robots] = flock_of.slot[rows], flock_of.slot_velocity[rows]
         if hosted:
             slot[self._hosted], slot_velocity[self._hosted] = flock.slot, flock.slot_velocity
-        v, w = pursuit_commands(self._own_poses(), slot, slot_velocity, self._gains)
+        v, w = pursuit_commands(self.own_poses(), slot, slot_velocity, self._gains)
         np.copyto(cmd_v, v, where=tracks)
         np.copyto(cmd_w, w, where=tracks)
 
-    def _own_poses(self) -> NDArray[np.float64]:
+    def own_poses(self) -> NDArray[np.float64]:
         """``(n, 3)`` where each robot's brain thinks it is (:attr:`agents.robot.RobotAgent.pose`):
-        its odometry, or with the ``odometry`` estimator that fused with its gyro."""
+        its odometry, or with the ``odometry`` estimator that fused with its gyro.
+
+        What a follower tracks its slot from, and so what an observation of "what the robot
+        knows of itself" should show (the odometry alone is what it reads, not what it uses).
+        """
         poses = self.odometry.poses()
         if self.scenario.estimator.mode != "odometry":
             return poses
