@@ -250,7 +250,7 @@ def test_with_modelled_odometry_observations_follow_it_and_the_state_keeps_the_t
         obs, *_ = env.step({a: np.zeros(2, dtype=np.float32) for a in env.agents})
     fields = observation_fields(env.options.window, env.options.neighbours)
     cos, sin = fields.index("cos_heading"), fields.index("sin_heading")
-    believed, true = env.run.odometry.poses()[:, 2], env.run.world.pose[:, 2]
+    believed, true = env.run.own_poses()[:, 2], env.run.world.pose[:, 2]
     assert np.abs(believed - true).max() > 1e-4  # it has drifted: the test can tell them apart
     for agent in env.possible_agents:
         robot = int(agent.removeprefix("robot_"))

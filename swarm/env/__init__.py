@@ -42,8 +42,9 @@ action space        ``Box(-1, 1, (2,), float32)`` for every agent, in its robot'
                     The fleet's limits (wheel speeds, accelerations, steering rate) still
                     apply, as for the built-in brains.
 observation space   ``Box(-1, 1, (13 + 2·window + 3·neighbours,), float32)``, every value
-                    clipped to ``[-1, 1]``; what the robot knows: its own motion from its
-                    odometry (``odometry.preset``; the truth when ``perfect``), its slot
+                    clipped to ``[-1, 1]``; what the robot knows: its own pose as its brain has it
+                    (its odometry, fused with its gyro under the ``odometry`` estimator;
+                    the truth with ``perfect`` odometry and another estimator), its slot
                     in the same odometry frame, its neighbours where they truly are from
                     it (a perfect range-and-bearing sensor). Positions relative to the
                     robot, in its own frame (x ahead, y left), divided by ``distance`` (m); velocities

@@ -248,11 +248,11 @@ class SwarmEnv(ParallelEnv, EzPickle):
         controlled = self.options.controlled
         role = ~is_leader if controlled == "followers" else is_leader if controlled == "leader" else alive
         self._role = role & alive & self._candidate
-        own_pose = odometry.poses()
+        own_pose = run.own_poses()  # what each brain tracks its slot from
         refs = self._references
         refs.update(run.follower_brains(), own_pose)
         self._follower = refs.has_slot & ~is_leader & alive
-        if odometry.model is None:
+        if own_pose is world.pose:  # perfect odometry, and no pose of its own: the truth
             own_velocity = world.velocity
         else:  # the body velocity the wheels measured, turned by the heading the robot believes
             forward, heading = odometry.body_velocity()[:, 0], own_pose[:, 2]
@@ -275,8 +275,8 @@ class SwarmEnv(ParallelEnv, EzPickle):
     def _formation_error(self, s: Situation) -> NDArray[np.float64]:
         """:func:`swarm.env.rewards.formation_error` of the followers :meth:`_situation` counted last.
 
-        Each robot's distance from its slot as its own odometry measures it, the
-        tracking error its observation shows (with perfect odometry, the truth).
+        Each robot's distance from its slot from where its brain thinks it is, the
+        tracking error its observation shows (with perfect odometry and no fusion, the truth).
         """
         return rewards.formation_error(s.slot, s.odometry_pose[:, :2], self._follower, self._lead)
 
@@ -316,7 +316,7 @@ class SwarmEnv(ParallelEnv, EzPickle):
             raise RuntimeError("call reset() before asking for actions")
         v, omega = np.zeros(self.n), np.zeros(self.n)
         chosen = np.zeros(self.n, dtype=bool)
-        pose = self.run.odometry.poses()  # what each brain steers by
+        pose = self.run.own_poses()  # what each brain steers by
         for view in self.run.follower_brains():
             robots = view.robots
             if view.ready and self._role[robots].any():

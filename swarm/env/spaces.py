@@ -122,8 +122,9 @@ class Situation(NamedTuple):
         slot: ``(n, 2)`` where each robot's formation slot is now.
         slot_velocity: ``(n, 2)`` how fast its slot moves.
         path: ``(n, window, 2)`` the last points of its reconstructed path of slots, oldest first.
-        odometry_pose: ``(n, 3)`` ``x, y, θ`` as the robot's odometry says.
-        odometry_velocity: ``(n, 3)`` ``vx, vy, ω`` as its odometry says.
+        odometry_pose: ``(n, 3)`` ``x, y, θ`` as the robot's brain has it (its odometry, or that
+            fused with its gyro: :meth:`swarm.run.runner.Run.own_poses`).
+        odometry_velocity: ``(n, 3)`` ``vx, vy, ω``: its odometry's speed along that heading.
     """
 
     pose: FloatArray
