@@ -408,7 +408,8 @@ class Elector:
         if self._deadline is None or self._role == LEADER or self._transfer is not None:
             return -math.inf
         if self._prevoting or self._role == CANDIDATE:
-            return min(self._deadline, self._next_retry - _EPS)
+            # Its tick retries at t + ε ≥ next_retry; a little early is harmless (the tick looks again).
+            return min(self._deadline, self._next_retry - 2 * _EPS)
         return self._deadline
 
     @property
