@@ -71,6 +71,9 @@ if TYPE_CHECKING:
 DROP_EVENTS_S = 1.0
 """Simulated seconds between two looks at what the robots dropped (``dropped`` events)."""
 
+TRACE_ROWS = 4096
+"""Most leader samples the trace makes room for at the start (a shipped run has a few hundred)."""
+
 OPEN_WARNING = (
     "{who}: WARNING: comms.key is empty, so this swarm is open to anyone on the network: any Zenoh "
     "session that reaches it can forge frames, depose the leader and steer the robots. Set comms.key "
@@ -307,9 +310,10 @@ class Run:
         if self.flock is not None:
             self.followers += [FlockSeat(self.flock, row) for row in range(len(hosted))]
         self._everyone = np.ones(self.n, dtype=bool)
-        # One leader sample an IMU period (and one more for a handover's): the trace's rows.
+        # One leader sample an IMU period (and one more for a handover's): the trace's rows, up to
+        # TRACE_ROWS to start with (an environment's run may last days; it doubles as it fills).
         samples = math.ceil(sc.duration / self.configs[0].period) + 2
-        self.trace = Trace(self.n, samples, odometry=model is not None)
+        self.trace = Trace(self.n, min(samples, TRACE_ROWS), odometry=model is not None)
         self.events: list[dict] = []
         self.leadership = Leadership(self) if sc.leadership.enabled else None
         if sc.comms.transport == "zenoh" and not authenticated(self.key):
