@@ -70,9 +70,8 @@ from swarm.scenario.configs import scene_of
 from swarm.scenario.spec import Scenario, star_codec
 from swarm.sim.battery import Batteries
 from swarm.sim.imu import ImuSamples
-from swarm.sim.odometry import OdometryConfig, OdometryReadout, WheelOdometry
-from swarm.sim.plant import Plant, with_overrides
-from swarm.sim.range_bearing import Obstacles, RangeBearingConfig, RangeBearingReadings, RangeBearingSensors
+from swarm.sim.plant import Plant, odometry_readout, range_bearing_sensors, with_overrides
+from swarm.sim.range_bearing import RangeBearingReadings
 
 if TYPE_CHECKING:
     from swarm.log.live import LiveView
@@ -167,23 +166,13 @@ class WorldProcess:
         self._commands = sorted(lead.commands, key=lambda c: c.t) if lead.enabled else []
         self._order_seq, self._order_epoch = 0, secrets.randbits(32)
         # What each robot's odometry says, as swarm run models it (perfect: the truth).
-        model = None
-        if sc.odometry.preset != "perfect":
-            config = OdometryConfig.preset(sc.odometry.preset)
-            rng = np.random.Generator(np.random.PCG64([sc.seed, 0x0D0]))
-            model = WheelOdometry.for_fleet(self.world.fleet, config, rng, self.plant.poses0)
-        self.odometry = OdometryReadout(self.world, model)
+        self.odometry = odometry_readout(
+            sc, self.world, self.plant.poses0, lambda: np.random.Generator(np.random.PCG64([sc.seed, 0x0D0]))
+        )
         # Every robot's range-and-bearing sensor, read only when the followers close the loop with it.
-        self.sensors: RangeBearingSensors | None = None
-        if sc.follower.correction == "range_bearing":
-            self.sensors = RangeBearingSensors(
-                RangeBearingConfig.preset(sc.range_bearing.preset),
-                [r.radius for r in sc.expanded_robots()],
-                Obstacles.from_shapes(self.world.obstacles),
-                sc.range_bearing.rate_hz,
-                sc.world.dt,
-                np.random.Generator(np.random.PCG64([sc.seed, 0x4B])),
-            )
+        self.sensors = range_bearing_sensors(
+            sc, self.world, lambda: np.random.Generator(np.random.PCG64([sc.seed, 0x4B]))
+        )
 
     # -- the network -------------------------------------------------------------------------------
 

@@ -60,9 +60,8 @@ from swarm.run.metrics import (
 )
 from swarm.scenario.configs import agent_configs, scene_of
 from swarm.scenario.spec import Scenario, zenoh_config
-from swarm.sim.odometry import OdometryConfig, OdometryReadout, WheelOdometry
-from swarm.sim.plant import Plant, with_overrides
-from swarm.sim.range_bearing import Obstacles, RangeBearingConfig, RangeBearingReadings, RangeBearingSensors
+from swarm.sim.plant import Plant, odometry_readout, range_bearing_sensors, with_overrides
+from swarm.sim.range_bearing import RangeBearingReadings
 
 if TYPE_CHECKING:
     from swarm.log.live import LiveView
@@ -246,24 +245,15 @@ class Run:
         # Each robot's election is timed by a generator of its own, spawned from the run's (a reboot
         # goes on with it).
         self._role_rngs = self.rng.spawn(self.n) if sc.leadership.enabled else None
+
         # What each brain knows of its own pose: the truth, or modelled wheel odometry (drawn from a
         # generator spawned after the others, so that perfect odometry leaves a run as it was).
-        model = None
-        if sc.odometry.preset != "perfect":
-            config = OdometryConfig.preset(sc.odometry.preset)
-            model = WheelOdometry.for_fleet(self.world.fleet, config, self.rng.spawn(1)[0], self.poses0)
-        self.odometry = OdometryReadout(self.world, model)
+        def spawned() -> np.random.Generator:  # spawned only where there is a model or a sensor
+            return self.rng.spawn(1)[0]
+
+        self.odometry = odometry_readout(sc, self.world, self.poses0, spawned)
         # The range-and-bearing sensors, read only when the followers close the loop with them.
-        self.sensors: RangeBearingSensors | None = None
-        if sc.follower.correction == "range_bearing":
-            self.sensors = RangeBearingSensors(
-                RangeBearingConfig.preset(sc.range_bearing.preset),
-                [r.radius for r in sc.expanded_robots()],
-                Obstacles.from_shapes(self.world.obstacles),
-                sc.range_bearing.rate_hz,
-                sc.world.dt,
-                self.rng.spawn(1)[0],
-            )
+        self.sensors = range_bearing_sensors(sc, self.world, spawned)
         self.readings: RangeBearingReadings | None = None
         self.configs = [
             replace(c, key=self.key) for c in agent_configs(sc, self.world.fleet, self.poses0, self.offsets)
@@ -313,7 +303,7 @@ class Run:
         # One leader sample an IMU period (and one more for a handover's): the trace's rows, up to
         # TRACE_ROWS to start with (an environment's run may last days; it doubles as it fills).
         samples = math.ceil(sc.duration / self.configs[0].period) + 2
-        self.trace = Trace(self.n, min(samples, TRACE_ROWS), odometry=model is not None)
+        self.trace = Trace(self.n, min(samples, TRACE_ROWS), odometry=self.odometry.model is not None)
         self.events: list[dict] = []
         self.leadership = Leadership(self) if sc.leadership.enabled else None
         if sc.comms.transport == "zenoh" and not authenticated(self.key):

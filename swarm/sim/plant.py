@@ -10,6 +10,7 @@ generator in the same order.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import replace
 
 import numpy as np
@@ -21,6 +22,8 @@ from swarm.scenario.spec import Scenario, robot_limits
 from swarm.sim.imu import NOISE_TERMS, ImuArray, ImuConfig
 from swarm.sim.kinematics import Fleet
 from swarm.sim.motion import make_motion
+from swarm.sim.odometry import OdometryConfig, OdometryReadout, WheelOdometry
+from swarm.sim.range_bearing import Obstacles, RangeBearingConfig, RangeBearingSensors
 from swarm.sim.world import CircleObstacle, PolygonObstacle, RobotBody, World
 
 
@@ -122,3 +125,37 @@ class Plant:
         except (ValueError, TypeError) as exc:
             raise ScenarioError(f"{where}: 'leader.motion': {exc}") from None
         self.imu = ImuArray(imu_config(sc), self.n, rng)
+
+
+def odometry_readout(
+    scenario: Scenario, world: World, poses0: NDArray[np.float64], rng: Callable[[], np.random.Generator]
+) -> OdometryReadout:
+    """What each robot's odometry says (an :class:`~swarm.sim.odometry.OdometryReadout`), as modelled.
+
+    ``rng`` makes the model's generator, and is called only when there is a
+    model: the ``perfect`` preset is the truth and draws nothing, so it leaves
+    the rest of a run's draws as they were.
+    """
+    if scenario.odometry.preset == "perfect":
+        return OdometryReadout(world)
+    config = OdometryConfig.preset(scenario.odometry.preset)
+    return OdometryReadout(world, WheelOdometry.for_fleet(world.fleet, config, rng(), poses0))
+
+
+def range_bearing_sensors(
+    scenario: Scenario, world: World, rng: Callable[[], np.random.Generator]
+) -> RangeBearingSensors | None:
+    """Every robot's range-and-bearing sensor, when its followers close the loop with one (else ``None``).
+
+    ``rng`` makes the sensors' generator, called only when there are sensors.
+    """
+    if scenario.follower.correction != "range_bearing":
+        return None
+    return RangeBearingSensors(
+        RangeBearingConfig.preset(scenario.range_bearing.preset),
+        [r.radius for r in scenario.expanded_robots()],
+        Obstacles.from_shapes(world.obstacles),
+        scenario.range_bearing.rate_hz,
+        scenario.world.dt,
+        rng(),
+    )
