@@ -138,8 +138,8 @@ def test_min_turning_radius():
 def test_a_car_never_turns_tighter_than_its_minimum_radius(limits, cmds):
     fleet = Fleet([limits])
     for v, omega, *_ in run(fleet, cmds):
-        if omega[0] != 0.0:
-            assert abs(v[0] / omega[0]) >= limits.min_turning_radius * (1 - 1e-9)
+        # |v / ω| ≥ r, multiplied out: a subnormal ω would overflow the quotient
+        assert abs(v[0]) >= limits.min_turning_radius * (1 - 1e-9) * abs(omega[0])
 
 
 @settings(max_examples=60, deadline=None)
