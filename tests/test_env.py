@@ -262,6 +262,33 @@ def test_with_modelled_odometry_observations_follow_it_and_the_state_keeps_the_t
     env.close()
 
 
+def test_with_a_range_and_bearing_sensor_the_neighbours_are_its_sightings():
+    """relay's followers close the loop with range-and-bearing: each robot observes the robots its
+    sensor read last (nearest as measured first, a lost or hidden one absent), not the truth."""
+    from swarm.env.spaces import sighted
+
+    env = parallel_env("relay", max_cycles=30, ticks=10)
+    obs, _ = env.reset(seed=2)
+    for _ in range(30):
+        obs, *_ = env.step({a: np.zeros(2, dtype=np.float32) for a in env.agents})
+    readings = env.run.readings
+    assert readings is not None and len(readings)
+    k = env.options.neighbours
+    fields = observation_fields(env.options.window, k)
+    near = min(k, env.n - 1)
+    offsets, present = sighted(readings, env.n, near)
+    assert not present.all() or len(readings) == env.n * (env.n - 1)  # the test can tell them apart
+    for agent in env.possible_agents:
+        robot = int(agent.removeprefix("robot_"))
+        for j in range(near):
+            x, y = (fields.index(f"neighbour_{j}_{axis}") for axis in "xy")
+            seen = offsets[robot, j] / env.options.distance
+            assert obs[agent][x] == pytest.approx(np.clip(seen.real, -1, 1), abs=1e-6)
+            assert obs[agent][y] == pytest.approx(np.clip(seen.imag, -1, 1), abs=1e-6)
+            assert obs[agent][fields.index(f"neighbour_{j}_present")] == float(present[robot, j])
+    env.close()
+
+
 @pytest.mark.parametrize("order", ["C", "F"])
 def test_the_observer_reads_arrays_changed_in_place_as_they_are_now(order):
     from swarm.env.actions import ActionScale
@@ -278,7 +305,9 @@ def test_the_observer_reads_arrays_changed_in_place_as_they_are_now(order):
     live = Situation(arrays[0], arrays[1], *flags, arrays[2], arrays[3], path, arrays[0], arrays[1])
     observer = Observer(scale, distance=2.0, window=2, neighbours=2)
     for _ in range(3):  # the same arrays each time, changed in place between the calls, as an env does
-        fresh = Observer(scale, distance=2.0, window=2, neighbours=2)(Situation(*(np.copy(a) for a in live)))
+        fresh = Observer(scale, distance=2.0, window=2, neighbours=2)(
+            live._replace(**{f: np.copy(a) for f, a in live._asdict().items() if a is not None})
+        )
         assert np.array_equal(observer(live), fresh)
         for a in (*arrays, path):
             a += rng.uniform(-0.5, 0.5, a.shape)

@@ -45,8 +45,11 @@ observation space   ``Box(-1, 1, (13 + 2·window + 3·neighbours,), float32)``, 
                     clipped to ``[-1, 1]``; what the robot knows: its own pose as its brain has it
                     (its odometry, fused with its gyro under the ``odometry`` estimator;
                     the truth with ``perfect`` odometry and another estimator), its slot
-                    in the same odometry frame, its neighbours where they truly are from
-                    it (a perfect range-and-bearing sensor). Positions relative to the
+                    in the same odometry frame, its neighbours as its range-and-bearing
+                    sensor last read them when the scenario has one
+                    (``follower.correction = "range_bearing"``: nearest as measured
+                    first, lost or hidden ones absent), else where they truly are from
+                    it (a perfect sensor with no range limit). Positions relative to the
                     robot, in its own frame (x ahead, y left), divided by ``distance`` (m); velocities
                     divided by its ``max_speed``. In order (names in
                     :func:`swarm.env.spaces.observation_fields`), first the vectors, each

@@ -26,7 +26,7 @@ from swarm.env import rewards
 from swarm.env.actions import ActionReader, ActionScale, from_twist, to_twist
 from swarm.env.options import BASE_SET, RENDER_MODES, Options
 from swarm.env.references import References
-from swarm.env.spaces import STATE_FIELDS, Observer, Situation, global_state
+from swarm.env.spaces import STATE_FIELDS, Observer, Situation, global_state, sighted
 from swarm.run.runner import Run
 from swarm.scenario.configs import scene_of
 from swarm.scenario.grow import grown
@@ -270,6 +270,7 @@ class SwarmEnv(ParallelEnv, EzPickle):
             refs.path,
             own_pose,
             own_velocity,
+            None if run.sensors is None else sighted(run.readings, self.n, self._observe.near),
         )
 
     def _formation_error(self, s: Situation) -> NDArray[np.float64]:

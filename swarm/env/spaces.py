@@ -17,6 +17,7 @@ from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
 from swarm.env.actions import ActionScale
+from swarm.sim.range_bearing import RangeBearingReadings
 
 FloatArray = NDArray[np.float64]
 ComplexArray = NDArray[np.complex128]
@@ -137,6 +138,36 @@ class Situation(NamedTuple):
     path: FloatArray
     odometry_pose: FloatArray
     odometry_velocity: FloatArray
+    sightings: tuple[ComplexArray, NDArray[np.bool_]] | None = None
+
+
+def sighted(readings: RangeBearingReadings | None, n: int, k: int) -> tuple[ComplexArray, NDArray[np.bool_]]:
+    """Each robot's ``k`` nearest sightings in its range-and-bearing readings, nearest (as measured) first.
+
+    Returns ``(offsets, present)``, both ``(n, k)``: where each sighted robot is
+    in the observer's body frame (``range·e^{i·bearing}``, x ahead, y left) and
+    whether there is a sighting there (fewer robots in sight, or none read yet).
+
+    >>> from swarm.sim.range_bearing import RangeBearingConfig, sense
+    >>> poses = np.array([[0.0, 0.0, np.pi / 2], [0.0, 2.0, 0.0], [0.0, 5.0, 0.0]])  # robot 1 hides 2 from 0
+    >>> readings = sense(RangeBearingConfig.perfect(), poses, [0.2] * 3, np.random.default_rng(0))
+    >>> offsets, present = sighted(readings, 3, 2)
+    >>> np.round(offsets[0], 6).tolist(), present.tolist()
+    ([(2+0j), 0j], [[True, False], [True, True], [True, False]])
+    """
+    offsets = np.zeros((n, k), dtype=np.complex128)
+    present = np.zeros((n, k), dtype=bool)
+    if readings is None or not len(readings) or k == 0:
+        return offsets, present
+    order = np.lexsort((readings.range, readings.observer))  # by observer, then by range
+    observer = readings.observer[order]
+    rank = np.arange(len(order)) - np.searchsorted(observer, observer)  # its place among its observer's
+    kept = rank < k
+    picked = order[kept]
+    rows, cols = observer[kept], rank[kept]
+    offsets[rows, cols] = readings.range[picked] * np.exp(1j * readings.bearing[picked])
+    present[rows, cols] = True
+    return offsets, present
 
 
 STATE_FIELDS = (
@@ -221,9 +252,9 @@ class Observer:
         """The observations of ``s``, one row per robot, float32.
 
         A robot's own motion, its slot and its path come from its odometry (its
-        brain's frame). Its neighbours are where they truly are from it, in its
-        true body frame: what a perfect range-and-bearing sensor with no range
-        limit measures.
+        brain's frame). Its neighbours are its range-and-bearing sightings when
+        ``s`` has them (:func:`sighted`); else where they truly are from it, in
+        its true body frame: what a perfect sensor with no range limit measures.
         """
         w, v, near = self.window, self.vectors, self.near
         here, heading, velocity, yaw_rate, slot, slot_velocity, path, there, facing = self._views(s)
@@ -234,14 +265,20 @@ class Observer:
         vectors[:, 3 : 3 + w] = path - here[:, None]
         turn = np.exp(-1j * heading)  # multiplying by it turns a world vector into the robot's frame
         own = 3 + w
-        if near:
-            vectors[:, own : own + near] = nearest(there, near)[1]
-        if facing is heading:  # perfect odometry: one frame for every vector
-            vectors *= turn[:, None] * self.factor
-        else:
+        if s.sightings is not None:  # in the body frame already
             vectors[:, :own] *= turn[:, None] * self.factor[:, :own]
-            vectors[:, own:] *= np.exp(-1j * facing)[:, None] * self.factor[:, own:]
+            vectors[:, own : own + near] = s.sightings[0][:, :near] * self.factor[:, own : own + near]
+        else:
+            if near:
+                vectors[:, own : own + near] = nearest(there, near)[1]
+            if facing is heading:  # perfect odometry: one frame for every vector
+                vectors *= turn[:, None] * self.factor
+            else:
+                vectors[:, :own] *= turn[:, None] * self.factor[:, :own]
+                vectors[:, own:] *= np.exp(-1j * facing)[:, None] * self.factor[:, own:]
         out = self.constant.copy()
+        if s.sightings is not None:
+            out[:, 2 * v + 7 : 2 * v + 7 + near] = s.sightings[1][:, :near]
         out[:, : 2 * v] = vectors.view(np.float64)
         out[:, 2 * v] = yaw_rate * self.inverse_yaw
         out[:, 2 * v + 1] = turn.real
