@@ -24,9 +24,8 @@ def number(name: str, value: object, *, finite: bool = True) -> float:
     A float (numpy's float64 is one) is checked without asking the ``numbers.Real`` ABC: brains check
     their sensors' readings every tick, and the ABC's check costs ten times the rest.
     """
-    if not isinstance(value, float) and (isinstance(value, bool) or not isinstance(value, numbers.Real)):
-        raise ValueError(f"{name} must be a number, got {value!r}")
-    if math.isnan(value):
+    real = isinstance(value, float) or (not isinstance(value, bool) and isinstance(value, numbers.Real))
+    if not real or math.isnan(value):
         raise ValueError(f"{name} must be a number, got {value!r}")
     if finite and math.isinf(value):
         raise ValueError(f"{name} must be finite, got {value!r}")
