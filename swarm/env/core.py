@@ -234,9 +234,9 @@ class SwarmEnv(ParallelEnv, EzPickle):
     def _situation(self) -> Situation:
         """The robots' state, roles, slots and windows now (a :class:`swarm.env.spaces.Situation`).
 
-        Views of the live arrays (the world's, the odometry's, the env's
-        references), not copies: read before the next step, as the observations,
-        rewards, state and render do.
+        Views of the live arrays (the world's, the env's references; the robots'
+        own poses are a fresh array when they fuse their own): read before the
+        next step, as the observations, rewards, state and render do.
         """
         run = self.run
         world, odometry = run.world, run.odometry
