@@ -9,7 +9,7 @@ turns with the robot. Two estimators:
 * ``fused``: the gyro's z rate integrated into a heading, and each sample
   rotated by it into the navigation frame: the leader's frame at start.
 * ``odometry``: for a wheeled leader, its wheel odometry fused with the gyro
-  and the accelerometer (:class:`agents.odometry_fusion.OdometryFusion`, fed by
+  and the accelerometer (:class:`agents.odometry_fusion.FusionBank`, fed by
   :meth:`LeaderEstimator.push_odometry`); what it encodes is the fused
   velocity's change over each sample period, so the stream describes the fused
   estimate, and the leader steers its stream onto the fused path.
@@ -37,10 +37,15 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from agents.odometry_fusion import GYRO_HEADING, OdometryFusion
+from agents.odometry_fusion import GYRO_HEADING, FusionBank
 from agents.reconstruct import VerletStream
 
 MODES = ("paper", "fused", "odometry")
+
+NAV, OWN = 0, 1
+"""The rows of a leader's fusion bank: the estimate its stream follows (in the navigation frame,
+then the stream's), and its own pose in its odometry frame."""
+BOTH = np.array([NAV, OWN])
 
 
 @dataclass(frozen=True)
@@ -83,9 +88,8 @@ class LeaderEstimator:
         self._period = 0.0
         self.path = VerletStream()
         self.position = np.zeros(2)
-        self._fusion: OdometryFusion | None = None  # mode odometry: from the first odometry reading
-        self._own: OdometryFusion | None = None  # mode odometry: its own pose, in its odometry frame
-        self._odometry: tuple[float, float, float, float] | None = None  # t, x, y, θ last pushed
+        # Mode odometry, from the first odometry reading: rows NAV and OWN of a bank of two.
+        self._fusion: FusionBank | None = None
         self._fused_velocity = np.zeros(2)
 
     def push_odometry(self, t: float, pose: ArrayLike, speed: float) -> None:
@@ -96,30 +100,24 @@ class LeaderEstimator:
         """
         if self.config.mode != "odometry":
             return
-        x, y, th = (float(v) for v in pose)
-        last = self._odometry
-        self._odometry = (t, x, y, th)
         if self._fusion is None:  # in the navigation frame: heading 0 where the robot faced at start
-            self._fusion = OdometryFusion((0.0, 0.0, 0.0), t0=t, speed0=float(speed), config=GYRO_HEADING)
-            self._own = OdometryFusion((x, y, th), t0=t, speed0=float(speed), config=GYRO_HEADING)
+            reading = np.asarray(pose, dtype=np.float64).reshape(3)
+            poses = np.array([(0.0, 0.0, 0.0), reading])
+            speeds = np.full(2, float(speed))
+            self._fusion = FusionBank(poses, t, speeds, config=GYRO_HEADING, readings=[reading, reading])
             return
-        if last is None or t <= last[0]:
-            return
-        mid = 0.5 * (th + last[3])
-        forward = (x - last[1]) * math.cos(mid) + (y - last[2]) * math.sin(mid)
-        self._fusion.push_odometry(t, forward, th - last[3])
-        self._own.push_odometry(t, forward, th - last[3])
+        self._fusion.push_readings(t, [pose, pose], BOTH)
 
     def own_pose(self) -> NDArray[np.float64] | None:
         """Mode ``odometry``: the robot's own pose ``(x, y, θ)`` in its odometry frame, its wheels'
         travel along its gyro's heading; ``None`` in the other modes (and before any odometry)."""
-        return None if self._own is None else self._own.state().pose
+        return None if self._fusion is None else self._fusion.poses([OWN])[0]
 
     def target(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """``(position, velocity)`` of the estimate in the navigation frame: what the stream should follow."""
         if self._fusion is not None and self.config.mode == "odometry":
-            f = self._fusion.state()
-            return np.array([f.x, f.y]), np.array([f.vx, f.vy])
+            x, y, _, vx, vy, *_ = self._fusion.estimates([NAV])[0].tolist()
+            return np.array([x, y]), np.array([vx, vy])
         _, position, velocity, _ = self.path.state()
         return position, velocity
 
@@ -153,11 +151,9 @@ class LeaderEstimator:
         else:
             a = a - self.accel_bias
             if self.config.mode == "odometry" and self._fusion is not None and not math.isnan(gyro_z):
-                self._fusion.push_imu(t, a, gyro_z - self.gyro_bias)
-                self._own.push_imu(t, a, gyro_z - self.gyro_bias)
-                f = self._fusion.state()
-                self.heading = f.theta
-                velocity = np.array([f.vx, f.vy])
+                self._fusion.push_imu(t, [a, a], np.full(2, gyro_z - self.gyro_bias), BOTH)
+                _, _, self.heading, vx, vy, *_ = self._fusion.estimates([NAV])[0].tolist()
+                velocity = np.array([vx, vy])
                 nav = (velocity - self._fused_velocity) / period if period > 0 else np.zeros(2)
                 self._fused_velocity = velocity
             elif self.config.mode in ("fused", "odometry"):
@@ -215,10 +211,14 @@ class LeaderEstimator:
             self.path.restore(t, self.position, velocity, accel)
         if self.config.mode == "odometry" and t is not None and odometry_pose is not None:
             speed = 0.0 if velocity_body is None else float(np.asarray(velocity_body, dtype=np.float64)[0])
-            self._fusion = OdometryFusion(
-                (*self.position, self.heading), t0=t, speed0=speed, config=GYRO_HEADING
-            )
-            self._odometry = (t, *(float(v) for v in odometry_pose))
+            reading = np.asarray(odometry_pose, dtype=np.float64).reshape(3)
+            if self._fusion is None:  # no odometry read before: its own pose starts here too
+                poses = [(*self.position, self.heading), reading]
+                self._fusion = FusionBank(
+                    poses, t, [speed, speed], config=GYRO_HEADING, readings=[reading] * 2
+                )
+            else:
+                self._fusion.start([NAV], [(*self.position, self.heading)], t, [speed], readings=[reading])
             c, s = math.cos(heading), math.sin(heading)
             self._fused_velocity = np.array([c * speed, s * speed])
         return t, velocity, accel

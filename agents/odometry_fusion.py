@@ -26,16 +26,23 @@ odometry increment at ``t`` is the travel and heading change since the previous
 increment (``swarm.sim.odometry``). Both streams start at ``t0``; pushes of
 both must come in time order.
 
+**Many robots at once.** A :class:`FusionBank` holds the filters of any number
+of robots as the rows of one table, and each push updates the rows it names
+in one compiled loop (numba; plain scalar arithmetic, one robot at a time, as
+on paper). A robot's own brain has a bank of its own; a computer hosting a
+hundred followers has one bank for all of them, and a tick of their odometry
+is one call instead of a hundred.
+
 Example: a robot on a circle of 1 m at 0.5 m/s, odometry at 20 Hz, gyro at 10 Hz:
 
-    >>> fusion = OdometryFusion(speed0=0.5)
+    >>> fusion = FusionBank([(0.0, 0.0, 0.0)], speed0=[0.5])
     >>> for k in range(1, 201):
     ...     t = k * 0.05
-    ...     fusion.push_odometry(t, 0.5 * 0.05, 0.5 * 0.05)
+    ...     fusion.push_odometry(t, [0.5 * 0.05], [0.5 * 0.05])
     ...     if k % 2 == 0:
     ...         turn = 0.5 * 0.1  # the mean acceleration over 0.1 s, in the body frame at its end
-    ...         fusion.push_imu(t, [0.5 * (1 - math.cos(turn)) / 0.1, 0.5 * math.sin(turn) / 0.1], 0.5)
-    >>> s = fusion.state()
+    ...         fusion.push_imu(t, [[0.5 * (1 - math.cos(turn)) / 0.1, 0.5 * math.sin(turn) / 0.1]], [0.5])
+    >>> s = fusion.state(0)
     >>> [round(v, 9) for v in (s.x, s.y, s.theta, s.speed)]  # 10 s: 5 rad round the circle
     [-0.958924275, 0.716337815, 5.0, 0.5]
 """
@@ -46,6 +53,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
+from numba.types import boolean, float64, int64, void
 from numpy.typing import ArrayLike, NDArray
 
 from comms import checks
@@ -129,141 +138,46 @@ class FusionState:
         return np.array([self.x, self.y, self.theta])
 
 
-class OdometryFusion:
-    """The complementary filter of one wheeled robot; see the module docstring.
+# The bank's table: one row per robot, one column per quantity of its filter.
+T = 0  # the latest push, s
+X, Y = 1, 2  # position at the latest odometry push, m
+THETA = 3  # fused heading at T, rad
+OMEGA = 4  # the rate that carries the heading between samples, rad/s
+SPEED = 5  # forward speed, m/s
+GYRO_BIAS, ACCEL_BIAS = 6, 7  # the estimated offsets
+GYRO = 8  # the latest gyro reading (the rate is it less the bias); NaN before the first
+T_IMU = 9  # the latest IMU sample, s
+CARRIED = 10  # heading change since the last gyro sample that a gyro sample replaces
+HAVE_IMU = 11  # 1.0 once a gyro sample has come
+T_ODO = 12  # the latest odometry push, s
+THETA_AT_ODO = 13  # fused heading at the latest odometry push
+THETA_ODO = 14  # the odometry's own heading: the start plus its increments
+READ_T, READ_X, READ_Y, READ_TH = 15, 16, 17, 18  # the latest raw odometry reading (push_readings)
+COLUMNS = 19
 
-    Args:
-        pose0: ``(x, y, theta)`` at ``t0``; the navigation frame's origin by default.
-        t0: when both sensor streams start, s.
-        speed0: forward speed at ``t0``, m/s.
-        yaw_rate0: yaw rate at ``t0``, rad/s: carries the heading until the first sample.
-        config: the filter's time constants.
-    """
+# Why a push was refused (the kernels return ``row · 8 + reason``, or -1 when all was well).
+_BACKWARDS, _NO_PERIOD, _NOT_FINITE = 1, 2, 3
+_REASONS = {
+    _BACKWARDS: "time went backwards",
+    _NO_PERIOD: "the sample covers no time after the previous one",
+    _NOT_FINITE: "a reading is not a finite number",
+}
 
-    def __init__(
-        self,
-        pose0: ArrayLike = (0.0, 0.0, 0.0),
-        t0: float = 0.0,
-        speed0: float = 0.0,
-        yaw_rate0: float = 0.0,
-        config: FusionConfig | None = None,
-    ) -> None:
-        pose = np.asarray(pose0, dtype=np.float64)
-        if pose.shape != (3,) or not np.all(np.isfinite(pose)):
-            raise ValueError(f"pose0 must be three finite numbers (x, y, theta), got {pose0!r}")
-        self.config = FusionConfig() if config is None else config
-        t0 = checks.number("t0", t0)
-        self._t = t0  # the latest push
-        self._x, self._y = float(pose[0]), float(pose[1])  # at the latest odometry push
-        self._theta = float(pose[2])  # fused heading at self._t
-        self._omega = checks.number("yaw_rate0", yaw_rate0)  # carries the heading between samples
-        self._speed = checks.number("speed0", speed0)
-        self._gyro_bias = 0.0
-        self._accel_bias = 0.0
-        self._gyro = math.nan  # the latest gyro reading (the rate is it less the bias)
-        self._t_imu = t0
-        self._carried = 0.0  # heading change since the last gyro sample that a gyro sample replaces
-        self._have_imu = False
-        self._t_odo = t0
-        self._theta_at_odo = self._theta  # fused heading at the latest odometry push
-        self._theta_odo = self._theta  # the odometry's own heading: the start plus its increments
-
-    def push_imu(self, t: float, accel_body: ArrayLike, gyro_z: float) -> None:
-        """One IMU sample: mean body-frame acceleration ``(ax, ay)`` and yaw rate since the last one.
-
-        The gyro's turn over the sample period replaces the heading carried
-        forward since the previous sample. The speed follows exactly from the mean
-        acceleration: with ``Δθ`` the period's turn, the forward speed at the end is
-        ``ax·T + v_start·cos Δθ`` (``ay`` is not used: a wheeled robot does not slide).
-        """
-        accel = np.asarray(accel_body, dtype=np.float64)
-        if accel.shape != (2,) or not np.all(np.isfinite(accel)):
-            raise ValueError(f"accel_body must be two finite numbers, got {accel_body!r}")
-        gyro = checks.number("gyro_z", gyro_z)
-        self._advance(t)
-        period = self._t - self._t_imu
-        if not period > 0:
-            raise ValueError(f"an IMU sample at {t} covers no time after the previous one at {self._t_imu}")
-        rate = gyro - self._gyro_bias
-        turn = rate * period
-        self._theta += turn - self._carried
-        self._carried = 0.0
-        self._omega = rate
-        self._gyro = gyro
-        self._speed = (float(accel[0]) - self._accel_bias) * period + self._speed * math.cos(turn)
-        self._t_imu = self._t
-        self._have_imu = True
-
-    def push_odometry(self, t: float, d_forward: float, d_theta: float | None = None) -> None:
-        """One odometry increment: forward travel and (optionally) heading change since the last one.
-
-        Without ``d_theta`` (a car with no steering sensor, say) the heading is the
-        gyro's alone for this interval.
-        """
-        d = checks.number("d_forward", d_forward)
-        turn = None if d_theta is None else checks.number("d_theta", d_theta)
-        self._advance(t)
-        period = self._t - self._t_odo
-        if not period > 0:
-            raise ValueError(f"an odometry increment at {t} covers no time after the previous one")
-        cfg = self.config
-        if turn is None:
-            self._theta_odo += self._theta - self._theta_at_odo  # no news: follow the fused heading
-        else:
-            self._theta_odo += turn
-        if not self._have_imu:
-            # No gyro yet: the heading is the odometry's, and a gyro sample will replace this part.
-            if turn is not None:
-                self._carried += self._theta_odo - self._theta
-                self._theta = self._theta_odo
-                self._omega = turn / period
-        elif cfg.heading_tau is not None:
-            residual = self._theta_odo - self._theta
-            self._theta += min(2.0 * period / cfg.heading_tau, 1.0) * residual
-            if cfg.estimate_gyro_bias:
-                self._gyro_bias -= period / cfg.heading_tau**2 * residual
-                self._omega = self._gyro - self._gyro_bias
-        self._x, self._y = _arc(self._x, self._y, self._theta_at_odo, self._theta, d)
-        self._theta_at_odo = self._theta
-        speed = d / period
-        if not self._have_imu:
-            self._speed = speed
-        else:
-            residual = speed - self._speed
-            self._speed += min(2.0 * period / cfg.speed_tau, 1.0) * residual
-            if cfg.estimate_accel_bias:
-                self._accel_bias -= period / cfg.speed_tau**2 * residual
-        self._t_odo = self._t
-
-    def state(self) -> FusionState:
-        """The estimate at the latest push; the position carried forward from the latest odometry."""
-        x, y = _arc(self._x, self._y, self._theta_at_odo, self._theta, self._speed * (self._t - self._t_odo))
-        c, s = math.cos(self._theta), math.sin(self._theta)
-        return FusionState(
-            t=self._t,
-            x=x,
-            y=y,
-            theta=self._theta,
-            vx=self._speed * c,
-            vy=self._speed * s,
-            speed=self._speed,
-            yaw_rate=self._omega,
-            gyro_bias=self._gyro_bias,
-            accel_bias=self._accel_bias,
-        )
-
-    def _advance(self, t: float) -> None:
-        """Carry the heading forward to ``t`` at the current rate."""
-        t = checks.number("t", t)
-        if t < self._t - _EPS:
-            raise ValueError(f"time went backwards: {t} after {self._t}")
-        t = max(t, self._t)
-        step = self._omega * (t - self._t)
-        self._theta += step
-        self._carried += step
-        self._t = t
+ROWS = int64[:]
+TABLE = float64[:, :]
 
 
+@njit(cache=True)
+def _advance(s: np.ndarray, r: int, t: float) -> None:
+    """Carry row ``r``'s heading forward to ``t`` at its current rate."""
+    t = max(t, s[r, T])
+    step = s[r, OMEGA] * (t - s[r, T])
+    s[r, THETA] += step
+    s[r, CARRIED] += step
+    s[r, T] = t
+
+
+@njit(cache=True)
 def _arc(x: float, y: float, theta0: float, theta1: float, distance: float) -> tuple[float, float]:
     """``(x, y)`` moved ``distance`` along the circular arc turning from ``theta0`` to ``theta1``.
 
@@ -272,10 +186,326 @@ def _arc(x: float, y: float, theta0: float, theta1: float, distance: float) -> t
     >>> [round(v, 12) for v in _arc(0.0, 0.0, 0.0, math.pi, math.pi)]  # half a unit circle
     [0.0, 2.0]
     """
-    turn = theta1 - theta0
-    half = 0.5 * turn
+    half = 0.5 * (theta1 - theta0)
     # sin(h)/h; below 1e-4 its series to h², whose error (h⁴/120) is under 1e-18.
     ratio = math.sin(half) / half if abs(half) > 1e-4 else 1.0 - half * half / 6.0
     chord = distance * ratio
     mid = theta0 + half
     return x + chord * math.cos(mid), y + chord * math.sin(mid)
+
+
+@njit(cache=True)
+def _refused(
+    s: np.ndarray, rows: np.ndarray, t: float, since: int, values: np.ndarray, news_only: bool
+) -> int:
+    """``row · 8 + reason`` for the first row a push at ``t`` must not touch, or -1.
+
+    ``since`` is the column of the row's previous push of this kind; ``values``
+    the push's readings, which must all be finite. With ``news_only``, rows whose
+    latest raw reading is no older than ``t`` are not pushed, and not checked.
+    """
+    for k in range(rows.size):
+        r = rows[k]
+        if not math.isfinite(t):
+            return k * 8 + _NOT_FINITE
+        if news_only and not t > s[r, READ_T]:
+            continue
+        for j in range(values.shape[1]):
+            if not math.isfinite(values[k, j]):
+                return k * 8 + _NOT_FINITE
+        if t < s[r, T] - _EPS:
+            return k * 8 + _BACKWARDS
+        if not max(t, s[r, T]) - s[r, since] > 0:
+            return k * 8 + _NO_PERIOD
+    return -1
+
+
+@njit(int64(TABLE, ROWS, float64, TABLE), cache=True)
+def _push_imu(s: np.ndarray, rows: np.ndarray, t: float, readings: np.ndarray) -> int:
+    """IMU samples ``readings`` (``ax, ay, gyro`` per row) at ``t``; see :meth:`FusionBank.push_imu`."""
+    refused = _refused(s, rows, t, T_IMU, readings, False)
+    if refused >= 0:
+        return refused
+    for k in range(rows.size):
+        r = rows[k]
+        _advance(s, r, t)
+        period = s[r, T] - s[r, T_IMU]
+        gyro = readings[k, 2]
+        rate = gyro - s[r, GYRO_BIAS]
+        turn = rate * period
+        s[r, THETA] += turn - s[r, CARRIED]
+        s[r, CARRIED] = 0.0
+        s[r, OMEGA] = rate
+        s[r, GYRO] = gyro
+        s[r, SPEED] = (readings[k, 0] - s[r, ACCEL_BIAS]) * period + s[r, SPEED] * math.cos(turn)
+        s[r, T_IMU] = s[r, T]
+        s[r, HAVE_IMU] = 1.0
+    return -1
+
+
+@njit(cache=True)
+def _odometry(
+    s: np.ndarray,
+    r: int,
+    t: float,
+    d: float,
+    turn: float,
+    has_turn: bool,
+    heading_tau: float,
+    speed_tau: float,
+    gyro_bias_on: bool,
+    accel_bias_on: bool,
+) -> None:
+    """Row ``r`` takes forward travel ``d`` and (``has_turn``) heading change ``turn`` up to ``t``."""
+    _advance(s, r, t)
+    period = s[r, T] - s[r, T_ODO]
+    if has_turn:
+        s[r, THETA_ODO] += turn
+    else:
+        s[r, THETA_ODO] += s[r, THETA] - s[r, THETA_AT_ODO]  # no news: follow the fused heading
+    have_imu = s[r, HAVE_IMU] > 0.0
+    if not have_imu:
+        # No gyro yet: the heading is the odometry's, and a gyro sample will replace this part.
+        if has_turn:
+            s[r, CARRIED] += s[r, THETA_ODO] - s[r, THETA]
+            s[r, THETA] = s[r, THETA_ODO]
+            s[r, OMEGA] = turn / period
+    elif not math.isnan(heading_tau):
+        residual = s[r, THETA_ODO] - s[r, THETA]
+        s[r, THETA] += min(2.0 * period / heading_tau, 1.0) * residual
+        if gyro_bias_on:
+            s[r, GYRO_BIAS] -= period / heading_tau**2 * residual
+            s[r, OMEGA] = s[r, GYRO] - s[r, GYRO_BIAS]
+    s[r, X], s[r, Y] = _arc(s[r, X], s[r, Y], s[r, THETA_AT_ODO], s[r, THETA], d)
+    s[r, THETA_AT_ODO] = s[r, THETA]
+    speed = d / period
+    if not have_imu:
+        s[r, SPEED] = speed
+    else:
+        residual = speed - s[r, SPEED]
+        s[r, SPEED] += min(2.0 * period / speed_tau, 1.0) * residual
+        if accel_bias_on:
+            s[r, ACCEL_BIAS] -= period / speed_tau**2 * residual
+    s[r, T_ODO] = s[r, T]
+
+
+@njit(int64(TABLE, ROWS, float64, TABLE, boolean, float64, float64, boolean, boolean), cache=True)
+def _push_odometry(
+    s: np.ndarray,
+    rows: np.ndarray,
+    t: float,
+    increments: np.ndarray,
+    has_turn: bool,
+    heading_tau: float,
+    speed_tau: float,
+    gyro_bias_on: bool,
+    accel_bias_on: bool,
+) -> int:
+    """Odometry increments (``d_forward, d_theta`` per row) up to ``t``; see
+    :meth:`FusionBank.push_odometry`."""
+    refused = _refused(s, rows, t, T_ODO, increments, False)
+    if refused >= 0:
+        return refused
+    for k in range(rows.size):
+        d, turn = increments[k, 0], increments[k, 1]
+        _odometry(s, rows[k], t, d, turn, has_turn, heading_tau, speed_tau, gyro_bias_on, accel_bias_on)
+    return -1
+
+
+@njit(int64(TABLE, ROWS, float64, TABLE, float64, float64, boolean, boolean), cache=True)
+def _push_readings(
+    s: np.ndarray,
+    rows: np.ndarray,
+    t: float,
+    poses: np.ndarray,
+    heading_tau: float,
+    speed_tau: float,
+    gyro_bias_on: bool,
+    accel_bias_on: bool,
+) -> int:
+    """Raw odometry readings ``(x, y, θ)`` at ``t``: the travel since each row's previous reading,
+    along the mean of the two headings; see :meth:`FusionBank.push_readings`."""
+    refused = _refused(s, rows, t, T_ODO, poses, True)
+    if refused >= 0:
+        return refused
+    for k in range(rows.size):
+        r = rows[k]
+        if not t > s[r, READ_T]:
+            continue
+        x, y, th = poses[k, 0], poses[k, 1], poses[k, 2]
+        mid = 0.5 * (th + s[r, READ_TH])
+        forward = (x - s[r, READ_X]) * math.cos(mid) + (y - s[r, READ_Y]) * math.sin(mid)
+        turn = th - s[r, READ_TH]
+        s[r, READ_T], s[r, READ_X], s[r, READ_Y], s[r, READ_TH] = t, x, y, th
+        _odometry(s, r, t, forward, turn, True, heading_tau, speed_tau, gyro_bias_on, accel_bias_on)
+    return -1
+
+
+@njit(void(TABLE, ROWS, TABLE), cache=True)
+def _estimates(s: np.ndarray, rows: np.ndarray, out: np.ndarray) -> None:
+    """Each row's ``x, y, θ, vx, vy, speed, yaw rate`` at its latest push, into ``out``: the position
+    carried forward from its latest odometry at its speed."""
+    for k in range(rows.size):
+        r = rows[k]
+        x, y = _arc(s[r, X], s[r, Y], s[r, THETA_AT_ODO], s[r, THETA], s[r, SPEED] * (s[r, T] - s[r, T_ODO]))
+        theta, speed = s[r, THETA], s[r, SPEED]
+        out[k, 0], out[k, 1], out[k, 2] = x, y, theta
+        out[k, 3], out[k, 4] = speed * math.cos(theta), speed * math.sin(theta)
+        out[k, 5], out[k, 6] = speed, s[r, OMEGA]
+
+
+class FusionBank:
+    """The complementary filters of ``n`` wheeled robots, one row each; see the module docstring.
+
+    Every method takes ``rows``, the robots it concerns (default: all), and
+    per-row inputs in that order; the maths of each row is that of one robot
+    alone, whatever else the bank holds.
+
+    Args:
+        poses0: ``(n, 3)`` each row's ``(x, y, theta)`` at ``t0``.
+        t0: when both sensor streams start, s.
+        speed0: ``(n,)`` forward speeds at ``t0``, m/s (default 0).
+        yaw_rate0: ``(n,)`` yaw rates at ``t0``, rad/s: carry the heading until the first sample.
+        config: the filter's time constants, shared by every row.
+        readings: ``(n, 3)`` the raw odometry readings at ``t0``, for :meth:`push_readings`.
+    """
+
+    def __init__(
+        self,
+        poses0: ArrayLike,
+        t0: float = 0.0,
+        speed0: ArrayLike | None = None,
+        yaw_rate0: ArrayLike | None = None,
+        config: FusionConfig | None = None,
+        readings: ArrayLike | None = None,
+    ) -> None:
+        poses = np.asarray(poses0, dtype=np.float64)
+        if poses.ndim != 2 or poses.shape[1] != 3:
+            raise ValueError(f"poses0 must be rows of three numbers (x, y, theta), got {poses0!r}")
+        self.config = FusionConfig() if config is None else config
+        self.n = len(poses)
+        self.table = np.full((self.n, COLUMNS), math.nan)
+        self._all = np.arange(self.n, dtype=np.int64)
+        cfg = self.config
+        self._gains = (
+            math.nan if cfg.heading_tau is None else float(cfg.heading_tau),
+            float(cfg.speed_tau),
+            cfg.estimate_gyro_bias,
+            cfg.estimate_accel_bias,
+        )
+        self.start(None, poses, t0, speed0, yaw_rate0, readings)
+
+    def start(
+        self,
+        rows: ArrayLike | None,
+        poses: ArrayLike,
+        t0: float,
+        speed0: ArrayLike | None = None,
+        yaw_rate0: ArrayLike | None = None,
+        readings: ArrayLike | None = None,
+    ) -> None:
+        """(Re)start ``rows`` at ``poses`` ``(k, 3)`` at ``t0``, with their speeds and yaw rates then.
+
+        ``readings`` ``(k, 3)``: the raw odometry readings at ``t0`` that
+        :meth:`push_readings` measures the next travel from.
+        """
+        rows = self._rows(rows)
+        k = len(rows)
+        poses = np.asarray(poses, dtype=np.float64).reshape(k, 3)
+        t0 = checks.number("t0", t0)
+        speed = np.zeros(k) if speed0 is None else np.asarray(speed0, dtype=np.float64).reshape(k)
+        rate = np.zeros(k) if yaw_rate0 is None else np.asarray(yaw_rate0, dtype=np.float64).reshape(k)
+        for name, values in (("poses", poses), ("speed0", speed), ("yaw_rate0", rate)):
+            if not np.all(np.isfinite(values)):
+                raise ValueError(f"{name} must be finite numbers, got {values!r}")
+        s = self.table
+        s[rows] = 0.0
+        s[rows, T] = s[rows, T_IMU] = s[rows, T_ODO] = t0
+        s[rows, X], s[rows, Y] = poses[:, 0], poses[:, 1]
+        s[rows, THETA] = s[rows, THETA_AT_ODO] = s[rows, THETA_ODO] = poses[:, 2]
+        s[rows, OMEGA], s[rows, SPEED] = rate, speed
+        s[rows, GYRO] = math.nan
+        s[rows, READ_T] = t0 if readings is not None else math.inf
+        if readings is not None:
+            s[np.ix_(rows, [READ_X, READ_Y, READ_TH])] = np.asarray(readings, dtype=np.float64).reshape(k, 3)
+
+    def push_imu(
+        self, t: float, accel_body: ArrayLike, gyro_z: ArrayLike, rows: ArrayLike | None = None
+    ) -> None:
+        """IMU samples at ``t``: each row's mean body-frame acceleration ``(ax, ay)`` and yaw rate since
+        its previous one.
+
+        The gyro's turn over the sample period replaces the heading carried
+        forward since the previous sample. The speed follows exactly from the mean
+        acceleration: with ``Δθ`` the period's turn, the forward speed at the end is
+        ``ax·T + v_start·cos Δθ`` (``ay`` is not used: a wheeled robot does not slide).
+        """
+        rows = self._rows(rows)
+        readings = np.empty((len(rows), 3))
+        readings[:, :2] = np.asarray(accel_body, dtype=np.float64).reshape(len(rows), 2)
+        readings[:, 2] = np.asarray(gyro_z, dtype=np.float64).reshape(len(rows))
+        self._check(_push_imu(self.table, rows, float(t), readings), rows, t, "an IMU sample")
+
+    def push_odometry(
+        self, t: float, d_forward: ArrayLike, d_theta: ArrayLike | None = None, rows: ArrayLike | None = None
+    ) -> None:
+        """Odometry increments at ``t``: each row's forward travel and (optionally) heading change since
+        its previous one.
+
+        Without ``d_theta`` (a car with no steering sensor, say) the heading is the
+        gyro's alone for this interval.
+        """
+        rows = self._rows(rows)
+        increments = np.zeros((len(rows), 2))
+        increments[:, 0] = np.asarray(d_forward, dtype=np.float64).reshape(len(rows))
+        if d_theta is not None:
+            increments[:, 1] = np.asarray(d_theta, dtype=np.float64).reshape(len(rows))
+        refused = _push_odometry(self.table, rows, float(t), increments, d_theta is not None, *self._gains)
+        self._check(refused, rows, t, "an odometry increment")
+
+    def push_readings(self, t: float, poses: ArrayLike, rows: ArrayLike | None = None) -> None:
+        """Raw wheel-odometry readings ``(k, 3)`` at ``t``, each in its own odometry frame.
+
+        The travel since a row's previous reading, along the mean of the two
+        headings, and the heading change go in as :meth:`push_odometry` would take
+        them. A reading no later than the row's previous one is no news and is
+        skipped; a row started without a reading (:meth:`start`) takes none.
+        """
+        rows = self._rows(rows)
+        poses = np.asarray(poses, dtype=np.float64).reshape(len(rows), 3)
+        self._check(
+            _push_readings(self.table, rows, float(t), poses, *self._gains), rows, t, "an odometry reading"
+        )
+
+    def estimates(self, rows: ArrayLike | None = None) -> NDArray[np.float64]:
+        """``(k, 7)`` each row's ``x, y, θ, vx, vy, speed, yaw rate`` at its latest push (the position
+        carried forward from its latest odometry)."""
+        rows = self._rows(rows)
+        out = np.empty((len(rows), 7))
+        _estimates(self.table, rows, out)
+        return out
+
+    def poses(self, rows: ArrayLike | None = None) -> NDArray[np.float64]:
+        """``(k, 3)`` each row's ``(x, y, θ)`` at its latest push."""
+        return self.estimates(rows)[:, :3]
+
+    def state(self, row: int) -> FusionState:
+        """Row ``row``'s estimate at its latest push."""
+        x, y, theta, vx, vy, speed, rate = self.estimates([row])[0].tolist()
+        s = self.table[row]
+        return FusionState(
+            float(s[T]), x, y, theta, vx, vy, speed, rate, float(s[GYRO_BIAS]), float(s[ACCEL_BIAS])
+        )
+
+    def _rows(self, rows: ArrayLike | None) -> NDArray[np.int64]:
+        if rows is None:
+            return self._all
+        rows = np.asarray(rows, dtype=np.int64).reshape(-1)
+        if len(rows) and (rows.min() < 0 or rows.max() >= self.n):
+            raise ValueError(f"rows must be in 0..{self.n - 1}, got {rows.tolist()}")
+        return rows
+
+    def _check(self, refused: int, rows: NDArray[np.int64], t: float, what: str) -> None:
+        if refused >= 0:
+            row = int(rows[refused // 8])
+            raise ValueError(f"{what} at {t} for row {row} refused: {_REASONS[refused % 8]}")

@@ -7,10 +7,15 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from agents.odometry_fusion import FusionConfig, OdometryFusion
+from agents.odometry_fusion import FusionBank, FusionConfig
 from swarm.sim.imu import ImuArray, ImuConfig
 from swarm.sim.kinematics import unicycle_step
 from swarm.sim.odometry import OdometryConfig, WheelOdometry
+
+
+def one(pose0=(0.0, 0.0, 0.0), speed0=0.0, yaw_rate0=0.0, config=None):
+    """A bank of one robot's filter."""
+    return FusionBank([pose0], speed0=[speed0], yaw_rate0=[yaw_rate0], config=config)
 
 
 def arc_pose(pose0, v, omega, t):
@@ -39,17 +44,17 @@ def events(duration, imu_period, odo_period):
 
 def run(pose0, v, omega, duration, imu_period, odo_period, gyro_bias=0.0, fusion=None):
     """Drive the arc, feed ideal sensors (plus a gyro bias); yield (event, estimate, truth)."""
-    fusion = OdometryFusion(pose0, speed0=v, yaw_rate0=omega) if fusion is None else fusion
+    fusion = one(pose0, speed0=v, yaw_rate0=omega) if fusion is None else fusion
     last = {"imu": 0.0, "odo": 0.0}
     for kind, t in events(duration, imu_period, odo_period):
         dt = t - last[kind]
         if kind == "odo":
-            fusion.push_odometry(t, v * dt, omega * dt)
+            fusion.push_odometry(t, [v * dt], [omega * dt])
         else:
             accel, gyro = imu_sample(pose0, v, omega, last[kind], t)
-            fusion.push_imu(t, accel, gyro + gyro_bias)
+            fusion.push_imu(t, [accel], [gyro + gyro_bias])
         last[kind] = t
-        yield kind, fusion.state(), arc_pose(pose0, v, omega, t)
+        yield kind, fusion.state(0), arc_pose(pose0, v, omega, t)
 
 
 @settings(max_examples=40, deadline=None)
@@ -83,44 +88,106 @@ def test_with_a_gyro_bias_the_heading_drifts_less_than_gyro_integration(v, omega
 
 
 def test_odometry_alone_is_dead_reckoning():
-    fusion = OdometryFusion((1.0, 2.0, 0.5))
+    fusion = one((1.0, 2.0, 0.5))
     pose = np.array([1.0, 2.0, 0.5])
     rng = np.random.default_rng(0)
     for k in range(1, 101):
         d, turn = rng.uniform(-0.05, 0.1), rng.uniform(-0.1, 0.1)
-        fusion.push_odometry(k * 0.05, d, turn)
+        fusion.push_odometry(k * 0.05, [d], [turn])
         pose = unicycle_step(pose, d, turn, 1.0)
-    assert fusion.state().pose == pytest.approx(pose, abs=1e-12)
+    assert fusion.state(0).pose == pytest.approx(pose, abs=1e-12)
 
 
 def test_without_heading_increments_the_gyro_steers():
     pose0 = (0.0, 0.0, 0.0)
-    fusion = OdometryFusion(pose0, speed0=0.5, yaw_rate0=0.4)
+    fusion = one(pose0, speed0=0.5, yaw_rate0=0.4)
     last = 0.0
     for kind, t in events(5.0, 0.1, 0.05):
         if kind == "odo":
-            fusion.push_odometry(t, 0.5 * 0.05)  # a car with no steering sensor
+            fusion.push_odometry(t, [0.5 * 0.05])  # a car with no steering sensor
         else:
-            fusion.push_imu(t, *imu_sample(pose0, 0.5, 0.4, last, t))
+            accel, gyro = imu_sample(pose0, 0.5, 0.4, last, t)
+            fusion.push_imu(t, [accel], [gyro])
             last = t
-    assert fusion.state().pose == pytest.approx(arc_pose(pose0, 0.5, 0.4, 5.0), abs=1e-6)
+    assert fusion.state(0).pose == pytest.approx(arc_pose(pose0, 0.5, 0.4, 5.0), abs=1e-6)
 
 
-def test_bad_pushes_are_refused():
-    fusion = OdometryFusion()
-    fusion.push_odometry(1.0, 0.1, 0.0)
-    with pytest.raises(ValueError, match="backwards"):
-        fusion.push_imu(0.5, [0.0, 0.0], 0.0)
-    with pytest.raises(ValueError, match="no time"):
-        fusion.push_odometry(1.0, 0.1, 0.0)
-    with pytest.raises(ValueError, match="accel_body"):
-        fusion.push_imu(2.0, [0.0, 0.0, 9.8], 0.0)
-    with pytest.raises(ValueError, match="gyro_z"):
-        fusion.push_imu(2.0, [0.0, 0.0], float("nan"))
+def test_bad_pushes_are_refused_and_leave_the_bank_as_it_was():
+    fusion = FusionBank([(0.0, 0.0, 0.0), (1.0, 0.0, 0.0)])
+    fusion.push_odometry(1.0, [0.1, 0.1], [0.0, 0.0])
+    before = fusion.table.copy()
+    with pytest.raises(ValueError, match="row 0 refused: time went backwards"):
+        fusion.push_imu(0.5, [[0.0, 0.0]] * 2, [0.0, 0.0])
+    with pytest.raises(ValueError, match="row 0 refused: the sample covers no time"):
+        fusion.push_odometry(1.0, [0.1, 0.1], [0.0, 0.0])
+    with pytest.raises(ValueError, match="row 1 refused: a reading is not a finite number"):
+        fusion.push_imu(2.0, [[0.0, 0.0]] * 2, [0.0, float("nan")])
+    with pytest.raises(ValueError, match="not a finite number"):
+        fusion.push_odometry(float("inf"), [0.1, 0.1], [0.0, 0.0])
+    with pytest.raises(ValueError):
+        fusion.push_imu(2.0, [0.0, 0.0, 9.8], [0.0, 0.0])  # not two (ax, ay) rows
+    with pytest.raises(ValueError, match=r"rows must be in 0\.\.1"):
+        fusion.push_odometry(2.0, [0.1], [0.0], rows=[2])
+    assert np.array_equal(fusion.table, before, equal_nan=True)  # a refused push changed no row, not even the good one
     with pytest.raises(ValueError, match="heading_tau"):
         FusionConfig(heading_tau=0.0)
-    with pytest.raises(ValueError, match="pose0"):
-        OdometryFusion((0.0, 0.0))
+    with pytest.raises(ValueError, match="poses0"):
+        FusionBank([(0.0, 0.0)])
+
+
+@settings(max_examples=30, deadline=None)
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    n=st.integers(2, 6),
+    config=st.sampled_from([FusionConfig(), FusionConfig(heading_tau=5.0, estimate_accel_bias=False)]),
+)
+def test_a_bank_of_many_rows_is_each_robot_alone_bit_for_bit(seed, n, config):
+    """What hosting many robots in one bank rests on: a row's estimate depends on its own pushes
+    only, whichever rows a push names and in what order."""
+    rng = np.random.default_rng(seed)
+    poses0 = rng.uniform(-3, 3, (n, 3))
+    speeds = rng.uniform(-0.5, 1.0, n)
+    bank = FusionBank(poses0, speed0=speeds, config=config, readings=poses0)
+    alone = [
+        FusionBank(poses0[i : i + 1], speed0=speeds[i : i + 1], config=config, readings=poses0[i : i + 1])
+        for i in range(n)
+    ]
+    readings = poses0.copy()
+    for k in range(1, 60):
+        t = 0.02 * k
+        rows = rng.permutation(n)[: rng.integers(1, n + 1)]  # some robots, in any order
+        kind = rng.integers(3)
+        if kind == 0:
+            accel, gyro = rng.normal(0, 1, (len(rows), 2)), rng.normal(0, 0.5, len(rows))
+            bank.push_imu(t, accel, gyro, rows)
+            for j, r in enumerate(rows):
+                alone[r].push_imu(t, accel[j : j + 1], gyro[j : j + 1])
+        elif kind == 1:
+            d, turn = rng.uniform(-0.02, 0.03, len(rows)), rng.uniform(-0.02, 0.02, len(rows))
+            bank.push_odometry(t, d, turn, rows)
+            for j, r in enumerate(rows):
+                alone[r].push_odometry(t, d[j : j + 1], turn[j : j + 1])
+        else:
+            readings[rows] += rng.uniform(-0.02, 0.02, (len(rows), 3))
+            bank.push_readings(t, readings[rows], rows)
+            for r in rows:
+                alone[r].push_readings(t, readings[r : r + 1])
+    for i in range(n):
+        assert np.array_equal(bank.table[i], alone[i].table[0], equal_nan=True)
+        assert np.array_equal(bank.estimates([i]), alone[i].estimates())
+
+
+def test_a_reading_is_the_travel_along_the_mean_heading_and_a_stale_one_is_no_news():
+    reading = np.array([[1.0, 2.0, 0.3]])
+    by_readings = FusionBank(reading, readings=reading)
+    by_increments = FusionBank(reading)
+    for k, (dx, dy, dth) in enumerate([(0.05, 0.01, 0.02), (0.0, 0.04, -0.01), (-0.03, 0.02, 0.05)], 1):
+        mid = reading[0, 2] + 0.5 * dth
+        reading = reading + np.array([dx, dy, dth])
+        by_readings.push_readings(0.1 * k, reading)
+        by_readings.push_readings(0.1 * k, reading + 1.0)  # the same moment again: no news
+        by_increments.push_odometry(0.1 * k, [dx * math.cos(mid) + dy * math.sin(mid)], [dth])
+    assert by_readings.estimates() == pytest.approx(by_increments.estimates(), abs=1e-14)
 
 
 def test_with_the_simulated_sensors_the_fused_heading_follows_odometry_and_learns_the_gyro_bias():
@@ -137,7 +204,7 @@ def test_with_the_simulated_sensors_the_fused_heading_follows_odometry_and_learn
     odo = WheelOdometry(
         OdometryConfig.typical(), seed, is_ackermann=[False], track_width=[0.16], wheelbase=[np.nan]
     )
-    fusion = OdometryFusion(speed0=v, config=FusionConfig(heading_tau=5.0))
+    fusion = one(speed0=v, config=FusionConfig(heading_tau=5.0))
     pose = np.zeros((1, 3))
     gyro_heading, travelled = 0.0, np.zeros(2)
     for k in range(round(duration / dt) + 1):
@@ -149,12 +216,12 @@ def test_with_the_simulated_sensors_the_fused_heading_follows_odometry_and_learn
         heading = pose[0, 2]
         sample = imu.update(t, v * np.array([[math.cos(heading), math.sin(heading)]]), [heading], [omega])
         if k and k % 2 == 0:  # odometry at 25 Hz
-            fusion.push_odometry(t, *travelled)
+            fusion.push_odometry(t, [travelled[0]], [travelled[1]])
             travelled[:] = 0.0
         if sample is not None:
-            fusion.push_imu(t, sample.accel[0], float(sample.gyro[0]))
+            fusion.push_imu(t, sample.accel[:1], sample.gyro[:1])
             gyro_heading += float(sample.gyro[0]) * imu.configs[0].period
-    state = fusion.state()
+    state = fusion.state(0)
     assert state.t == pytest.approx(duration)
     fused = abs(state.theta - pose[0, 2])
     odometry = abs(reading.pose[0, 2] - pose[0, 2])

@@ -132,15 +132,15 @@ def test_with_the_gyro_heading_a_wheel_heading_that_is_off_does_not_turn_the_pos
     """A car with a steering trim: its wheels say it turns 0.01 rad every step while its gyro (and
     the truth) say straight. The default filter follows the wheels at low frequency; ``GYRO_HEADING``
     keeps the gyro's heading, and the pose goes straight on."""
-    from agents.odometry_fusion import GYRO_HEADING, FusionConfig, OdometryFusion
+    from agents.odometry_fusion import GYRO_HEADING, FusionBank, FusionConfig
 
     poses = {}
     for name, config in (("default", FusionConfig()), ("gyro", GYRO_HEADING)):
-        fusion = OdometryFusion(speed0=0.5, config=config)
+        fusion = FusionBank([(0.0, 0.0, 0.0)], speed0=[0.5], config=config)
         for k in range(1, 201):  # 20 s at 0.5 m/s
-            fusion.push_odometry(0.1 * k, 0.05, 0.01)
-            fusion.push_imu(0.1 * k, [0.0, 0.0], 0.0)
-        poses[name] = fusion.state().pose
+            fusion.push_odometry(0.1 * k, [0.05], [0.01])
+            fusion.push_imu(0.1 * k, [[0.0, 0.0]], [0.0])
+        poses[name] = fusion.poses()[0]
     assert abs(poses["default"][2]) > 1.0  # it took the wheels' 2 rad
     assert poses["gyro"].tolist() == pytest.approx([10.0, 0.0, 0.0], abs=1e-3)  # the first step: the wheels'
     assert poses["gyro"][2] == 0.0
