@@ -69,6 +69,45 @@ class EstimatorConfig:
             raise ValueError(f"calibrate_s must be >= 0, got {self.calibrate_s}")
 
 
+class Calibration:
+    """Robots' at-rest windows: the mean of each one's IMU samples in its window is its sensors' bias.
+
+    A robot stands still for ``seconds`` from ``t0`` (it boots there); an
+    MPU-6050's zero-g offset is up to ±50 mg, which integrated twice is hundreds
+    of metres a minute, so the mean of what it reads meanwhile is subtracted from
+    then on. One row per robot: a leader's estimator has one, a computer hosting
+    many followers one for all of them (:class:`OwnPoses`).
+    """
+
+    def __init__(self, n: int, t0: float, seconds: float) -> None:
+        self.t0, self.seconds = t0, seconds
+        self.accel_bias = np.zeros((n, 2))
+        self.gyro_bias = np.zeros(n)
+        self._sums = np.zeros(
+            (n, 3)
+        )  # running sums: their quotient is numpy's mean of the samples, bit for bit
+        self._count = np.zeros(n)
+
+    def is_open(self, t: float | None) -> bool:
+        """Whether the window is still open after a sample at ``t`` (``None``: before any sample)."""
+        return t is None or t <= self.t0 + self.seconds
+
+    def take(self, t: float, rows: ArrayLike, accel_body: ArrayLike, gyro_z: ArrayLike) -> bool:
+        """The samples at ``t`` of robots ``rows``, if ``t`` is inside the window; whether it was.
+
+        A robot without a gyro (``NaN``) reads no turn.
+        """
+        if not (self.seconds > 0 and self.is_open(t)):
+            return False
+        gyro = np.asarray(gyro_z, dtype=np.float64)
+        self._sums[rows, :2] += accel_body
+        self._sums[rows, 2] += np.where(np.isnan(gyro), 0.0, gyro)
+        self._count[rows] += 1
+        mean = self._sums[rows] / self._count[rows, None]
+        self.accel_bias[rows], self.gyro_bias[rows] = mean[..., :2], mean[..., 2]
+        return True
+
+
 class LeaderEstimator:
     """Streaming estimator for one leader; see the module docstring.
 
@@ -81,9 +120,7 @@ class LeaderEstimator:
         self.config = config
         self.t0 = t0
         self.heading = 0.0
-        self.accel_bias = np.zeros(2)
-        self.gyro_bias = 0.0
-        self._calib: list[tuple[float, float, float]] = []
+        self.calibration = Calibration(1, t0, config.calibrate_s)
         self._last_t: float | None = None
         self._period = 0.0
         self.path = VerletStream()
@@ -129,7 +166,17 @@ class LeaderEstimator:
     @property
     def calibrating(self) -> bool:
         """Whether the at-rest window is still open."""
-        return self._last_t is None or self._last_t <= self.t0 + self.config.calibrate_s
+        return self.calibration.is_open(self._last_t)
+
+    @property
+    def accel_bias(self) -> NDArray[np.float64]:
+        """The accelerometer's ``(x, y)`` offset it calibrated at rest, m/s²."""
+        return self.calibration.accel_bias[0]
+
+    @property
+    def gyro_bias(self) -> float:
+        """The gyro's zero-rate offset it calibrated at rest, rad/s."""
+        return float(self.calibration.gyro_bias[0])
 
     def push(self, t: float, accel_body: ArrayLike, gyro_z: float = math.nan) -> NDArray[np.float64]:
         """Take one IMU sample (mean acceleration and rate over the period ending at ``t``).
@@ -143,10 +190,7 @@ class LeaderEstimator:
         a = np.asarray(accel_body, dtype=np.float64)
         period = t - (self._last_t if self._last_t is not None else self.t0)
         self._last_t, self._period = t, period
-        if self.calibrating and self.config.calibrate_s > 0:
-            self._calib.append((a[0], a[1], 0.0 if math.isnan(gyro_z) else gyro_z))
-            mean = np.mean(self._calib, axis=0)
-            self.accel_bias, self.gyro_bias = mean[:2], float(mean[2])
+        if self.calibration.take(t, 0, a, gyro_z):
             nav = np.zeros(2)
         else:
             a = a - self.accel_bias
@@ -222,3 +266,51 @@ class LeaderEstimator:
             c, s = math.cos(heading), math.sin(heading)
             self._fused_velocity = np.array([c * speed, s * speed])
         return t, velocity, accel
+
+
+class OwnPoses:
+    """The own poses of robots that only follow, hosted on one computer, as rows of one filter bank.
+
+    For each robot, what :meth:`LeaderEstimator.own_pose` is for one: its
+    wheels' travel along its gyro's heading, calibrated at rest
+    (:class:`Calibration`), in its odometry frame. A robot that never leads
+    needs nothing else of an estimator, so a simulator hosting a hundred
+    followers reads all their odometry in one call a tick (and their IMUs in
+    one a sample) instead of a hundred; each row is what that robot's own
+    estimator would hold, bit for bit.
+
+    Args:
+        n: robots, all booting at ``t0``.
+        config: the swarm's estimator settings (the ``odometry`` mode).
+    """
+
+    def __init__(self, n: int, config: EstimatorConfig, t0: float = 0.0) -> None:
+        self.n = n
+        self.calibration = Calibration(n, t0, config.calibrate_s)
+        self._bank: FusionBank | None = None  # from the first odometry reading
+        self._last_t: float | None = None
+
+    @property
+    def calibrating(self) -> bool:
+        """Whether their at-rest window is still open (they stand still until it closes)."""
+        return self.calibration.is_open(self._last_t)
+
+    def on_odometry(self, t: float, poses: ArrayLike, speeds: ArrayLike) -> None:
+        """Every robot's odometry reading at ``t``: ``(n, 3)`` poses and ``(n,)`` forward speeds."""
+        if self._bank is None:
+            poses = np.asarray(poses, dtype=np.float64)
+            self._bank = FusionBank(poses, t, speeds, config=GYRO_HEADING, readings=poses)
+        else:
+            self._bank.push_readings(t, poses)
+
+    def on_imu(self, t: float, rows: ArrayLike, accel_body: ArrayLike, gyro_z: ArrayLike) -> None:
+        """The IMU samples at ``t`` of robots ``rows``: ``(k, 2)`` mean accelerations, ``(k,)`` yaw rates."""
+        self._last_t = t
+        if self.calibration.take(t, rows, accel_body, gyro_z) or self._bank is None:
+            return
+        c = self.calibration
+        self._bank.push_imu(t, accel_body - c.accel_bias[rows], gyro_z - c.gyro_bias[rows], rows)
+
+    def poses(self) -> NDArray[np.float64] | None:
+        """``(n, 3)`` where each thinks it is; ``None`` before their first odometry."""
+        return None if self._bank is None else self._bank.poses()

@@ -160,7 +160,7 @@ def test_with_the_odometry_estimator_followers_track_from_their_wheels_along_the
     sc = scenario.load(
         "wedge", [*SHORT, "imu.preset=datasheet", "odometry.preset=typical", "estimator.mode=odometry"]
     )
-    run = Run(sc, Path("unused"), duration=20.0)
+    run = Run(sc, Path("unused"), duration=20.0, host_followers=False)  # a brain each, to look into
     runner_module.pursuit_commands = spy_pursuit
     try:
         for _ in range(2000):
@@ -267,7 +267,7 @@ def test_a_robot_with_no_wheel_odometry_estimates_from_its_imu_alone():
 
     sc = scenario.load("experiment2", [*SHORT, "imu.preset=datasheet"])
     assert sc.estimator.mode == "odometry" and [r.odometry for r in sc.expanded_robots()] == [False, True]
-    run = Run(sc, Path("unused"), duration=4.0)
+    run = Run(sc, Path("unused"), duration=4.0, host_followers=False)  # a brain each, to look into
     try:
         assert [c.estimator.mode for c in agent_configs(sc, run.world.fleet, run.poses0, run.offsets)] == [
             "fused",

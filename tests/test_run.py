@@ -193,20 +193,36 @@ def test_run_command_end_to_end(tmp_path, capsys):
     assert "no such scenario" in capsys.readouterr().err
 
 
-@pytest.mark.parametrize("name", ["wedge", "experiment2"])
-def test_hosted_followers_equal_a_brain_each(name: str) -> None:
-    """Followers sharing one host and one decoded stream do exactly what a brain each does (robots
-    that do not fuse their own pose: one that does needs a brain of its own, and is not hosted)."""
-    sc = scenario.load(name, ["comms.transport=local", "estimator.mode=fused"])
+@pytest.mark.parametrize(
+    ("name", "sets"),
+    [
+        ("wedge", ["estimator.mode=fused"]),
+        ("wedge", []),
+        ("wedge", ["follower.correction=range_bearing"]),
+        ("experiment2", []),
+    ],
+    ids=["wedge-imu-only", "wedge-shipped", "wedge-correction", "experiment2-shipped"],
+)
+def test_hosted_followers_equal_a_brain_each(name: str, sets: list[str]) -> None:
+    """Followers sharing one host and one decoded stream do exactly what a brain each does, and so
+    do their own poses when they fuse their wheels with their gyros (one bank for all of them,
+    agents.estimator.OwnPoses), sightings placed by those poses included. experiment2's person has
+    no wheels (a brain of its own); its car is hosted."""
+    sc = scenario.load(name, ["comms.transport=local", *sets])
     runs = [Run(sc, Path("unused"), duration=8.0, host_followers=hosted) for hosted in (True, False)]
     try:
         assert runs[0].flock is not None and runs[1].flock is None
+        assert sorted(runs[0].agents) == [runs[0].lead]
         for _ in range(800):
             for run in runs:
                 run.step()
+            assert np.array_equal(runs[0].own_poses(), runs[1].own_poses())
         assert np.array_equal(runs[0].world.pose, runs[1].world.pose)
         shared, own = (r.metrics("complete")["followers"] for r in runs)
         assert shared == own
+        if sc.estimator.mode == "odometry":  # what they track from is what they fused, not the wheels
+            followers = [i for i in range(run.n) if i != run.lead]
+            assert not np.array_equal(runs[0].own_poses()[followers], runs[0].odometry.poses()[followers])
     finally:
         for run in runs:
             run.close()

@@ -38,6 +38,7 @@ from typing import TYPE_CHECKING, TextIO
 import numpy as np
 from numpy.typing import NDArray
 
+from agents.estimator import OwnPoses
 from agents.flock import FlockSeat, FollowerFlock, ahead_sightings
 from agents.follower import FollowerBrain
 from agents.hosting import FlockHost
@@ -66,6 +67,7 @@ from swarm.sim.range_bearing import RangeBearingReadings
 if TYPE_CHECKING:
     from swarm.log.live import LiveView
     from swarm.log.runlog import RunLog
+    from swarm.sim.imu import ImuSamples
 
 DROP_EVENTS_S = 1.0
 """Simulated seconds between two looks at what the robots dropped (``dropped`` events)."""
@@ -265,9 +267,13 @@ class Run:
         # their followers: without leadership one flock for all (agents.flock), with it one flock
         # per group that starts following together (agents.hosting).
         shareable = host_followers and sc.comms.faults == FaultSpec.none()
-        # A robot that fuses its odometry with its gyro keeps a pose of its own: it needs a brain.
-        fusing = sc.estimator.mode == "odometry"
-        hosted = self._others() if shareable and not sc.leadership.enabled and not fusing else []
+        hosted = self._others() if shareable and not sc.leadership.enabled else []
+        # Hosted robots that fuse their odometry with their gyro keep their own poses in one bank
+        # (agents.estimator.OwnPoses); a robot without wheel odometry (a person) keeps a brain.
+        fusing = [i for i in hosted if self.configs[i].estimator.mode == "odometry"]
+        if fusing and len(fusing) < len(hosted):
+            hosted = fusing
+        self._own = OwnPoses(len(hosted), self.configs[hosted[0]].estimator) if fusing else None
         first = self.configs[0]
         # In process the host also hosts the robots' electors (agents.election.ElectionHost); over Zenoh
         # each keeps its own subscription, so that what the transport drops is counted per robot.
@@ -294,6 +300,8 @@ class Run:
             else FollowerView(self.flock, slice(0, len(hosted)), as_rows(self._hosted), True)
         )
         self._has_brain = np.isin(np.arange(self.n), hosted, invert=True)
+        self._row_of = np.full(self.n, -1, dtype=np.intp)  # a hosted robot's row in the flock and the bank
+        self._row_of[self._hosted] = np.arange(len(hosted))
         self.followers: list[FollowerBrain | FlockSeat] = [
             agent.follower for agent in self.agents.values() if agent.follower is not None
         ]
@@ -438,6 +446,8 @@ class Run:
             pose, body = self.odometry.poses(), self.odometry.body_velocity()
             for robot, agent in self.agents.items():
                 agent.on_odometry(world.t, pose[robot], body[robot])
+            if self._own is not None:
+                self._own.on_odometry(world.t, pose[self._hosted], body[self._hosted, 0])
         t_move = world.t - self.scenario.leader.warmup
         if lead is not None and t_move >= 0 and not self.motion.done:
             slot = tuple(self.offsets[lead]) if self.leadership else (0.0, 0.0)
@@ -465,6 +475,8 @@ class Run:
                     self.trace.record(
                         float(samples.t[k]), world.pose, estimate, robot, self.offsets, alive, odometry
                     )
+            if self._own is not None:
+                self._hosted_imu(samples, alive)
         self.message = None
         # Only a leader's brain publishes, and with leadership on a leader decides every cycle: the
         # robots that did not decide this one (hosted followers between heartbeats) need not be asked.
@@ -477,6 +489,13 @@ class Run:
                 if agent.robot == lead:
                     self.message = message
         self.network.settle()
+
+    def _hosted_imu(self, samples: ImuSamples, alive: NDArray[np.bool_]) -> None:
+        """The hosted followers' IMU samples, into their own poses' bank (those at one moment at once)."""
+        hosted = np.flatnonzero(~self._has_brain[samples.robot] & alive[samples.robot])
+        for t in np.unique(samples.t[hosted]).tolist():
+            k = hosted[samples.t[hosted] == t]
+            self._own.on_imu(t, self._row_of[samples.robot[k]], samples.accel[k], samples.gyro[k])
 
     def _leadership(self, t: float) -> list[dict]:
         """The world's events, then every robot's own decision (:meth:`RobotAgent.decide`), as events.
@@ -537,8 +556,8 @@ class Run:
 
     def _hosted_sees(self, robot: int, targets, distances, bearings, tau: float) -> None:
         """A hosted follower's brain takes its readings (as :meth:`RobotAgent.on_range_bearing`)."""
-        row = int(np.flatnonzero(self._hosted == robot)[0])
-        pose = self.odometry.poses()[robot]
+        row = int(self._row_of[robot])
+        pose = self.odometry.poses()[robot] if self._own is None else self._own.poses()[row]
         seen, slots = ahead_sightings(pose, robot, self.lead, self.offsets, targets, distances, bearings)
         if len(seen):
             self.flock.see(row, self.world.t, seen, slots, tau)
@@ -573,7 +592,7 @@ class Run:
         if followers:
             tracks[[robot for robot, _ in followers]] = True
         if hosted:
-            tracks[self._hosted] = True
+            tracks[self._hosted] = self._own is None or not self._own.calibrating
         if driven is not None:
             tracks &= ~driven
         if not np.count_nonzero(tracks):  # not .any(): a third of its cost on small arrays
@@ -611,6 +630,9 @@ class Run:
             own = agent.pose
             if own is not None:
                 poses[robot] = own
+        hosted = None if self._own is None else self._own.poses()
+        if hosted is not None:
+            poses[self._hosted] = hosted
         return poses
 
     def metrics(self, status: str) -> dict:
