@@ -45,7 +45,7 @@ MODES = ("paper", "fused", "odometry")
 NAV, OWN = 0, 1
 """The rows of a leader's fusion bank: the estimate its stream follows (in the navigation frame,
 then the stream's), and its own pose in its odometry frame."""
-BOTH = np.array([NAV, OWN])
+BOTH, ONLY_NAV, ONLY_OWN = np.array([NAV, OWN]), np.array([NAV]), np.array([OWN])
 
 
 @dataclass(frozen=True)
@@ -148,12 +148,12 @@ class LeaderEstimator:
     def own_pose(self) -> NDArray[np.float64] | None:
         """Mode ``odometry``: the robot's own pose ``(x, y, θ)`` in its odometry frame, its wheels'
         travel along its gyro's heading; ``None`` in the other modes (and before any odometry)."""
-        return None if self._fusion is None else self._fusion.poses([OWN])[0]
+        return None if self._fusion is None else self._fusion.poses(ONLY_OWN)[0]
 
     def target(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """``(position, velocity)`` of the estimate in the navigation frame: what the stream should follow."""
         if self._fusion is not None and self.config.mode == "odometry":
-            x, y, _, vx, vy, *_ = self._fusion.estimates([NAV])[0].tolist()
+            x, y, _, vx, vy, *_ = self._fusion.estimates(ONLY_NAV)[0].tolist()
             return np.array([x, y]), np.array([vx, vy])
         _, position, velocity, _ = self.path.state()
         return position, velocity
@@ -196,7 +196,7 @@ class LeaderEstimator:
             a = a - self.accel_bias
             if self.config.mode == "odometry" and self._fusion is not None and not math.isnan(gyro_z):
                 self._fusion.push_imu(t, [a, a], np.full(2, gyro_z - self.gyro_bias), BOTH)
-                _, _, self.heading, vx, vy, *_ = self._fusion.estimates([NAV])[0].tolist()
+                _, _, self.heading, vx, vy, *_ = self._fusion.estimates(ONLY_NAV)[0].tolist()
                 velocity = np.array([vx, vy])
                 nav = (velocity - self._fused_velocity) / period if period > 0 else np.zeros(2)
                 self._fused_velocity = velocity

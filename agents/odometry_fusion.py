@@ -54,7 +54,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
-from numba.types import boolean, float64, int64, void
+from numba.types import boolean, float64, int64
 from numpy.typing import ArrayLike, NDArray
 
 from comms import checks
@@ -156,8 +156,9 @@ READ_T, READ_X, READ_Y, READ_TH = 15, 16, 17, 18  # the latest raw odometry read
 COLUMNS = 19
 
 # Why a push was refused (the kernels return ``row · 8 + reason``, or -1 when all was well).
-_BACKWARDS, _NO_PERIOD, _NOT_FINITE = 1, 2, 3
+_BACKWARDS, _NO_PERIOD, _NOT_FINITE, _NO_ROW = 1, 2, 3, 4
 _REASONS = {
+    _NO_ROW: "the bank has no such row",
     _BACKWARDS: "time went backwards",
     _NO_PERIOD: "the sample covers no time after the previous one",
     _NOT_FINITE: "a reading is not a finite number",
@@ -206,6 +207,8 @@ def _refused(
     """
     for k in range(rows.size):
         r = rows[k]
+        if not 0 <= r < s.shape[0]:
+            return k * 8 + _NO_ROW
         if not math.isfinite(t):
             return k * 8 + _NOT_FINITE
         if news_only and not t > s[r, READ_T]:
@@ -341,10 +344,13 @@ def _push_readings(
     return -1
 
 
-@njit(void(TABLE, ROWS, TABLE), cache=True)
-def _estimates(s: np.ndarray, rows: np.ndarray, out: np.ndarray) -> None:
+@njit(int64(TABLE, ROWS, TABLE), cache=True)
+def _estimates(s: np.ndarray, rows: np.ndarray, out: np.ndarray) -> int:
     """Each row's ``x, y, θ, vx, vy, speed, yaw rate`` at its latest push, into ``out``: the position
     carried forward from its latest odometry at its speed."""
+    for k in range(rows.size):
+        if not 0 <= rows[k] < s.shape[0]:
+            return k * 8 + _NO_ROW
     for k in range(rows.size):
         r = rows[k]
         x, y = _arc(s[r, X], s[r, Y], s[r, THETA_AT_ODO], s[r, THETA], s[r, SPEED] * (s[r, T] - s[r, T_ODO]))
@@ -352,6 +358,7 @@ def _estimates(s: np.ndarray, rows: np.ndarray, out: np.ndarray) -> None:
         out[k, 0], out[k, 1], out[k, 2] = x, y, theta
         out[k, 3], out[k, 4] = speed * math.cos(theta), speed * math.sin(theta)
         out[k, 5], out[k, 6] = speed, s[r, OMEGA]
+    return -1
 
 
 class FusionBank:
@@ -410,6 +417,8 @@ class FusionBank:
         :meth:`push_readings` measures the next travel from.
         """
         rows = self._rows(rows)
+        if len(rows) and (rows.min() < 0 or rows.max() >= self.n):
+            raise ValueError(f"rows must be in 0..{self.n - 1}, got {rows.tolist()}")
         k = len(rows)
         poses = np.asarray(poses, dtype=np.float64).reshape(k, 3)
         t0 = checks.number("t0", t0)
@@ -482,7 +491,7 @@ class FusionBank:
         carried forward from its latest odometry)."""
         rows = self._rows(rows)
         out = np.empty((len(rows), 7))
-        _estimates(self.table, rows, out)
+        self._check(_estimates(self.table, rows, out), rows, self.table[0, T], "an estimate")
         return out
 
     def poses(self, rows: ArrayLike | None = None) -> NDArray[np.float64]:
@@ -498,12 +507,8 @@ class FusionBank:
         )
 
     def _rows(self, rows: ArrayLike | None) -> NDArray[np.int64]:
-        if rows is None:
-            return self._all
-        rows = np.asarray(rows, dtype=np.int64).reshape(-1)
-        if len(rows) and (rows.min() < 0 or rows.max() >= self.n):
-            raise ValueError(f"rows must be in 0..{self.n - 1}, got {rows.tolist()}")
-        return rows
+        """``rows`` as the kernels take them (which refuse a row the bank does not have)."""
+        return self._all if rows is None else np.asarray(rows, dtype=np.int64).reshape(-1)
 
     def _check(self, refused: int, rows: NDArray[np.int64], t: float, what: str) -> None:
         if refused >= 0:

@@ -126,9 +126,15 @@ def test_bad_pushes_are_refused_and_leave_the_bank_as_it_was():
         fusion.push_odometry(float("inf"), [0.1, 0.1], [0.0, 0.0])
     with pytest.raises(ValueError):
         fusion.push_imu(2.0, [0.0, 0.0, 9.8], [0.0, 0.0])  # not two (ax, ay) rows
-    with pytest.raises(ValueError, match=r"rows must be in 0\.\.1"):
+    with pytest.raises(ValueError, match="the bank has no such row"):
         fusion.push_odometry(2.0, [0.1], [0.0], rows=[2])
-    assert np.array_equal(fusion.table, before, equal_nan=True)  # a refused push changed no row, not even the good one
+    with pytest.raises(ValueError, match="the bank has no such row"):
+        fusion.estimates([-1])
+    with pytest.raises(ValueError, match=r"rows must be in 0\.\.1"):
+        fusion.start([5], [(0.0, 0.0, 0.0)], 3.0)
+    assert np.array_equal(
+        fusion.table, before, equal_nan=True
+    )  # a refused push changed no row, not even the good one
     with pytest.raises(ValueError, match="heading_tau"):
         FusionConfig(heading_tau=0.0)
     with pytest.raises(ValueError, match="poses0"):
