@@ -46,6 +46,7 @@ from comms.wire import Inbox, Key, Kind
 
 if TYPE_CHECKING:
     from agents.hosting import FlockHost
+    from agents.reassign import SlotPlan
 
 MOVING = 0.05
 """m/s: below this the reconstructed leader is taken as standing, its heading kept."""
@@ -144,6 +145,8 @@ class FollowerFlock:
         self.slot_velocity = np.zeros((k, 2))
         self.correction = np.zeros((k, 2))
         """``(k, 2)`` how far each slot is moved by what the robot sees of its leader (own frame)."""
+        self._plan: SlotPlan | None = None  # a front handover's plan of the slots, and whose it is
+        self._plan_leader = 0
 
     @property
     def dropped(self) -> int:
@@ -242,6 +245,13 @@ class FollowerFlock:
         self._lost = self._awaiting = False
         self.reanchors += 1
 
+    def follow_plan(self, plan: SlotPlan, leader: int) -> None:
+        """From now on the slots are where ``plan`` puts them (a ``front`` handover's,
+        :mod:`agents.reassign`), ``leader`` being the robot followed: each slot relative to the
+        leader's moves as the plan says. Where each robot started stays its anchor in stream
+        coordinates."""
+        self._plan, self._plan_leader = plan, int(leader)
+
     def _frames(self) -> None:
         """What the start layout fixes: each slot relative to the leader's, and R(θ_start) per robot."""
         self._relative = self.offset - self.leader_slot  # o_i − o_L
@@ -262,7 +272,11 @@ class FollowerFlock:
 
     def _record(self, t: float, position: NDArray[np.float64]) -> None:
         """Every slot, where the leader is at ``position`` (stream coordinates) at ``t``."""
-        turned = _turn(self._relative, self._heading) - self.offset
+        relative = self._relative
+        if self._plan is not None:
+            slots = self._plan.offsets(t)
+            relative = slots[list(self.robots)] - slots[self._plan_leader]
+        turned = _turn(relative, self._heading) - self.offset
         slot = self.start[:, :2] + _rotate(position + turned, *self._into_own) + self.correction
         if self.slots:
             self.slot_velocity = (slot - self.slot) / (t - self.times[-1])
