@@ -350,8 +350,9 @@ def world_time(tmp_path):
 def test_across_processes_fake_tokens_and_replays_neither_stall_nor_fool_the_swarm(tmp_path):
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     out = tmp_path / "out"
+    # At twice real time (the agents keep up, measured): the brains run on the frames' simulated time.
     world = start(tmp_path, "world", "world", "experiment1", "--listen", endpoint, "--out", str(out),
-                  "--duration", "6", "--status-every", "0.25")  # fmt: skip
+                  "--duration", "6", "--speed", "2", "--status-every", "0.25")  # fmt: skip
     agents = []
     tokens, session = [], None
     try:

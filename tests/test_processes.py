@@ -3,8 +3,10 @@
 Every process is real (``python -m swarm.cli.procs``, the very commands
 ``swarm world`` and ``swarm agent`` run), on loopback with an explicit free
 port. Nothing sleeps and hopes: the tests poll the world's status lines and
-the processes' exits with deadlines. The world runs in real time, so each
-run takes its simulated duration plus start-up.
+the processes' exits with deadlines. The world keeps to the wall clock, so each
+run takes its simulated duration over its speed, plus start-up: most run at ``SPEED`` (the
+agents keep up at twice real time on two cores, measured; their brains run on the simulated
+time their frames carry), the Ctrl-C test at real time.
 """
 
 import json
@@ -32,17 +34,19 @@ THREE = [  # experiment1 with two followers in a wedge behind the leader
 pytestmark = [pytest.mark.realtime, pytest.mark.xdist_group("realtime")]
 
 STARTUP_S = 30.0  # two cores, four Python processes importing numpy, scipy, pymunk and zenoh at once
+SPEED = 2.0  # simulated seconds per wall second (`swarm world --speed`) in the runs below
 
 
 class Swarm:
     """A world and one agent per robot, each in its own process, their output in files."""
 
-    def __init__(self, tmp_path, scenario, robots, duration, sets=()):
+    def __init__(self, tmp_path, scenario, robots, duration, sets=(), speed=SPEED):
         endpoint = f"tcp/127.0.0.1:{free_port()}"
         self.tmp, self.out, self.duration = tmp_path, tmp_path / "out", duration
         common = [arg for s in sets for arg in ("--set", s)]
         world = ["world", scenario, "--listen", endpoint, "--out", str(self.out), "--duration", str(duration)]
-        self.world = self._start("world", [*world, "--status-every", "0.5", *common])
+        world += ["--status-every", "0.5"] + (["--speed", str(speed)] if speed is not None else [])
+        self.world = self._start("world", [*world, *common])
         self.agents = [
             self._start(f"agent{i}", ["agent", scenario, "--robot", str(i), "--connect", endpoint, *common])
             for i in range(robots)
@@ -109,7 +113,8 @@ def test_range_and_bearing_readings_reach_each_agent_and_move_its_slot(swarms, t
     frames (10 Hz), and each follower's brain moves its slot by what it sees."""
     sensor = Sensor(1.5, readings=((2, 1.25, -0.5), (0, 3.0, 3.1)))
     assert read_sensor(sensor_frame(150, sensor)).readings == sensor.readings
-    s = swarms(tmp_path, "experiment1", 3, 5, [*THREE, "follower.correction=range_bearing"])
+    sets = [*THREE, "follower.correction=range_bearing", "output.plot=false", "output.log=false"]
+    s = swarms(tmp_path, "experiment1", 3, 5, sets)
     metrics = s.finish()
     assert metrics["status"] == "complete"
     pattern = r"(\d+) range-and-bearing readings \(slot moved ([-+.\d]+), ([-+.\d]+) m\)"
@@ -132,7 +137,8 @@ def test_the_follower_follows_a_leader_in_another_process(swarms, tmp_path):
         assert len(agent["seen"]) == 1 and agent["lost"] == [] and agent["present_at_end"]
         assert agent["answers"] > 500  # it answered (nearly) every one of the 600 ticks (measured: 594)
     rt = metrics["realtime"]
-    assert rt["ticks"] == 600 and rt["wall_s"] >= 6.0 - 1e-3  # paced: never faster than real time
+    assert rt["speed"] == SPEED and rt["ticks"] == 600
+    assert rt["wall_s"] >= 6.0 / SPEED - 1e-3  # paced: never faster than its speed
     assert 0.0 <= rt["behind_final_s"] < 2.0  # a loose bound: these machines are shared and noisy
     assert metrics["leaders"][0]["robot"] == 0
     lead, follower = (metrics["agents"][r]["distance_m"] for r in ("robot_0", "robot_1"))
@@ -171,7 +177,7 @@ def test_a_killed_agent_stops_its_robot_and_the_run_goes_on(swarms, tmp_path):
 
 
 def test_killing_the_leaders_agent_elects_a_new_leader_that_leads(swarms, tmp_path):
-    s = swarms(tmp_path, "experiment1", 3, 9, [*THREE, "leadership.enabled=true"])
+    s = swarms(tmp_path, "experiment1", 3, 9, [*THREE, "leadership.enabled=true", "output.plot=false"])
     s.wait_for_time(3.0)
     s.agents[0].kill()
     metrics = s.finish()
@@ -190,7 +196,7 @@ def test_killing_the_leaders_agent_elects_a_new_leader_that_leads(swarms, tmp_pa
 
 
 def test_ctrl_c_ends_the_world_cleanly_and_the_agents_with_it(swarms, tmp_path):
-    s = swarms(tmp_path, "experiment1", 2, 60, ["output.plot=false"])
+    s = swarms(tmp_path, "experiment1", 2, 60, ["output.plot=false"], speed=None)  # real time, the default
     s.wait_for_time(1.0)
     s.world.send_signal(signal.SIGINT)
     assert s.world.wait(timeout=15) == 130, s.output("world")
@@ -205,15 +211,18 @@ def test_ctrl_c_ends_the_world_cleanly_and_the_agents_with_it(swarms, tmp_path):
 def relay_across_processes(tmp_path_factory):
     """relay with every robot in its own process: a scheduled rotation and a leader crash.
 
-    One run read by the tests below (a run costs a dozen seconds of two busy cores).
+    One run read by the tests below (a run costs seconds of two busy cores). The first leader
+    (elected at about 0.7 s) hands over on the schedule at about 4.7 s, its successor crashes at
+    6 s, a new leader follows within a second, the crashed robot reboots at 7 s; the next
+    scheduled handover would come after the run's 9 s.
     """
     sets = [
         "leadership.rotate_every=4.0",
-        "leadership.crashes=[{t = 8.5, robot = -1, restart = 2.0}]",
+        "leadership.crashes=[{t = 6.0, robot = -1, restart = 1.0}]",
         "output.plot=false",
         "output.log=false",
     ]
-    s = Swarm(tmp_path_factory.mktemp("relay"), "relay", 5, 13, sets)
+    s = Swarm(tmp_path_factory.mktemp("relay"), "relay", 5, 9, sets)
     try:
         metrics = s.finish()
         events = [json.loads(line) for line in (s.out / "events.jsonl").read_text().splitlines()]
@@ -261,7 +270,7 @@ def test_the_worlds_summary_has_swarm_runs_headline_keys_where_the_world_can_mea
     lead = metrics["leadership"]
     assert summary["formation_rms_m"] == lead["formation"]["rms_m"] and 0 < summary["formation_rms_m"] < 1.0
     assert summary["formation_max_m"] == lead["formation"]["max_m"] >= summary["formation_rms_m"]
-    assert summary["handovers"] == len(lead["handovers"]) >= 2  # the schedule at 4 s, the crash at 8.5 s
+    assert summary["handovers"] == len(lead["handovers"]) >= 2  # the schedule at 4.7 s, the crash at 6 s
     assert summary["robot_collisions"] == metrics["collisions"]["robot"] >= 0
     assert summary["obstacle_collisions"] == metrics["collisions"]["obstacle"] >= 0
     assert summary["realtime_behind_max_s"] == metrics["realtime"]["behind_max_s"] >= 0
@@ -276,8 +285,10 @@ def test_a_world_no_agent_joined_exits_non_zero_on_one_line_with_its_metrics_wri
         f"tcp/127.0.0.1:{free_port()}",
         "--duration",
         "1",
+        "--speed",
+        "4",  # alone, nobody to keep up with
         "--wait",
-        "1",
+        "0.5",
     ]
     args += ["--out", str(out), "--set", 'comms.key="k"', "--set", "output.plot=false"]
     done = subprocess.run(
@@ -285,7 +296,7 @@ def test_a_world_no_agent_joined_exits_non_zero_on_one_line_with_its_metrics_wri
     )
     assert done.returncode == 1, done.stderr
     errors = done.stderr.strip().splitlines()
-    assert len(errors) == 1 and errors[0].startswith("swarm world: error: no agent connected: waited 1 s")
+    assert len(errors) == 1 and errors[0].startswith("swarm world: error: no agent connected: waited 0.5 s")
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["status"] == "complete" and metrics["simulated_s"] == pytest.approx(1.0)
     assert not any(a["seen"] for a in metrics["agents"].values())
