@@ -29,6 +29,10 @@ THREE = [  # experiment1 with two followers in a wedge behind the leader
     'robots=[{kind="diff", name="leader", start=[4.0, 6.0, 0.0]}, {kind="diff", count=2}]',
     'formation.shape="wedge"',
 ]
+FOUR = [  # the same with three followers
+    'robots=[{kind="diff", name="leader", start=[4.0, 6.0, 0.0]}, {kind="diff", count=3}]',
+    'formation.shape="wedge"',
+]
 # Against the wall clock: one worker runs them in turn (``--dist loadgroup``), while the others
 # take the CPU-bound tests; ``-m "not realtime"`` leaves them out.
 pytestmark = [pytest.mark.realtime, pytest.mark.xdist_group("realtime")]
@@ -108,21 +112,37 @@ def test_frames_round_trip():
         read_drive(sensor_frame(1, sensor))
 
 
-def test_range_and_bearing_readings_reach_each_agent_and_move_its_slot(swarms, tmp_path):
+@pytest.fixture(scope="module")
+def wedge_with_a_killed_agent(tmp_path_factory):
+    """experiment1 with three followers in a wedge, closing their loops on range and bearing; the
+    last one's agent SIGKILLed at 4 s of 7.
+
+    One run read by the two tests below: what the sensors' readings do, what a dead agent does
+    (no log, no plot: the world ends at once, without importing matplotlib).
+    """
+    sets = [*FOUR, "follower.correction=range_bearing", "output.log=false", "output.plot=false"]
+    s = Swarm(tmp_path_factory.mktemp("wedge"), "experiment1", 4, 7, sets)
+    try:
+        s.wait_for_time(4.0)
+        s.agents[3].kill()  # SIGKILL: no goodbye, the socket just closes
+        yield s, s.finish()
+    finally:
+        s.close()
+
+
+def test_range_and_bearing_readings_reach_each_agent_and_move_its_slot(wedge_with_a_killed_agent):
     """With the correction on, the world sends every robot its own sensor's readings in its SENSOR
     frames (10 Hz), and each follower's brain moves its slot by what it sees."""
     sensor = Sensor(1.5, readings=((2, 1.25, -0.5), (0, 3.0, 3.1)))
     assert read_sensor(sensor_frame(150, sensor)).readings == sensor.readings
-    sets = [*THREE, "follower.correction=range_bearing", "output.plot=false", "output.log=false"]
-    s = swarms(tmp_path, "experiment1", 3, 5, sets)
-    metrics = s.finish()
+    s, metrics = wedge_with_a_killed_agent
     assert metrics["status"] == "complete"
     pattern = r"(\d+) range-and-bearing readings \(slot moved ([-+.\d]+), ([-+.\d]+) m\)"
     for robot in (1, 2):
         found = re.search(pattern, s.output(f"agent{robot}"))
         assert found, s.output(f"agent{robot}")
         readings, dx, dy = int(found[1]), float(found[2]), float(found[3])
-        assert readings > 40  # two robots in view, 10 Hz, for most of 5 s (5 % lost)
+        assert readings > 90  # three robots in view, 10 Hz, for most of 7 s (measured: 196, 199 of 210)
         assert (dx, dy) != (0.0, 0.0) and np.hypot(dx, dy) < 0.3
     assert metrics["formation"]["robot_1"]["rms_m"] < 0.3
 
@@ -157,22 +177,18 @@ def test_the_follower_follows_a_leader_in_another_process(swarms, tmp_path):
     assert (s.out / "trajectory.png").stat().st_size > 0
 
 
-def test_a_killed_agent_stops_its_robot_and_the_run_goes_on(swarms, tmp_path):
-    # no log, no plot: the world ends (and the test) at once, without importing matplotlib
-    s = swarms(tmp_path, "experiment1", 3, 7, [*THREE, "output.log=false", "output.plot=false"])
-    s.wait_for_time(4.0)
-    s.agents[2].kill()  # SIGKILL: no goodbye, the socket just closes
-    metrics = s.finish()
-    assert [a.returncode for a in s.agents] == [0, 0, -9]
+def test_a_killed_agent_stops_its_robot_and_the_run_goes_on(wedge_with_a_killed_agent):
+    s, metrics = wedge_with_a_killed_agent
+    assert [a.returncode for a in s.agents] == [0, 0, 0, -9]
     assert metrics["status"] == "complete" and metrics["simulated_s"] == pytest.approx(7.0)
-    killed = metrics["agents"]["robot_2"]
+    killed = metrics["agents"]["robot_3"]
     assert len(killed["lost"]) == 1 and 4.0 <= killed["lost"][0]["t"] <= 6.0
     assert not killed["present_at_end"]
     assert killed["distance_since_lost_m"] < 0.15  # it braked to a stop (0.4 m/s at 1.5 m/s²: 5 cm)
     assert killed["lost"][0]["distance_m"] > 0.3  # it had been following
     lead, follower = (metrics["agents"][r]["distance_m"] for r in ("robot_0", "robot_1"))
-    assert lead > 1.5 and follower > 0.8 * lead  # the others went on to the end (measured: 1.84 m, 1.80 m)
-    assert metrics["agents"]["robot_1"]["lost"] == []
+    assert lead > 1.5 and follower > 0.8 * lead  # the others went on to the end (measured: 1.83 m, 1.83 m)
+    assert metrics["agents"]["robot_1"]["lost"] == metrics["agents"]["robot_2"]["lost"] == []
     assert not (s.out / "run.mcap").exists() and not (s.out / "trajectory.png").exists()
 
 
