@@ -14,8 +14,6 @@ import contextlib
 import json
 import re
 import struct
-import subprocess
-import sys
 import time
 
 import pytest
@@ -329,11 +327,10 @@ PROCS = [
 STARTUP_S = 30.0  # two cores, four Python processes importing numpy, scipy, pymunk and zenoh at once
 
 
-def start(tmp_path, name, *args):
-    log = open(tmp_path / f"{name}.log", "w")  # noqa: SIM115 (the child holds it)
+def start(forked, tmp_path, name, *args):
+    """``swarm ARGS`` with PROCS' overrides in a process of its own (forked: tests/conftest.py)."""
     sets = [arg for s in PROCS for arg in ("--set", s)]
-    command = [sys.executable, "-m", "swarm.cli.procs", *args, *sets]
-    return subprocess.Popen(command, stdout=log, stderr=log)
+    return forked(tmp_path / f"{name}.log", [*args, *sets])
 
 
 def output(tmp_path, name):
@@ -347,11 +344,11 @@ def world_time(tmp_path):
 
 @pytest.mark.realtime
 @pytest.mark.xdist_group("realtime")
-def test_across_processes_fake_tokens_and_replays_neither_stall_nor_fool_the_swarm(tmp_path):
+def test_across_processes_fake_tokens_and_replays_neither_stall_nor_fool_the_swarm(tmp_path, forked):
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     out = tmp_path / "out"
     # At twice real time (the agents keep up, measured): the brains run on the frames' simulated time.
-    world = start(tmp_path, "world", "world", "experiment1", "--listen", endpoint, "--out", str(out),
+    world = start(forked, tmp_path, "world", "world", "experiment1", "--listen", endpoint, "--out", str(out),
                   "--duration", "6", "--speed", "2", "--status-every", "0.25")  # fmt: skip
     agents = []
     tokens, session = [], None
@@ -365,10 +362,8 @@ def test_across_processes_fake_tokens_and_replays_neither_stall_nor_fool_the_swa
         swarm = scenario.load("experiment1", PROCS).swarm
         tokens = [session.liveliness().declare_token(keys.presence(swarm, r)) for r in range(3, 13)]
         tap = capture(session, swarm)
-        agents = [
-            start(tmp_path, f"agent{i}", "agent", "experiment1", "--robot", str(i), "--connect", endpoint)
-            for i in range(3)
-        ]
+        agent = ["agent", "experiment1", "--connect", endpoint]
+        agents = [start(forked, tmp_path, f"agent{i}", *agent, "--robot", str(i)) for i in range(3)]
         while world_time(tmp_path) < 3.0:
             assert world.poll() is None and time.monotonic() < deadline + 3.0, output(tmp_path, "world")
             time.sleep(0.02)

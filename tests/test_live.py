@@ -129,18 +129,9 @@ def test_swarm_run_live_says_where_to_connect(tmp_path, capsys):
     assert "live view: open ws://127.0.0.1:" in capsys.readouterr().err
 
 
-def _start(tmp_path, name, args):
-    """A ``python -m swarm.cli.procs`` process, its output in ``tmp_path/NAME.log``."""
-    import subprocess
-    import sys
-
-    log = open(tmp_path / f"{name}.log", "w")  # noqa: SIM115 (the child holds it)
-    return subprocess.Popen([sys.executable, "-m", "swarm.cli.procs", *args], stdout=log, stderr=log)
-
-
 @pytest.mark.realtime
 @pytest.mark.xdist_group("realtime")
-def test_swarm_world_streams_its_tf_live_at_its_own_speed(tmp_path):
+def test_swarm_world_streams_its_tf_live_at_its_own_speed(tmp_path, forked):
     """A viewer connects to a `swarm world --live` process while it waits for its agents: once two
     agent processes join it gets the scene and the robots' transforms (no file asked for), and the
     world keeps to --speed: 6 simulated seconds at 2x in about 3 wall seconds."""
@@ -152,7 +143,8 @@ def test_swarm_world_streams_its_tf_live_at_its_own_speed(tmp_path):
     endpoint, port, out = f"tcp/127.0.0.1:{free_port()}", free_port(), tmp_path / "out"
     common = ["--set", "output.plot=false", "--set", "output.log=false"]
     world = ["world", "experiment1", "--listen", endpoint, "--out", str(out), "--duration", "6"]
-    procs = [_start(tmp_path, "world", [*world, "--live", str(port), "--speed", "2", *common])]
+    # Each command in a process of its own, forked from a warm interpreter (tests/conftest.py).
+    procs = [forked(tmp_path / "world.log", [*world, "--live", str(port), "--speed", "2", *common])]
 
     def world_log() -> str:
         return (tmp_path / "world.log").read_text()
@@ -167,14 +159,10 @@ def test_swarm_world_streams_its_tf_live_at_its_own_speed(tmp_path):
             topics = {1: "/tf", 2: "/scene"}
             subs = [{"id": k, "channelId": channels[topic]["id"]} for k, topic in topics.items()]
             await ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
-            # Only now the agents: the world waits for them, watched (an agent takes a second or more
-            # to start, the subscription milliseconds to reach the world's server).
-            procs.extend(
-                _start(
-                    tmp_path, f"agent{i}", ["agent", "experiment1", "--robot", str(i), "--connect", endpoint]
-                )
-                for i in range(2)
-            )
+            # Only now the agents: the world waits for them, watched (an agent takes a moment to
+            # start, the subscription milliseconds to reach the world's server).
+            agent = ["agent", "experiment1", "--connect", endpoint]
+            procs.extend(forked(tmp_path / f"agent{i}.log", [*agent, "--robot", str(i)]) for i in range(2))
             got: dict[str, list[tuple[int, dict]]] = {"/tf": [], "/scene": []}
             while not got["/tf"] or got["/tf"][-1][0] < 5_000_000_000:  # until 5 s of the world's time
                 frame = await asyncio.wait_for(ws.recv(), 40)  # the clock starts once both agents are in

@@ -1,8 +1,9 @@
 """Robots in their own processes: a real-time world and one agent process per robot, over Zenoh.
 
-Every process is real (``python -m swarm.cli.procs``, the very commands
-``swarm world`` and ``swarm agent`` run), on loopback with an explicit free
-port. Nothing sleeps and hopes: the tests poll the world's status lines and
+Every process is real, on loopback with an explicit free port: the follower test's are
+``python -m swarm.cli.procs`` (the very commands ``swarm world`` and ``swarm agent``), the others'
+are forked from a warm interpreter to run the same ``main`` (tests/conftest.py: two seconds of
+start-up less, each). Nothing sleeps and hopes: the tests poll the world's status lines and
 the processes' exits with deadlines. The world keeps to the wall clock, so each
 run takes its simulated duration over its speed, plus start-up: most run at ``SPEED`` (the
 agents keep up at twice real time on two cores, measured; their brains run on the simulated
@@ -41,10 +42,20 @@ STARTUP_S = 30.0  # two cores, four Python processes importing numpy, scipy, pym
 SPEED = 2.0  # simulated seconds per wall second (`swarm world --speed`) in the runs below
 
 
-class Swarm:
-    """A world and one agent per robot, each in its own process, their output in files."""
+def command(log_path, args):
+    """``python -m swarm.cli.procs ARGS``: the command itself, in a fresh interpreter."""
+    log = open(log_path, "w")  # noqa: SIM115 (the child holds it)
+    return subprocess.Popen([sys.executable, "-m", "swarm.cli.procs", *args], stdout=log, stderr=log)
 
-    def __init__(self, tmp_path, scenario, robots, duration, sets=(), speed=SPEED):
+
+class Swarm:
+    """A world and one agent per robot, each in its own process, their output in files.
+
+    ``start(log_path, args)`` starts each: :func:`command`, or conftest's ``forked``.
+    """
+
+    def __init__(self, tmp_path, scenario, robots, duration, sets=(), speed=SPEED, start=command):
+        self._launch = start
         endpoint = f"tcp/127.0.0.1:{free_port()}"
         self.tmp, self.out, self.duration = tmp_path, tmp_path / "out", duration
         common = [arg for s in sets for arg in ("--set", s)]
@@ -57,8 +68,7 @@ class Swarm:
         ]
 
     def _start(self, name, args):
-        log = open(self.tmp / f"{name}.log", "w")  # noqa: SIM115 (the child holds it)
-        return subprocess.Popen([sys.executable, "-m", "swarm.cli.procs", *args], stdout=log, stderr=log)
+        return self._launch(self.tmp / f"{name}.log", args)
 
     def output(self, name):
         return (self.tmp / f"{name}.log").read_text()
@@ -95,9 +105,10 @@ class Swarm:
 
 
 @pytest.fixture
-def swarms():
+def swarms(forked):
+    """``swarms(...)``: a :class:`Swarm`, forked unless ``start=`` says otherwise; closed at the end."""
     made = []
-    yield lambda *args, **kw: made.append(Swarm(*args, **kw)) or made[-1]
+    yield lambda *args, **kw: made.append(Swarm(*args, **{"start": forked, **kw})) or made[-1]
     for s in made:
         s.close()
 
@@ -113,7 +124,7 @@ def test_frames_round_trip():
 
 
 @pytest.fixture(scope="module")
-def wedge_with_a_killed_agent(tmp_path_factory):
+def wedge_with_a_killed_agent(tmp_path_factory, forked):
     """experiment1 with three followers in a wedge, closing their loops on range and bearing; the
     last one's agent SIGKILLed at 4 s of 7.
 
@@ -121,7 +132,7 @@ def wedge_with_a_killed_agent(tmp_path_factory):
     (no log, no plot: the world ends at once, without importing matplotlib).
     """
     sets = [*FOUR, "follower.correction=range_bearing", "output.log=false", "output.plot=false"]
-    s = Swarm(tmp_path_factory.mktemp("wedge"), "experiment1", 4, 7, sets)
+    s = Swarm(tmp_path_factory.mktemp("wedge"), "experiment1", 4, 7, sets, start=forked)
     try:
         s.wait_for_time(4.0)
         s.agents[3].kill()  # SIGKILL: no goodbye, the socket just closes
@@ -148,7 +159,8 @@ def test_range_and_bearing_readings_reach_each_agent_and_move_its_slot(wedge_wit
 
 
 def test_the_follower_follows_a_leader_in_another_process(swarms, tmp_path):
-    s = swarms(tmp_path, "experiment1", 2, 6)  # the 2 s warm-up, then 4 s on the route
+    # The commands themselves, each in a fresh interpreter; the 2 s warm-up, then 4 s on the route.
+    s = swarms(tmp_path, "experiment1", 2, 6, start=command)
     metrics = s.finish()
     assert [a.returncode for a in s.agents] == [0, 0]
     assert metrics["status"] == "complete" and metrics["simulated_s"] == pytest.approx(6.0)
@@ -224,7 +236,7 @@ def test_ctrl_c_ends_the_world_cleanly_and_the_agents_with_it(swarms, tmp_path):
 
 
 @pytest.fixture(scope="module")
-def relay_across_processes(tmp_path_factory):
+def relay_across_processes(tmp_path_factory, forked):
     """relay with every robot in its own process: a scheduled rotation and a leader crash.
 
     One run read by the tests below (a run costs seconds of two busy cores). The first leader
@@ -238,7 +250,7 @@ def relay_across_processes(tmp_path_factory):
         "output.plot=false",
         "output.log=false",
     ]
-    s = Swarm(tmp_path_factory.mktemp("relay"), "relay", 5, 9, sets)
+    s = Swarm(tmp_path_factory.mktemp("relay"), "relay", 5, 9, sets, start=forked)
     try:
         metrics = s.finish()
         events = [json.loads(line) for line in (s.out / "events.jsonl").read_text().splitlines()]
