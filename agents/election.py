@@ -140,6 +140,7 @@ EVENT_KINDS = frozenset(
         "step_down",  # it stopped leading (details: reason)
         "transfer",  # it, the leader, handed over (details: successor, reason)
         "transfer_failed",  # no new leader within the transfer timeout (details: successor)
+        "formation",  # a new leader re-formed the formation around it (details: its plan, agents.reassign)
     }
 )
 _EPS = 1e-9

@@ -275,7 +275,8 @@ class FollowerFlock:
         relative = self._relative
         if self._plan is not None:
             slots = self._plan.offsets(t)
-            relative = slots[list(self.robots)] - slots[self._plan_leader]
+            self.leader_slot = slots[self._plan_leader]  # where the sightings expect the leader too
+            relative = slots[list(self.robots)] - self.leader_slot
         turned = _turn(relative, self._heading) - self.offset
         slot = self.start[:, :2] + _rotate(position + turned, *self._into_own) + self.correction
         if self.slots:

@@ -221,6 +221,18 @@ class Role:
         self._pending_until = t + e.transfer_timeout + e.election_timeout[1] + 1.0
         return self.elector.transfer(t, successor, reason)
 
+    def settled(self, t: float) -> bool:
+        """Whether every robot of the roster is present, none back from a reboot within
+        :attr:`HandoverPolicy.settle_s` (such a robot is still finding its slot, its own pose
+        restarted from its raw odometry)."""
+        if self._live | {self.robot} != self.roster:
+            return False
+        return all(t - self._back_at.get(i, -math.inf) >= self.policy.settle_s for i in self.roster)
+
+    def defer(self, ordered: list[int]) -> None:
+        """As leader: no handover now (its formation is re-forming), but keep the operators' orders."""
+        self._orders += ordered
+
     def _next(self, t: float, others: list[int]) -> int:
         """The next present robot after this one, in id order (round robin), settled ones first."""
         settled = [i for i in others if t - self._back_at.get(i, -math.inf) >= self.policy.settle_s]

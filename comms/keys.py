@@ -6,6 +6,7 @@
                                                  and vote requests (as candidate)
 ``swarm/<swarm>/robot/<id>/election/<target>``   its answers and transfers meant for ``<target>``
 ``swarm/<swarm>/robot/<id>/command``             commands addressed to robot ``<id>``
+``swarm/<swarm>/robot/<id>/formation``           a leader's plan of the formation's slots (``front``)
 ``swarm/<swarm>/presence/<id>``                  robot ``<id>``'s presence (liveliness) token
 ``swarm/<swarm>/robot/<id>/sensor``              multi-process runs: the world's sensor frames for ``<id>``
 ``swarm/<swarm>/robot/<id>/drive``               multi-process runs: ``<id>``'s agent's drive commands
@@ -52,6 +53,15 @@ def symbols(swarm: str, robot: Robot) -> str:
     'swarm/demo/robot/*/symbols'
     """
     return _key(swarm, "robot", _robot(robot), "symbols")
+
+
+def formation(swarm: str, robot: Robot) -> str:
+    """Where a leader publishes its plan of the formation's slots.
+
+    >>> formation("demo", 3)
+    'swarm/demo/robot/3/formation'
+    """
+    return _key(swarm, "robot", _robot(robot), "formation")
 
 
 def command(swarm: str, robot: Robot) -> str:

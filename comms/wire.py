@@ -74,6 +74,7 @@ class Kind(IntEnum):
     COMMAND = 9
     SENSOR = 10
     DRIVE = 11
+    FORMATION = 12
 
 
 class WireError(ValueError):

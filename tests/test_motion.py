@@ -190,11 +190,12 @@ def test_make_motion_is_strict(kind, params, message):
         make_motion(kind, params, np.random.default_rng(0), (20.0, 20.0))
 
 
-def drive(route, pose, slot, seconds, dt=0.01, t0=0.0):
-    """Integrate a unicycle driven by ``route`` from ``pose`` in ``slot`` from ``t0``; the final pose."""
+def drive(route, pose, slot, seconds, dt=0.01, t0=0.0, driver=0):
+    """Integrate a unicycle driven by ``route`` from ``pose`` in ``slot`` from ``t0`` (robot ``driver``
+    leading); the final pose."""
     x, y, th = pose
     for k in range(round(seconds / dt)):
-        v, w = route.command(t0 + k * dt, np.array([x, y, th]), slot)
+        v, w = route.command(t0 + k * dt, np.array([x, y, th]), slot, driver)
         x, y, th = x + v * math.cos(th) * dt, y + v * math.sin(th) * dt, th + w * dt
     return x, y, th
 
@@ -213,6 +214,16 @@ def test_a_new_leader_drives_on_from_where_the_swarm_is_not_back_to_the_route():
     route = RouteFollower([(0.0, 0.0), (50.0, 0.0)], speed=0.5, lookahead=1.0)
     drive(route, (0.0, 0.0, 0.0), (0.0, 0.0), 4.0)
     start = route.progress
-    x, y, _ = drive(route, (start, 3.0, 0.0), (0.0, 1.0), 10.0, t0=4.0)  # its slot 1 m left: 2 m of drift
+    # A new leader (robot 1), its slot 1 m left: 2 m of drift.
+    x, y, _ = drive(route, (start, 3.0, 0.0), (0.0, 1.0), 10.0, t0=4.0, driver=1)
     assert y == pytest.approx(3.0, abs=0.02)  # straight on, parallel to the route
     assert x > start + 4.0
+
+
+def test_a_slot_that_moves_under_the_same_leader_moves_the_leader_not_the_route():
+    """A front handover re-forms the formation: the leader's slot moves from 1 m left of the reference
+    point to the point itself, and the leader drives onto the route."""
+    route = RouteFollower([(0.0, 0.0), (50.0, 0.0)], speed=0.5, lookahead=1.0)
+    drive(route, (0.0, 1.0, 0.0), (0.0, 1.0), 4.0)
+    x, y, _ = drive(route, (route.progress, 1.0, 0.0), (0.0, 0.0), 12.0, t0=4.0)  # driver 0 throughout
+    assert y == pytest.approx(0.0, abs=0.05) and x > 7.0

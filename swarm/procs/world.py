@@ -67,7 +67,7 @@ from swarm.run.leadership import HandoverLog
 from swarm.run.metrics import dropped_report, formation_errors, leadership_metrics
 from swarm.run.runner import DROP_EVENTS_S, StopRequest, warn_open
 from swarm.scenario.configs import scene_of
-from swarm.scenario.spec import Scenario, star_codec
+from swarm.scenario.spec import Scenario, in_process_only, star_codec
 from swarm.sim.battery import Batteries
 from swarm.sim.imu import ImuSamples
 from swarm.sim.plant import Plant, odometry_readout, range_bearing_sensors, with_overrides
@@ -127,6 +127,7 @@ class WorldProcess:
     ) -> None:
         self.options = options or WorldOptions()
         self.scenario = sc = with_overrides(scenario, seed, duration)
+        in_process_only(sc, "swarm world")
         self.plant = Plant(sc, np.random.Generator(np.random.PCG64(sc.seed)))
         self.out = Path(out)
         self.world = self.plant.world
@@ -325,7 +326,7 @@ class WorldProcess:
             lead = self.leader
             if lead is not None and not self.calibrating[lead] and not plant.motion.done:
                 slot = tuple(plant.offsets[lead]) if sc.leadership.enabled else (0.0, 0.0)
-                v[lead], w[lead] = plant.motion.command(t_move, world.pose[lead], slot)
+                v[lead], w[lead] = plant.motion.command(t_move, world.pose[lead], slot, lead)
         before = world.pose[:, :2].copy()
         world.step(v, w)
         self.odometry.step()

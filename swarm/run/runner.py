@@ -44,6 +44,7 @@ from agents.follower import FollowerBrain
 from agents.hosting import FlockHost
 from agents.leader import symbols_key
 from agents.pursuit import PursuitGains, pursuit_commands
+from agents.reassign import SlotPlan
 from agents.robot import RobotAgent
 from comms.bus import Bus, LocalNetwork
 from comms.faults import FaultSpec, FaultyBus, robot_from_key
@@ -314,6 +315,10 @@ class Run:
         self.trace = Trace(self.n, min(samples, TRACE_ROWS), odometry=self.odometry.model is not None)
         self.events: list[dict] = []
         self.leadership = Leadership(self) if sc.leadership.enabled else None
+        # Where the slots are: the mission's, or with front handovers the plan the leader of the moment
+        # announced (agents.reassign), what the formation error is measured against.
+        self._front = sc.leadership.enabled and sc.formation.handover == "front"
+        self.formation = SlotPlan.fixed(self.offsets)
         if sc.comms.transport == "zenoh" and not authenticated(self.key):
             warn_open("swarm run")  # once the swarm is up: a run that fails to start says only why
 
@@ -434,6 +439,11 @@ class Run:
         if self.host is not None:
             self.host.next_cycle()
         self.events = self._leadership(world.t) if self.leadership else []
+        for event in self.events:
+            if event["kind"] == "formation":  # a new leader's plan, as it announced it
+                self.formation = SlotPlan(
+                    np.array(event["from"]), np.array(event["to"]), event["start"], event["duration"]
+                )
         if world.t + 1e-9 >= self._next_drop_check:  # what was dropped, as events, once a second at most
             self._next_drop_check += DROP_EVENTS_S
             self.events += self.drop_events(world.t)
@@ -450,8 +460,10 @@ class Run:
                 self._own.on_odometry(world.t, pose[self._hosted], body[self._hosted, 0])
         t_move = world.t - self.scenario.leader.warmup
         if lead is not None and t_move >= 0 and not self.motion.done:
-            slot = tuple(self.offsets[lead]) if self.leadership else (0.0, 0.0)
-            cmd_v[lead], cmd_w[lead] = self.motion.command(t_move, world.pose[lead], slot)
+            slot = (0.0, 0.0)
+            if self.leadership:  # where the leader's brain says its slot is (a front handover moves it)
+                slot = self.agents[lead].lead_slot(world.t) if self._front else tuple(self.offsets[lead])
+            cmd_v[lead], cmd_w[lead] = self.motion.command(t_move, world.pose[lead], slot, lead)
         self._track(cmd_v, cmd_w, alive, lead, driven, moving=t_move >= 0)
         if driven is not None:
             np.copyto(cmd_v, drive[0], where=driven)
@@ -472,9 +484,9 @@ class Run:
                 if robot == lead:
                     odometry = self.odometry.poses() if self.odometry.model is not None else None
                     estimate = self.agents[robot].estimator.position
-                    self.trace.record(
-                        float(samples.t[k]), world.pose, estimate, robot, self.offsets, alive, odometry
-                    )
+                    t = float(samples.t[k])
+                    slots = self.formation.offsets(t) if self._front else self.offsets
+                    self.trace.record(t, world.pose, estimate, robot, slots, alive, odometry)
             if self._own is not None:
                 self._hosted_imu(samples, alive)
         self.message = None

@@ -71,6 +71,7 @@ def agent_configs(
             keyframe_every=sc.comms.keyframe_every,
             handover=policies[i],
             correction_tau=follow.correction_tau if follow.correction == "range_bearing" else None,
+            front_handover=sc.formation.handover == "front",
         )
         for i in range(len(poses0))
     ]

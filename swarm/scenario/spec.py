@@ -189,12 +189,15 @@ class FormationSpec:
         spacing: distance between neighbouring slots, m.
         offsets: for ``custom``, each follower's slot ``[x, y]`` in the leader's frame, m.
         frame: ``leader`` (the slots turn with the leader) or ``start`` (fixed in its start frame).
+        handover: ``keep`` (every robot keeps its slot through a handover) or ``front`` (the new
+            leader takes the front slot, the others the slots of least motion; in process only).
     """
 
     shape: str = "wedge"
     spacing: float = 1.2
     offsets: tuple[tuple[float, float], ...] = ()
     frame: str = "leader"
+    handover: str = "keep"
 
     def __post_init__(self) -> None:
         if self.shape not in SHAPES:
@@ -202,6 +205,8 @@ class FormationSpec:
         checks.positive("spacing", self.spacing)
         if self.frame not in ("leader", "start"):
             raise ValueError(f"frame must be 'leader' or 'start', got {self.frame!r}")
+        if self.handover not in ("keep", "front"):
+            raise ValueError(f"handover must be 'keep' or 'front', got {self.handover!r}")
 
 
 @dataclass(frozen=True)
@@ -851,6 +856,18 @@ def star_codec(scenario: Scenario) -> StarCodec:
     """The codec the scenario's swarm agreed on (``[codec]``)."""
     c = scenario.codec
     return StarCodec(directions=c.directions, bits=c.bits, feedback=c.feedback)
+
+
+def in_process_only(scenario: Scenario, command: str) -> None:
+    """Refuse what only ``swarm run`` does, on one line: a front handover's re-forming (the world
+    process drives the leader from the mission's slots, not from its brain's plan).
+
+    Raises:
+        ScenarioError: ``formation.handover = "front"``.
+    """
+    if scenario.formation.handover == "front":
+        message = 'formation.handover = "front" runs in process only (swarm run)'
+        raise ScenarioError(f"{message}, not in {command}")
 
 
 def robot_limits(spec: RobotSpec) -> DiffDriveLimits | AckermannLimits:

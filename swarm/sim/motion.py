@@ -41,14 +41,19 @@ class MotionSource(Protocol):
         ...
 
     def command(
-        self, t: float, pose: NDArray[np.float64], slot: tuple[float, float] = (0.0, 0.0)
+        self,
+        t: float,
+        pose: NDArray[np.float64],
+        slot: tuple[float, float] = (0.0, 0.0),
+        driver: int | None = None,
     ) -> tuple[float, float]:
         """The twist ``(v, omega)`` to apply from time ``t`` at ``pose = (x, y, θ)``.
 
         ``slot`` is the leader's slot in the formation's frame: a route is the
         formation's (its reference point's, the slot at the origin), so a
-        leader in another slot drives the route shifted by its slot. A source
-        that gives a twist, not a path (a script, a walker), ignores it.
+        leader in another slot drives the route shifted by its slot. ``driver``
+        is the robot that leads (a new one goes on from where the formation is).
+        A source that gives a twist, not a path (a script, a walker), ignores both.
         """
         ...
 
@@ -129,7 +134,8 @@ class RouteFollower:
         self._v = 0.0
         self._t: float | None = None
         self._done = False
-        self._slot = (0.0, 0.0)  # the slot of the leader it last drove
+        self._driver: int | None = None  # the leader it last drove (the first is where the route starts)
+        self._driven = False
         self._shift = (0.0, 0.0)  # how far the route has been moved to where the swarm went on from
 
     @property
@@ -138,7 +144,11 @@ class RouteFollower:
         return self._done
 
     def command(
-        self, t: float, pose: NDArray[np.float64], slot: tuple[float, float] = (0.0, 0.0)
+        self,
+        t: float,
+        pose: NDArray[np.float64],
+        slot: tuple[float, float] = (0.0, 0.0),
+        driver: int | None = None,
     ) -> tuple[float, float]:
         """Pure-pursuit twist at ``pose``; ``(0, 0)`` once done.
 
@@ -148,11 +158,12 @@ class RouteFollower:
         it steers: a feedback that can spin a leader in a far slot), measures
         progress and what is left from there, and pursues the lookahead point
         shifted by ``slot`` turned with the route's direction there: it drives
-        the route's offset curve. When the slot changes (a handover) the rest
+        the route's offset curve. When the ``driver`` changes (a handover) the rest
         of the route is moved so that it goes on from where the reference
         point is now: a new leader drives on from where the swarm is (which
         its followers' streams may have let drift from the route), rather
-        than cutting back to where the route was.
+        than cutting back to where the route was. A slot that moves under the
+        same driver (a front handover's re-forming) moves the leader, not the route.
         """
         dt = _step(self._t, t)
         self._t = float(t)
@@ -162,8 +173,10 @@ class RouteFollower:
         ox, oy = float(slot[0]), float(slot[1])
         c, s = self._direction_at(self.progress)
         rx, ry = x - c * ox + s * oy, y - s * ox - c * oy  # the reference point, as this leader sees it
-        if (ox, oy) != self._slot:
-            self._slot = (ox, oy)
+        if not self._driven:
+            self._driven, self._driver = True, driver
+        elif driver != self._driver:
+            self._driver = driver
             px, py = self._point_at(self.progress)
             self._shift = (rx - px, ry - py)
         sx, sy = self._shift
@@ -355,9 +368,14 @@ class RandomWalker:
         return self.duration is not None and self._t is not None and self._t - self._t0 >= self.duration
 
     def command(
-        self, t: float, pose: NDArray[np.float64], slot: tuple[float, float] = (0.0, 0.0)
+        self,
+        t: float,
+        pose: NDArray[np.float64],
+        slot: tuple[float, float] = (0.0, 0.0),
+        driver: int | None = None,
     ) -> tuple[float, float]:
-        """The walker's twist at time ``t`` from ``pose``; ``(0, 0)`` once done (``slot``: unused)."""
+        """The walker's twist at time ``t`` from ``pose``; ``(0, 0)`` once done (``slot``, ``driver``:
+        unused)."""
         dt = _step(self._t, t)
         self._t = float(t)
         x, y, theta = _pose(pose)
@@ -437,9 +455,13 @@ class Scripted:
         return self._t is not None and self._t >= self.end
 
     def command(
-        self, t: float, pose: NDArray[np.float64], slot: tuple[float, float] = (0.0, 0.0)
+        self,
+        t: float,
+        pose: NDArray[np.float64],
+        slot: tuple[float, float] = (0.0, 0.0),
+        driver: int | None = None,
     ) -> tuple[float, float]:
-        """The segment's ``(v, omega)`` at ``t``; the pose and the slot are not used."""
+        """The segment's ``(v, omega)`` at ``t``; the pose, the slot and the driver are not used."""
         self._t = float(t)
         i = int(np.searchsorted(self.segments[:, 0], self._t, side="right")) - 1
         if i < 0 or self._t >= self.segments[i, 1]:
