@@ -20,6 +20,7 @@ layout; the others keep their slots and only change whom they listen to.
 from __future__ import annotations
 
 import math
+import secrets
 import struct
 from collections import Counter
 from dataclasses import dataclass
@@ -160,6 +161,7 @@ class RobotAgent:
         self._reform_at: float | None = None  # as a new leader with front handovers: when to re-form
         self._plan_sent = -math.inf
         self._plan_seq = 0
+        self._plan_epoch = secrets.randbits(32)  # its plans' stream: a reboot starts a new one
         if config.front_handover:
             self._plans = bus.subscribe(keys.formation(config.swarm, "*"))
             self._plan_inbox = Inbox(config.key, keys.sender)
@@ -436,22 +438,23 @@ class RobotAgent:
     def _publish_plan(self, t: float) -> None:
         """As leader: broadcast its plan of the slots (again: a robot may have missed it)."""
         c = self.config
-        frame = encode_plan(self.plan, c.robot, self.term, self._plan_seq, t, c.key)
+        frame = encode_plan(self.plan, c.robot, self.term, self._plan_seq, t, c.key, self._plan_epoch)
         self.bus.publish(keys.formation(c.swarm, c.robot), frame)
         self._plan_seq += 1
         self._plan_sent = t
 
     def _receive_plans(self) -> None:
-        """As follower: adopt the plan of the leader it follows, in that leader's term.
+        """As follower: adopt the plan of the leader it follows, in that leader's term or a newer one
+        (re-elected).
 
-        A plan from anyone else, or of another term, is not for it (counted as
+        A plan from anyone else, or of an older term, is not for it (counted as
         ``stale_plan``); one that no leader could have made is dropped as ``bad_payload``.
         """
         for message in self._plans.drain():
             frame = self._plan_inbox.accept(message.payload, message.key)
             if frame is None:
                 continue  # malformed, forged, replayed or misaddressed: counted by the inbox
-            if frame.sender != self.following or frame.term != self.term:
+            if frame.sender != self.following or frame.term < self.term:
                 self._dropped["stale_plan"] += 1
                 continue
             try:

@@ -19,6 +19,7 @@ from agents.reassign import (
     front_plan,
     passes_near,
 )
+from comms import keys
 from comms.wire import Frame, Kind, decode, encode
 from swarm.run.runner import Run
 from swarm.scenario import spec as scenario
@@ -151,3 +152,36 @@ def test_front_handovers_put_each_new_leader_in_front_without_contact():
     assert ahead and all(lead == robot and most < -0.5 for lead, robot, most in ahead)
     assert report["collisions"]["robot"] == 0
     assert report["leadership"]["formation"]["rms_m"] < 0.15
+
+
+def test_a_forged_malformed_or_foreign_plan_moves_no_slot_and_is_counted():
+    """Plans on the formation keys that no leader made: junk, one without the run's key, a sound
+    plan from a robot that does not lead, and a skewed one in the leader's name with the key
+    (a robot of the swarm gone wrong). None moves a slot or the lead; each is counted."""
+    sc = scenario.load("relay", ["comms.transport=local", "output.log=false", "formation.handover=front"])
+    run = Run(sc, Path("unused"), duration=8.0)
+    try:
+        while run.world.t < 3.0:
+            run.step()
+        lead = run.current_leader
+        term = run.agents[lead].term
+        slots = np.array(run.configs[0].slots)
+        swarm, rogue = sc.swarm, run.network.connect()
+        other = next(i for i in range(run.n) if i != lead)
+        sound = front_plan(SlotPlan.fixed(slots), slots, 0, other, 3.0)
+        skewed = SlotPlan(slots, slots * 1.5, 3.0, 4.0)
+        rogue.publish(keys.formation(swarm, lead), b"\x00junk")
+        rogue.publish(keys.formation(swarm, lead), encode_plan(sound, lead, term, 10**6, 3.0))  # no key
+        rogue.publish(keys.formation(swarm, other), encode_plan(sound, other, term, 10**6, 3.0, run.key))
+        rogue.publish(keys.formation(swarm, lead), encode_plan(skewed, lead, term, 10**6, 3.0, run.key))
+        while run.world.t < 6.0:
+            run.step()
+        robots, _ = run.dropped()
+        followers = [i for i in range(run.n) if i not in (lead, other)]
+        for i in followers:
+            assert run.agents[i].plan.same(SlotPlan.fixed(slots))
+            assert robots[i]["malformed"] >= 1 and robots[i]["unauthenticated"] >= 1
+            assert robots[i]["stale_plan"] >= 1 and robots[i]["bad_payload"] >= 1
+        assert run.current_leader == lead and not [e for e in run.events if e["kind"] == "handover"]
+    finally:
+        run.close()
