@@ -414,6 +414,7 @@ class RobotAgent:
                 self.lead(elector.term, t)
             self.leader.term = self.term = elector.term
             if self.config.front_handover:
+                self._plans.drain()  # a leader takes no one's plan (its own come back to it too)
                 events += self._reform(t)
                 if t - self._plan_sent >= PLAN_EVERY_S:
                     self._publish_plan(t)
