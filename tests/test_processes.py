@@ -241,12 +241,13 @@ def relay_across_processes(tmp_path_factory, forked):
 
     One run read by the tests below (a run costs seconds of two busy cores). The first leader
     (elected at about 0.7 s) hands over on the schedule at about 4.7 s, its successor crashes at
-    6 s, a new leader follows within a second, the crashed robot reboots at 7 s; the next
-    scheduled handover would come after the run's 9 s.
+    6 s and reboots at 8 s (a new leader took office 0.2-1.1 s after the crash: the handover's
+    reason is "crash" only while the old leader is down); the next scheduled handover would come
+    after the run's 9 s.
     """
     sets = [
         "leadership.rotate_every=4.0",
-        "leadership.crashes=[{t = 6.0, robot = -1, restart = 1.0}]",
+        "leadership.crashes=[{t = 6.0, robot = -1, restart = 2.0}]",
         "output.plot=false",
         "output.log=false",
     ]
