@@ -57,6 +57,9 @@ SEEN_STALE_S = 0.5
 SEEN_GATE_M = 0.5
 """m: a robot (but the leader) seen farther than this from where the correction expects it is not drift."""
 
+OWN = np.full((1, 2), np.nan)
+"""The slot of the sighting that is the follower itself: where its odometry puts it."""
+
 HEADING_TRAVEL = 0.2
 """m: the formation's heading follows the reconstructed velocity's direction over about this much
 travel. The codec's velocity is off by up to a sample's quantisation (a few cm/s when the leader
@@ -295,12 +298,27 @@ class FollowerFlock:
         differs from where it is seen by what drifted: the leader's estimate,
         this robot's odometry, the codec (and, for a neighbour, its own error).
         The slot moves by the mean difference, low-passed over ``tau`` seconds
-        (the sensor is noisy, the drifts are slow). Two things are not drift
-        and are left out: a stream silent for more than :data:`SEEN_STALE_S`
-        (its leader crashed: carried on at its velocity it runs away from the
-        robot standing there), and a robot other than the leader seen more
-        than :data:`SEEN_GATE_M` from where the correction so far expects it
-        (one rejoining after a reboot, or not yet in its slot).
+        (the sensor is noisy, the drifts are slow).
+
+        A neighbour is not where its slot is but behind it, by the lag of its
+        tracking (the stream's samples are up to a period old, and the
+        controller trails a moving slot): some 2.5 cm at 0.5 m/s, more in a
+        turn. Taken for this robot's drift it moved the ranks behind back by
+        the ranks ahead's lags, added up rank after rank. A row whose slot is
+        :data:`OWN` (NaN) is where this robot itself is (its odometry,
+        :func:`ahead_sightings`): while its slot moves, a neighbour is expected
+        as far behind its slot as this robot is behind its own (the robots
+        track alike), and while it stands neighbours are left out (each stands
+        where it stopped, within its stop radius of its slot, and what stands
+        does not drift: the leader's sighting still counts). Without that row
+        neighbours are taken as in their slots.
+
+        Also left out, as not drift: everything while the stream has been
+        silent for more than :data:`SEEN_STALE_S` (its leader crashed: carried
+        on at its velocity it runs away from the robot standing there), and a
+        robot other than the leader seen more than :data:`SEEN_GATE_M` from
+        where the correction so far expects it (one rejoining after a reboot,
+        or not yet in its slot, or this robot not yet in its own).
         """
         t = self._stream.t
         seen = np.asarray(seen, dtype=np.float64).reshape(-1, 2)
@@ -308,6 +326,16 @@ class FollowerFlock:
             return
         ahead = self._stream.position + self._stream.velocity * max(now - t, 0.0)
         slots = np.asarray(slots, dtype=np.float64).reshape(-1, 2)
+        itself = np.isnan(slots[:, 0])
+        leader = np.all(slots == self.leader_slot, axis=1)
+        if itself.any():
+            moving = math.hypot(*self.slot_velocity[row]) > MOVING
+            keep = ~itself & (leader | moving)
+            lag = seen[itself][0] - (self.slot[row] + self.slot_velocity[row] * max(now - t, 0.0))
+            seen, slots, leader = seen[keep], slots[keep], leader[keep]
+            seen[~leader] -= lag
+            if not len(seen):
+                return
         relative = _turn(slots - self.leader_slot, self._heading)
         q = ahead + relative - self.offset[row]
         c, s = self._into_own[0][row], self._into_own[1][row]
@@ -315,7 +343,6 @@ class FollowerFlock:
             [c * q[:, 0] - s * q[:, 1], s * q[:, 0] + c * q[:, 1]]
         )
         errors = seen - expected
-        leader = np.all(slots == self.leader_slot, axis=1)
         near = leader | (np.hypot(*(errors - self.correction[row]).T) < SEEN_GATE_M)
         if not near.any():
             return
@@ -368,14 +395,21 @@ def ahead_sightings(
     The leader it follows, and the robots whose slots are nearer the leader's
     than its own: the ranks ahead of it, which see the leader or ranks ahead of
     them in turn (a rank behind would feed its own error back). ``pose`` is
-    the follower's odometry; ``slots`` every robot's, by id.
+    the follower's odometry; ``slots`` every robot's, by id. The last row is
+    the follower itself, where ``pose`` puts it, its slot :data:`OWN`: what
+    :meth:`FollowerFlock.see` measures its own tracking lag by.
+
+    >>> seen, slots = ahead_sightings((0, 0, 0), 1, 0, [[0, 0], [-1, 0]], [0], np.ones(1), np.zeros(1))
+    >>> seen.tolist(), slots.tolist()
+    ([[1.0, 0.0], [0.0, 0.0]], [[0.0, 0.0], [nan, nan]])
     """
     table = np.asarray(slots, dtype=np.float64)
     reach = np.hypot(*(table - table[leader]).T)
     targets = np.asarray(targets, dtype=np.int64)
     keep = (targets == leader) | ((targets != robot) & (reach[targets] < reach[robot] - 1e-9))
     seen = [sighting(pose, float(d), float(b)) for d, b in zip(distances[keep], bearings[keep], strict=True)]
-    return np.array(seen).reshape(-1, 2), table[targets[keep]]
+    seen.append(np.asarray(pose, dtype=np.float64)[:2])
+    return np.array(seen).reshape(-1, 2), np.vstack([table[targets[keep]], OWN])
 
 
 def _turn(v: NDArray[np.float64], angle: float) -> NDArray[np.float64]:
