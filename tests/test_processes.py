@@ -7,7 +7,7 @@ start-up less, each). Nothing sleeps and hopes: the tests poll the world's statu
 the processes' exits with deadlines. The world keeps to the wall clock, so each
 run takes its simulated duration over its speed, plus start-up: most run at ``SPEED`` (the
 agents keep up at twice real time on two cores, measured; their brains run on the simulated
-time their frames carry), the Ctrl-C test at real time.
+time their frames carry), the follower and Ctrl-C tests at real time.
 """
 
 import json
@@ -159,8 +159,10 @@ def test_range_and_bearing_readings_reach_each_agent_and_move_its_slot(wedge_wit
 
 
 def test_the_follower_follows_a_leader_in_another_process(swarms, tmp_path):
-    # The commands themselves, each in a fresh interpreter; the 2 s warm-up, then 4 s on the route.
-    s = swarms(tmp_path, "experiment1", 2, 6, start=command)
+    # The commands themselves, each in a fresh interpreter, at real time (the default): the agents
+    # answer (nearly) every tick even on busy cores, where at --speed 2 they fell to half (measured).
+    # The 2 s warm-up, then 4 s on the route.
+    s = swarms(tmp_path, "experiment1", 2, 6, start=command, speed=None)
     metrics = s.finish()
     assert [a.returncode for a in s.agents] == [0, 0]
     assert metrics["status"] == "complete" and metrics["simulated_s"] == pytest.approx(6.0)
@@ -169,8 +171,8 @@ def test_the_follower_follows_a_leader_in_another_process(swarms, tmp_path):
         assert len(agent["seen"]) == 1 and agent["lost"] == [] and agent["present_at_end"]
         assert agent["answers"] > 500  # it answered (nearly) every one of the 600 ticks (measured: 594)
     rt = metrics["realtime"]
-    assert rt["speed"] == SPEED and rt["ticks"] == 600
-    assert rt["wall_s"] >= 6.0 / SPEED - 1e-3  # paced: never faster than its speed
+    assert rt["speed"] == 1.0 and rt["ticks"] == 600
+    assert rt["wall_s"] >= 6.0 - 1e-3  # paced: never faster than real time
     assert 0.0 <= rt["behind_final_s"] < 2.0  # a loose bound: these machines are shared and noisy
     assert metrics["leaders"][0]["robot"] == 0
     lead, follower = (metrics["agents"][r]["distance_m"] for r in ("robot_0", "robot_1"))
