@@ -9,9 +9,9 @@ those modules once and opens nothing, no Zenoh session, no viewer; its only othe
 OpenBLAS's idle workers, which fork safely). Each child is a process of its own, with its own
 Zenoh session and sockets, running the commands' very ``main`` (:func:`swarm.cli.procs.main`) on
 the same arguments, its stdout and stderr in a file: signals, SIGKILL and exit statuses are a
-process's. What it skips, a fresh interpreter starting the command and tearing down, the tests
-that run ``python -m swarm.cli.procs`` itself still go through (tests/test_processes.py's
-follower and no-agent tests).
+process's. What it skips, a fresh interpreter starting the command and tearing down, the test
+that runs ``python -m swarm.cli.procs`` itself still goes through (tests/test_processes.py's
+follower test: a world and two agents).
 """
 
 from __future__ import annotations
@@ -37,13 +37,13 @@ PRELOAD = [  # what the two commands import as they run (none of it opens anythi
 ]
 
 # Run by the forked child (``exec`` is pickled by name, so the fork server imports nothing of the
-# tests): ``swarm ARGS`` with stdout and stderr in LOG, and its exit status.
+# tests): ``swarm ARGS`` with stdout in LOG, stderr in ERRORS (LOG too by default), its exit status.
 COMMAND = """
 import os, sys
-fd = os.open(log, os.O_WRONLY | os.O_APPEND)
-os.dup2(fd, 1)
-os.dup2(fd, 2)
-os.close(fd)
+for fd, path in ((1, log), (2, errors)):
+    opened = os.open(path, os.O_WRONLY | os.O_APPEND)
+    os.dup2(opened, fd)
+    os.close(opened)
 from swarm.cli.procs import main
 sys.exit(main(args))
 """
@@ -62,10 +62,11 @@ def _forkserver() -> multiprocessing.context.BaseContext:
 class Forked:
     """A forked ``swarm world|agent`` process, with the part of :class:`subprocess.Popen` the tests use."""
 
-    def __init__(self, log: Path, args: list[str]) -> None:
+    def __init__(self, log: Path, args: list[str], errors: Path | None = None) -> None:
         self.args = list(args)
-        Path(log).write_text("")  # there from the start, as a Popen's output file
-        scope = {"__name__": "__swarm__", "log": str(log), "args": self.args}
+        for path in {Path(log), Path(errors or log)}:
+            path.write_text("")  # there from the start, as a Popen's output file
+        scope = {"__name__": "__swarm__", "log": str(log), "errors": str(errors or log), "args": self.args}
         self._process = _forkserver().Process(target=exec, args=(COMMAND, scope), daemon=True)
         self._process.start()
         self.pid = self._process.pid
@@ -94,5 +95,6 @@ class Forked:
 
 @pytest.fixture(scope="session")
 def forked():
-    """``forked(log, args)``: ``swarm ARGS`` (``world ...``, ``agent ...``) forked, its output in ``log``."""
+    """``forked(log, args, errors=None)``: ``swarm ARGS`` (``world ...``, ``agent ...``) forked, its
+    output in ``log`` (its stderr in ``errors`` if given)."""
     return Forked

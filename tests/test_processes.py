@@ -307,7 +307,7 @@ def test_the_worlds_summary_has_swarm_runs_headline_keys_where_the_world_can_mea
     assert summary["realtime_behind_max_s"] == metrics["realtime"]["behind_max_s"] >= 0
 
 
-def test_a_world_no_agent_joined_exits_non_zero_on_one_line_with_its_metrics_written(tmp_path):
+def test_a_world_no_agent_joined_exits_non_zero_on_one_line_with_its_metrics_written(tmp_path, forked):
     out = tmp_path / "w"
     args = [
         "world",
@@ -322,11 +322,9 @@ def test_a_world_no_agent_joined_exits_non_zero_on_one_line_with_its_metrics_wri
         "0.5",
     ]
     args += ["--out", str(out), "--set", 'comms.key="k"', "--set", "output.plot=false"]
-    done = subprocess.run(
-        [sys.executable, "-m", "swarm.cli.procs", *args], capture_output=True, text=True, timeout=STARTUP_S
-    )
-    assert done.returncode == 1, done.stderr
-    errors = done.stderr.strip().splitlines()
+    world = forked(tmp_path / "stdout", args, errors=tmp_path / "stderr")
+    assert world.wait(timeout=STARTUP_S) == 1, (tmp_path / "stderr").read_text()
+    errors = (tmp_path / "stderr").read_text().strip().splitlines()
     assert len(errors) == 1 and errors[0].startswith("swarm world: error: no agent connected: waited 0.5 s")
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["status"] == "complete" and metrics["simulated_s"] == pytest.approx(1.0)
