@@ -282,31 +282,30 @@ def test_a_robot_with_no_wheel_odometry_estimates_from_its_imu_alone():
 
 
 @pytest.mark.slow
-def test_the_loop_holds_the_goals_of_honest_sensing():
+@pytest.mark.parametrize(
+    ("name", "correction", "bound"),
+    [("wedge", "none", 0.5), ("wedge", "range_bearing", 0.10), ("relay", None, 0.15)],
+    ids=["wedge-open-loop", "wedge-corrected", "relay"],
+)
+def test_the_loop_holds_the_goals_of_honest_sensing(name: str, correction: str | None, bound: float):
     """Issue 19's goals, one seed each, with the shipped defaults (typical odometry, the odometry
     estimator, datasheet IMU): wedge end-to-end within 0.5 m without the correction and 0.10 m
     with it; relay (which turns the correction on) within 0.15 m formation RMS through its
-    handovers and crash, with no robot contact."""
+    handovers and crash, with no robot contact. (One run each, so that the workers share them.)"""
     quiet = ["comms.transport=local", "output.log=false", "output.plot=false"]
-    for correction, bound in (("none", 0.5), ("range_bearing", 0.10)):
-        sc = scenario.load("wedge", [*quiet, f"follower.correction={correction}"])
-        run = Run(sc, Path("unused"), seed=11)
-        try:
-            for _ in range(round(sc.duration / sc.world.dt)):
-                run.step()
-            assert run.metrics("complete")["summary"]["end_to_end_rms_m"] < bound
-        finally:
-            run.close()
-    sc = scenario.load("relay", quiet)
-    assert sc.follower.correction == "range_bearing"
-    run = Run(sc, Path("unused"))
+    sets = [] if correction is None else [f"follower.correction={correction}"]
+    sc = scenario.load(name, [*quiet, *sets])
+    run = Run(sc, Path("unused"), seed=11 if name == "wedge" else None)
     try:
         for _ in range(round(sc.duration / sc.world.dt)):
             run.step()
         report = run.metrics("complete")
-        assert (
-            report["leadership"]["formation"]["rms_m"] < 0.15 and len(report["leadership"]["handovers"]) == 3
-        )
-        assert report["collisions"]["robot"] == 0
     finally:
         run.close()
+    if name == "wedge":
+        assert report["summary"]["end_to_end_rms_m"] < bound
+        return
+    assert sc.follower.correction == "range_bearing"
+    leadership = report["leadership"]
+    assert leadership["formation"]["rms_m"] < bound and len(leadership["handovers"]) == 3
+    assert report["collisions"]["robot"] == 0
