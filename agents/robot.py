@@ -20,7 +20,6 @@ layout; the others keep their slots and only change whom they listen to.
 from __future__ import annotations
 
 import math
-import secrets
 import struct
 from collections import Counter
 from dataclasses import dataclass
@@ -34,11 +33,11 @@ from agents.estimator import EstimatorConfig, LeaderEstimator
 from agents.flock import FlockSeat, ahead_sightings
 from agents.follower import FollowerBrain
 from agents.formation import slot_positions
+from agents.front import FrontHandover
 from agents.hosting import FlockHost
 from agents.leader import LeaderBrain, symbols_key
 from agents.messages import SymbolMessage
 from agents.pursuit import PursuitConfig
-from agents.reassign import PLAN_EVERY_S, SlotPlan, decode_plan, encode_plan, front_plan
 from agents.role import HandoverPolicy, Role
 from comms import keys
 from comms.bus import Bus
@@ -156,15 +155,12 @@ class RobotAgent:
             tuple[float, NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]] | None
         ) = None
         self._correction = np.zeros(2)  # its slot's correction from sightings, kept across handovers
-        # Where every robot's slot is, and where it moves to after a front handover (agents.reassign).
-        self.plan = SlotPlan.fixed(config.slots)
-        self._reform_at: float | None = None  # as a new leader with front handovers: when to re-form
-        self._plan_sent = -math.inf
-        self._plan_seq = 0
-        self._plan_epoch = secrets.randbits(32)  # its plans' stream: a reboot starts a new one
-        if config.front_handover:
-            self._plans = bus.subscribe(keys.formation(config.swarm, "*"))
-            self._plan_inbox = Inbox(config.key, keys.sender)
+        # With front handovers: its plans of where every robot's slot is (agents.front).
+        self.front = (
+            FrontHandover(config.robot, bus, config.swarm, config.slots, config.leader, config.key)
+            if config.front_handover
+            else None
+        )
         self.role: Role | None = None
         if config.handover is not None:
             if rng is None:
@@ -202,11 +198,12 @@ class RobotAgent:
         Where it is and how fast it goes come from its odometry (:meth:`decide`)
         when it has had any; otherwise from its own estimate. With front
         handovers, a robot that takes over (``t`` given) re-forms the formation
-        around itself (:meth:`_reform`).
+        around itself (:class:`agents.front.FrontHandover`).
         """
         self._stop_following()
         c = self.config
-        self._reform_at = t if c.front_handover and t is not None else None
+        if self.front is not None and t is not None:
+            self.front.took_lead(t)
         self.following = None
         self.term = term
         self.leader = LeaderBrain(
@@ -231,49 +228,13 @@ class RobotAgent:
             position, heading = self.stream_pose(pose)
             self.leader.take_over(position, heading, velocity, t, odometry)
 
-    def _reform(self, t: float) -> list[ElectionEvent]:
-        """As leader with front handovers: what the formation's slots do now; the new plan is its event.
-
-        A new leader re-forms the formation around itself once the slots stand
-        still and every robot is present, retrying every :data:`PLAN_EVERY_S`
-        while no layout keeps the paths clear (:func:`agents.reassign.front_plan`).
-        A robot that goes away (crashes) while the slots move stands where it
-        stopped, in someone's way, and a new leader whose own slot moves would
-        turn the formation's heading (read from its motion): in both cases
-        every slot stops where it is, and the formation re-forms once everyone
-        is back and settled (:meth:`agents.role.Role.settled`).
-        """
-        plan = self.plan
-        moving = t < plan.start + plan.duration
-        everyone = self.role is None or len(self.role.members | {self.robot}) == len(self.config.slots)
-        settled = self.role is None or self.role.settled(t)
-        if moving and (not everyone or self._reform_at is not None):  # stop: away, or a new leader's slot
-            here = plan.offsets(t).copy()
-            new = SlotPlan(here, here, float(t), 0.0)
-            self._reform_at = t + PLAN_EVERY_S
-        elif self._reform_at is None or t < self._reform_at or moving:
-            return []
-        elif not settled:
-            self._reform_at = t + PLAN_EVERY_S
-            return []
-        else:
-            new = front_plan(plan, self.config.slots, self.config.leader, self.robot, t)
-            if new is None:
-                self._reform_at = t + PLAN_EVERY_S
-                return []
-            self._reform_at = None
-            if np.array_equal(new.to, new.frm):  # already in front, everyone in place
-                return []
-        self.plan, self._plan_sent = new, -math.inf
-        details = {"from": new.frm.tolist(), "to": new.to.tolist()}
-        details |= {"start": new.start, "duration": new.duration}
-        return [ElectionEvent(t, "formation", self.term, self.robot, details)]
-
     def lead_slot(self, t: float) -> tuple[float, float]:
         """Its slot in the formation's frame at ``t``: where its driver (a route, a person) should put
         it relative to the formation's reference point. Its start slot unless a front handover
         moves it."""
-        return self.plan.offset(self.robot, t)
+        if self.front is None:
+            return self.config.offset
+        return self.front.plan.offset(self.robot, t)
 
     def stream_pose(self, pose: ArrayLike) -> tuple[NDArray[np.float64], float]:
         """Where odometry ``pose`` ``(x, y, θ)`` is in the formation's stream coordinates.
@@ -327,8 +288,8 @@ class RobotAgent:
                 leader_slot=leader_slot,
             )
         self.follower.correction[0] = self._correction  # what it learnt of its own drift goes on
-        if c.front_handover:
-            self.follower.flock.follow_plan(self.plan, leader)  # the new leader's plan, once heard
+        if self.front is not None:
+            self.follower.flock.follow_plan(self.front.plan, leader)  # the new leader's, once heard
 
     def on_range_bearing(
         self, t: float, targets: ArrayLike, distances: ArrayLike, bearings: ArrayLike
@@ -349,7 +310,7 @@ class RobotAgent:
             self.pose,
             self.robot,
             leader,
-            self.plan.offsets(t) if self.config.front_handover else self.config.slots,
+            self.config.slots if self.front is None else self.front.plan.offsets(t),
             targets,
             np.asarray(distances),
             np.asarray(bearings),
@@ -413,17 +374,17 @@ class RobotAgent:
             if not self.is_leader:
                 self.lead(elector.term, t)
             self.leader.term = self.term = elector.term
-            if self.config.front_handover:
-                self._plans.drain()  # a leader takes no one's plan (its own come back to it too)
-                events += self._reform(t)
-                if t - self._plan_sent >= PLAN_EVERY_S:
-                    self._publish_plan(t)
-                if t < self.plan.start + self.plan.duration:  # a planned handover waits while it re-forms
+            if self.front is not None:
+                everyone = len(role.members | {self.robot}) == len(role.roster)
+                events += self.front.lead(t, self.term, everyone, role.settled(t))
+                if self.front.moving(t):  # a planned handover waits while the formation re-forms
                     role.defer(ordered)
                     return events
             return events + role.plan(t, battery, ordered, self._goal_distances())
-        if self.config.front_handover:
-            self._receive_plans()
+        if self.front is not None:
+            plan = self.front.follow(self.following, self.term)
+            if plan is not None and self.follower is not None:
+                self.follower.flock.follow_plan(plan, self.following)
         if self.is_leader:
             self.leader = None  # deposed or stepped down: never another symbol in its old term
         leader = elector.leader
@@ -435,38 +396,6 @@ class RobotAgent:
         ):
             self.follow(leader, elector.term)
         return events
-
-    def _publish_plan(self, t: float) -> None:
-        """As leader: broadcast its plan of the slots (again: a robot may have missed it)."""
-        c = self.config
-        frame = encode_plan(self.plan, c.robot, self.term, self._plan_seq, t, c.key, self._plan_epoch)
-        self.bus.publish(keys.formation(c.swarm, c.robot), frame)
-        self._plan_seq += 1
-        self._plan_sent = t
-
-    def _receive_plans(self) -> None:
-        """As follower: adopt the plan of the leader it follows, in that leader's term or a newer one
-        (re-elected).
-
-        A plan from anyone else, or of an older term, is not for it (counted as
-        ``stale_plan``); one that no leader could have made is dropped as ``bad_payload``.
-        """
-        for message in self._plans.drain():
-            frame = self._plan_inbox.accept(message.payload, message.key)
-            if frame is None:
-                continue  # malformed, forged, replayed or misaddressed: counted by the inbox
-            if frame.sender != self.following or frame.term < self.term:
-                self._dropped["stale_plan"] += 1
-                continue
-            try:
-                plan = decode_plan(frame, self.config.slots)
-            except ValueError:
-                self._dropped["bad_payload"] += 1
-                continue
-            if not plan.same(self.plan):
-                self.plan = plan
-                if self.follower is not None:
-                    self.follower.flock.follow_plan(plan, self.following)
 
     def _goal_distances(self) -> dict[int, float] | None:
         """Each present robot's distance to the goal, where the formation puts it around this leader."""
@@ -502,8 +431,8 @@ class RobotAgent:
         its elector's and the presence tokens of robots the mission does not have.
         """
         counts = self._dropped + self._order_inbox.dropped + self.bus.dropped()
-        if self.config.front_handover:
-            counts += self._plan_inbox.dropped
+        if self.front is not None:
+            counts += self.front.dropped_by_reason()
         follower = self.follower
         if follower is not None and follower.flock is follower:
             counts += follower.dropped_by_reason()

@@ -179,7 +179,7 @@ def test_a_forged_malformed_or_foreign_plan_moves_no_slot_and_is_counted():
         robots, _ = run.dropped()
         followers = [i for i in range(run.n) if i not in (lead, other)]
         for i in followers:
-            assert run.agents[i].plan.same(SlotPlan.fixed(slots))
+            assert run.agents[i].front.plan.same(SlotPlan.fixed(slots))
             assert robots[i]["malformed"] >= 1 and robots[i]["unauthenticated"] >= 1
             assert robots[i]["stale_plan"] >= 1 and robots[i]["bad_payload"] >= 1
         assert run.current_leader == lead and not [e for e in run.events if e["kind"] == "handover"]
