@@ -185,3 +185,17 @@ def test_a_forged_malformed_or_foreign_plan_moves_no_slot_and_is_counted():
         assert run.current_leader == lead and not [e for e in run.events if e["kind"] == "handover"]
     finally:
         run.close()
+
+
+def test_robots_in_their_own_processes_refuse_front_handovers_on_one_line(tmp_path):
+    """The world process drives the leader from the mission's slots: front handovers run in
+    process only, and both processes say so before they open anything."""
+    from swarm.procs.agent import AgentProcess
+    from swarm.procs.world import WorldProcess
+    from swarm.scenario.schema import ScenarioError
+
+    sc = scenario.load("relay", ["formation.handover=front"])
+    with pytest.raises(ScenarioError, match=r'handover = "front" runs in process only .* swarm world'):
+        WorldProcess(sc, tmp_path)
+    with pytest.raises(ScenarioError, match=r"in process only .* swarm agent"):
+        AgentProcess(sc, 1)
