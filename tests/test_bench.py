@@ -1,6 +1,7 @@
 """``swarm bench`` at tiny sizes: the numbers are printed and positive. Speed is never asserted."""
 
 import argparse
+import functools
 import json
 import time
 
@@ -23,7 +24,16 @@ def bench(argv):
     return args.func(args)
 
 
-def test_comms_bench_prints_latency_and_throughput_of_both_streams(tmp_path, capsys):
+@pytest.fixture
+def short_codec_timing(monkeypatch):
+    """The codec alone timed over 500 frames, not 5000: a third of a second less per run, and still
+    a time per frame measured (what the tests check of it)."""
+    from swarm.bench import comms_bench, streams
+
+    monkeypatch.setattr(comms_bench, "codec_alone", functools.partial(streams.codec_alone, 500))
+
+
+def test_comms_bench_prints_latency_and_throughput_of_both_streams(tmp_path, capsys, short_codec_timing):
     out = tmp_path / "comms.json"
     counts = ["--latency", "40", "--warmup", "5", "--messages", "200", "--raw-messages", "500"]
     assert bench(["bench", "comms", *counts, "--interval", "200", "--json", str(out)]) == 0
@@ -40,7 +50,7 @@ def test_comms_bench_prints_latency_and_throughput_of_both_streams(tmp_path, cap
     assert result["codec_alone"]["encode_us"] > 0 and result["codec_alone"]["decode_us"] > 0
 
 
-def test_comms_bench_with_a_key_tags_every_frame(capsys):
+def test_comms_bench_with_a_key_tags_every_frame(capsys, short_codec_timing):
     plan = CommsPlan(latency=5, warmup=0, messages=20, raw_messages=20, interval_us=100, key="k")
     result = bench_comms(plan)
     assert result["size_bytes"] == 56 + 16  # the HMAC tag

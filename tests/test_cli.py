@@ -95,7 +95,19 @@ def test_console_script_reports_without_a_traceback(tmp_path):
     assert proc.stderr.strip().endswith("column 'ax' is not a number: 'x'")
 
 
-def test_reproduce_at_reduced_size(tmp_path, capsys):
+def test_reproduce_at_reduced_size(tmp_path, capsys, monkeypatch):
+    from swarm.paper import reproduce
+    from swarm.plots.figures import plot_reproduction_grid
+
+    # The README's grid of all four patterns repeats the four figures below, each drawn by the same
+    # draw_reproduction_row; drawn with its first row only, it costs 0.6 s of matplotlib, not 2.5 s.
+    grid = []
+
+    def first_row_of_the_grid(rows, out):
+        grid.extend(row["name"] for row in rows)
+        plot_reproduction_grid(rows[:1], out)
+
+    monkeypatch.setattr(reproduce, "plot_reproduction_grid", first_row_of_the_grid)
     assert main(["reproduce", "--out", str(tmp_path), "--scale", "0.2"]) == 0
     report = json.loads((tmp_path / "reproduce.json").read_text())
     assert set(report["patterns"]) == {"pinwheel", "spiral", "open", "love"}
@@ -107,6 +119,7 @@ def test_reproduce_at_reduced_size(tmp_path, capsys):
         # Algorithm 1 is much closer to the velocity curve than to the path it is said to draw
         assert methods["paper↔velocity"]["frechet"] < paper["frechet"], name
         assert (tmp_path / f"reproduce_{name}.png").exists()
+    assert grid == list(report["patterns"]) and (tmp_path / "reproduce.png").stat().st_size > 10_000
     assert "beats paper" in capsys.readouterr().out
 
 

@@ -53,8 +53,9 @@ def tiny(tmp_path_factory):
 
 def no_replot(monkeypatch):
     """For a sweep of rows whose plots were drawn already (by the module's sweep, which
-    test_summary_plots_exist_for_the_headline_metrics checks, or earlier in the test): the same rows
-    make the same plots, and drawing them again costs a second of matplotlib."""
+    test_summary_plots_exist_for_the_headline_metrics checks, or earlier in the test), or of some of
+    those rows (an interrupted sweep's): the same rows make the same plots, and drawing them again
+    costs a second of matplotlib."""
     from swarm.plots import sweeps as plots
 
     monkeypatch.setattr(plots, "plot_summary", lambda rows, sweep, folder: [])
@@ -167,14 +168,16 @@ def test_a_rerun_runs_nothing_new_and_a_deleted_row_runs_again(tiny, same_plots)
     assert again.ran == () and len(again.skipped) == 4
     gone = first.rows[2]["key"]
     (folder / "out" / "runs" / gone / "row.json").unlink()
-    third = sweeps.run_sweep(sweep, folder / "out", workers=2)
+    # in this process: which runs a sweep skips does not depend on where they run, and a pool of
+    # one spawned worker would cost a fresh interpreter's imports for one 0.1 s run
+    third = sweeps.run_sweep(sweep, folder / "out", workers=1)
     assert third.ran == (gone,)
     assert metric_values(third.rows) == metric_values(first.rows)
 
 
 @pytest.mark.slow
 @pytest.mark.xdist_group("tiny_sweep")  # one worker builds the module\'s sweep once
-def test_an_interrupted_sweep_keeps_its_rows_and_resumes(tiny, tmp_path, monkeypatch):
+def test_an_interrupted_sweep_keeps_its_rows_and_resumes(tiny, tmp_path, monkeypatch, same_plots):
     sweep, _, full = tiny
     real, calls = sweeps.run_one, []
 
@@ -188,7 +191,6 @@ def test_an_interrupted_sweep_keeps_its_rows_and_resumes(tiny, tmp_path, monkeyp
     stopped = sweeps.run_sweep(sweep, tmp_path, workers=1)
     assert stopped.interrupted and len(stopped.rows) == 2 and tuple(calls) == stopped.ran
     monkeypatch.setattr(sweeps, "run_one", real)
-    no_replot(monkeypatch)  # resumed, the module's rows
     resumed = sweeps.run_sweep(sweep, tmp_path, workers=1)
     assert not resumed.interrupted and set(resumed.skipped) == set(calls) and len(resumed.ran) == 2
     # in-process and resumed, or in two worker processes at once: the same numbers
