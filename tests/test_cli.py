@@ -162,7 +162,7 @@ def test_sigterm_ends_a_run_like_ctrl_c_keeping_its_metrics_and_plot(tmp_path):
         while not (out / "events.jsonl").exists():  # execute opens it just before its loop
             assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
             time.sleep(0.05)
-        time.sleep(0.5)  # into the loop, far from the end of a 75 s scenario
+        time.sleep(0.25)  # into the loop (a few simulated seconds), far from the end of a 75 s scenario
         proc.send_signal(signal.SIGTERM)
         _, err = proc.communicate(timeout=30)
     finally:

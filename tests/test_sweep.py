@@ -332,7 +332,17 @@ def test_workers_end_when_their_sweep_is_killed(tmp_path):
         assert len(children) >= 2
         os.kill(sweep.pid, signal.SIGKILL)
         sweep.wait(timeout=5)
-        _, alive = psutil.wait_procs(children, timeout=5)
+
+        def running(process):
+            try:  # a zombie has ended: init reaps the orphans of the killed sweep when it gets to it
+                return process.status() != psutil.STATUS_ZOMBIE  # (here after up to a second)
+            except psutil.NoSuchProcess:
+                return False
+
+        deadline = time.monotonic() + 5
+        while any(map(running, children)) and time.monotonic() < deadline:
+            time.sleep(0.02)
+        alive = [p for p in children if running(p)]
         assert not alive, [p.cmdline() for p in alive]
     finally:
         sweep.kill()
