@@ -43,10 +43,17 @@ def metric_values(rows):
     return sorted(json.dumps({k: v for k, v in row.items() if k != "wall_s"}, sort_keys=True) for row in rows)
 
 
+HEADLINE = ("summary.codec_rms_m", "summary.end_to_end_rms_m")
+"""The module's sweep plots two of the four default headline metrics (half the matplotlib); that
+they are among the defaults is checked in test_summary_plots_exist_for_the_headline_metrics."""
+
+
 @pytest.fixture(scope="module")
 def tiny(tmp_path_factory):
     folder = tmp_path_factory.mktemp("tiny")
-    sweep = sweepfile.load_sweep(write(folder / "tiny.toml", TINY))
+    text = TINY.replace("duration = 3.0", f"duration = 3.0\nmetrics = {json.dumps(list(HEADLINE))}")
+    sweep = sweepfile.load_sweep(write(folder / "tiny.toml", text))
+    assert sweep.metrics == HEADLINE
     result = sweeps.run_sweep(sweep, folder / "out", workers=2)
     return sweep, folder, result
 
@@ -138,10 +145,14 @@ def test_the_table_has_one_row_per_run_as_parquet_and_csv(tiny):
 
 @pytest.mark.xdist_group("tiny_sweep")  # one worker builds the module\'s sweep once
 def test_summary_plots_exist_for_the_headline_metrics(tiny):
-    _, folder, result = tiny
+    from swarm.plots.sweeps import headline
+
+    sweep, folder, result = tiny
     names = {p.name for p in result.plots}
-    assert {"summary.codec_rms_m.png", "summary.end_to_end_rms_m.png"} <= names
+    assert names == {f"{metric}.png" for metric in HEADLINE}  # the sweep's own metrics, and only those
     assert all((folder / "out" / "plots" / n).stat().st_size > 10_000 for n in names)
+    # a sweep that names none plots the defaults, these two among them
+    assert set(HEADLINE) <= set(headline(list(result.rows), replace(sweep, metrics=())))
 
 
 @pytest.mark.slow
