@@ -326,7 +326,9 @@ def test_workers_end_when_their_sweep_is_killed(tmp_path):
 
     psutil = pytest.importorskip("psutil")
     out = tmp_path / "out"
-    command = ["sweep", "experiment1", "--set", "follower.gain=1,1.5", "--workers", "2", "--quiet"]
+    # one run, so a pool of one spawned worker: every worker of a pool starts as this one does (the
+    # pool's initializer), and a second would cost another fresh interpreter's imports
+    command = ["sweep", "experiment1", "--set", "follower.gain=1.5", "--workers", "2", "--quiet"]
     command += ["--set", "comms.transport=local", "--set", "output.log=false", "--set", "output.plot=false"]
     sweep = subprocess.Popen(
         [sys.executable, "-m", "swarm.cli.main", *command, "--out", str(out)],
@@ -336,11 +338,11 @@ def test_workers_end_when_their_sweep_is_killed(tmp_path):
     children = []
     try:
         deadline = time.monotonic() + 30
-        while len(list((out / "runs").glob("*"))) < 2:  # both workers inside a run (75 s each)
+        while not list((out / "runs").glob("*")):  # the worker inside its run (75 s)
             assert sweep.poll() is None and time.monotonic() < deadline
             time.sleep(0.05)
-        children = psutil.Process(sweep.pid).children(recursive=True)
-        assert len(children) >= 2
+        children = psutil.Process(sweep.pid).children(recursive=True)  # it, and the resource tracker
+        assert children
         os.kill(sweep.pid, signal.SIGKILL)
         sweep.wait(timeout=5)
 
