@@ -37,7 +37,7 @@ from pathlib import Path
 import zenoh
 
 from agents.eightstar import StarCodec
-from agents.leader import symbols_key
+from comms.keys import symbols as symbols_key
 from comms.zenoh_config import free_port, session_config
 from swarm.bench.streams import SymbolSink, SymbolSource, raw_payload, raw_stamp
 
