@@ -28,10 +28,10 @@ both must come in time order.
 
 **Many robots at once.** A :class:`FusionBank` holds the filters of any number
 of robots as the rows of one table, and each push updates the rows it names
-in one compiled loop (numba; plain scalar arithmetic, one robot at a time, as
-on paper). A robot's own brain has a bank of its own; a computer hosting a
-hundred followers has one bank for all of them, and a tick of their odometry
-is one call instead of a hundred.
+in one compiled loop (numba, :mod:`agents.fusion_kernels`; plain scalar
+arithmetic, one robot at a time, as on paper). A robot's own brain has a bank
+of its own; a computer hosting a hundred followers has one bank for all of
+them, and a tick of their odometry is one call instead of a hundred.
 
 Example: a robot on a circle of 1 m at 0.5 m/s, odometry at 20 Hz, gyro at 10 Hz:
 
@@ -53,14 +53,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
-from numba.types import boolean, float64, int64
 from numpy.typing import ArrayLike, NDArray
 
 from comms import checks
-
-_EPS = 1e-9
-"""Seconds of slack when checking that pushes come in time order (sums of dt round)."""
 
 
 @dataclass(frozen=True)
@@ -138,229 +133,6 @@ class FusionState:
         return np.array([self.x, self.y, self.theta])
 
 
-# The bank's table: one row per robot, one column per quantity of its filter.
-T = 0  # the latest push, s
-X, Y = 1, 2  # position at the latest odometry push, m
-THETA = 3  # fused heading at T, rad
-OMEGA = 4  # the rate that carries the heading between samples, rad/s
-SPEED = 5  # forward speed, m/s
-GYRO_BIAS, ACCEL_BIAS = 6, 7  # the estimated offsets
-GYRO = 8  # the latest gyro reading (the rate is it less the bias); NaN before the first
-T_IMU = 9  # the latest IMU sample, s
-CARRIED = 10  # heading change since the last gyro sample that a gyro sample replaces
-HAVE_IMU = 11  # 1.0 once a gyro sample has come
-T_ODO = 12  # the latest odometry push, s
-THETA_AT_ODO = 13  # fused heading at the latest odometry push
-THETA_ODO = 14  # the odometry's own heading: the start plus its increments
-READ_T, READ_X, READ_Y, READ_TH = 15, 16, 17, 18  # the latest raw odometry reading (push_readings)
-COLUMNS = 19
-
-# Why a push was refused (the kernels return ``row · 8 + reason``, or -1 when all was well).
-_BACKWARDS, _NO_PERIOD, _NOT_FINITE, _NO_ROW = 1, 2, 3, 4
-_REASONS = {
-    _NO_ROW: "the bank has no such row",
-    _BACKWARDS: "time went backwards",
-    _NO_PERIOD: "the sample covers no time after the previous one",
-    _NOT_FINITE: "a reading is not a finite number",
-}
-
-ROWS = int64[:]
-TABLE = float64[:, :]
-
-
-@njit(cache=True)
-def _advance(s: np.ndarray, r: int, t: float) -> None:
-    """Carry row ``r``'s heading forward to ``t`` at its current rate."""
-    t = max(t, s[r, T])
-    step = s[r, OMEGA] * (t - s[r, T])
-    s[r, THETA] += step
-    s[r, CARRIED] += step
-    s[r, T] = t
-
-
-@njit(cache=True)
-def _arc(x: float, y: float, theta0: float, theta1: float, distance: float) -> tuple[float, float]:
-    """``(x, y)`` moved ``distance`` along the circular arc turning from ``theta0`` to ``theta1``.
-
-    The chord is ``distance·sin(Δθ/2)/(Δθ/2)`` along the mean heading.
-
-    >>> [round(v, 12) for v in _arc(0.0, 0.0, 0.0, math.pi, math.pi)]  # half a unit circle
-    [0.0, 2.0]
-    """
-    half = 0.5 * (theta1 - theta0)
-    # sin(h)/h; below 1e-4 its series to h², whose error (h⁴/120) is under 1e-18.
-    ratio = math.sin(half) / half if abs(half) > 1e-4 else 1.0 - half * half / 6.0
-    chord = distance * ratio
-    mid = theta0 + half
-    return x + chord * math.cos(mid), y + chord * math.sin(mid)
-
-
-@njit(cache=True)
-def _refused(
-    s: np.ndarray, rows: np.ndarray, t: float, since: int, values: np.ndarray, news_only: bool
-) -> int:
-    """``row · 8 + reason`` for the first row a push at ``t`` must not touch, or -1.
-
-    ``since`` is the column of the row's previous push of this kind; ``values``
-    the push's readings, which must all be finite. With ``news_only``, rows whose
-    latest raw reading is no older than ``t`` are not pushed, and not checked.
-    """
-    for k in range(rows.size):
-        r = rows[k]
-        if not 0 <= r < s.shape[0]:
-            return k * 8 + _NO_ROW
-        if not math.isfinite(t):
-            return k * 8 + _NOT_FINITE
-        if news_only and not t > s[r, READ_T]:
-            continue
-        for j in range(values.shape[1]):
-            if not math.isfinite(values[k, j]):
-                return k * 8 + _NOT_FINITE
-        if t < s[r, T] - _EPS:
-            return k * 8 + _BACKWARDS
-        if not max(t, s[r, T]) - s[r, since] > 0:
-            return k * 8 + _NO_PERIOD
-    return -1
-
-
-@njit(int64(TABLE, ROWS, float64, TABLE), cache=True)
-def _push_imu(s: np.ndarray, rows: np.ndarray, t: float, readings: np.ndarray) -> int:
-    """IMU samples ``readings`` (``ax, ay, gyro`` per row) at ``t``; see :meth:`FusionBank.push_imu`."""
-    refused = _refused(s, rows, t, T_IMU, readings, False)
-    if refused >= 0:
-        return refused
-    for k in range(rows.size):
-        r = rows[k]
-        _advance(s, r, t)
-        period = s[r, T] - s[r, T_IMU]
-        gyro = readings[k, 2]
-        rate = gyro - s[r, GYRO_BIAS]
-        turn = rate * period
-        s[r, THETA] += turn - s[r, CARRIED]
-        s[r, CARRIED] = 0.0
-        s[r, OMEGA] = rate
-        s[r, GYRO] = gyro
-        s[r, SPEED] = (readings[k, 0] - s[r, ACCEL_BIAS]) * period + s[r, SPEED] * math.cos(turn)
-        s[r, T_IMU] = s[r, T]
-        s[r, HAVE_IMU] = 1.0
-    return -1
-
-
-@njit(cache=True)
-def _odometry(
-    s: np.ndarray,
-    r: int,
-    t: float,
-    d: float,
-    turn: float,
-    has_turn: bool,
-    heading_tau: float,
-    speed_tau: float,
-    gyro_bias_on: bool,
-    accel_bias_on: bool,
-) -> None:
-    """Row ``r`` takes forward travel ``d`` and (``has_turn``) heading change ``turn`` up to ``t``."""
-    _advance(s, r, t)
-    period = s[r, T] - s[r, T_ODO]
-    if has_turn:
-        s[r, THETA_ODO] += turn
-    else:
-        s[r, THETA_ODO] += s[r, THETA] - s[r, THETA_AT_ODO]  # no news: follow the fused heading
-    have_imu = s[r, HAVE_IMU] > 0.0
-    if not have_imu:
-        # No gyro yet: the heading is the odometry's, and a gyro sample will replace this part.
-        if has_turn:
-            s[r, CARRIED] += s[r, THETA_ODO] - s[r, THETA]
-            s[r, THETA] = s[r, THETA_ODO]
-            s[r, OMEGA] = turn / period
-    elif not math.isnan(heading_tau):
-        residual = s[r, THETA_ODO] - s[r, THETA]
-        s[r, THETA] += min(2.0 * period / heading_tau, 1.0) * residual
-        if gyro_bias_on:
-            s[r, GYRO_BIAS] -= period / heading_tau**2 * residual
-            s[r, OMEGA] = s[r, GYRO] - s[r, GYRO_BIAS]
-    s[r, X], s[r, Y] = _arc(s[r, X], s[r, Y], s[r, THETA_AT_ODO], s[r, THETA], d)
-    s[r, THETA_AT_ODO] = s[r, THETA]
-    speed = d / period
-    if not have_imu:
-        s[r, SPEED] = speed
-    else:
-        residual = speed - s[r, SPEED]
-        s[r, SPEED] += min(2.0 * period / speed_tau, 1.0) * residual
-        if accel_bias_on:
-            s[r, ACCEL_BIAS] -= period / speed_tau**2 * residual
-    s[r, T_ODO] = s[r, T]
-
-
-@njit(int64(TABLE, ROWS, float64, TABLE, boolean, float64, float64, boolean, boolean), cache=True)
-def _push_odometry(
-    s: np.ndarray,
-    rows: np.ndarray,
-    t: float,
-    increments: np.ndarray,
-    has_turn: bool,
-    heading_tau: float,
-    speed_tau: float,
-    gyro_bias_on: bool,
-    accel_bias_on: bool,
-) -> int:
-    """Odometry increments (``d_forward, d_theta`` per row) up to ``t``; see
-    :meth:`FusionBank.push_odometry`."""
-    refused = _refused(s, rows, t, T_ODO, increments, False)
-    if refused >= 0:
-        return refused
-    for k in range(rows.size):
-        d, turn = increments[k, 0], increments[k, 1]
-        _odometry(s, rows[k], t, d, turn, has_turn, heading_tau, speed_tau, gyro_bias_on, accel_bias_on)
-    return -1
-
-
-@njit(int64(TABLE, ROWS, float64, TABLE, float64, float64, boolean, boolean), cache=True)
-def _push_readings(
-    s: np.ndarray,
-    rows: np.ndarray,
-    t: float,
-    poses: np.ndarray,
-    heading_tau: float,
-    speed_tau: float,
-    gyro_bias_on: bool,
-    accel_bias_on: bool,
-) -> int:
-    """Raw odometry readings ``(x, y, θ)`` at ``t``: the travel since each row's previous reading,
-    along the mean of the two headings; see :meth:`FusionBank.push_readings`."""
-    refused = _refused(s, rows, t, T_ODO, poses, True)
-    if refused >= 0:
-        return refused
-    for k in range(rows.size):
-        r = rows[k]
-        if not t > s[r, READ_T]:
-            continue
-        x, y, th = poses[k, 0], poses[k, 1], poses[k, 2]
-        mid = 0.5 * (th + s[r, READ_TH])
-        forward = (x - s[r, READ_X]) * math.cos(mid) + (y - s[r, READ_Y]) * math.sin(mid)
-        turn = th - s[r, READ_TH]
-        s[r, READ_T], s[r, READ_X], s[r, READ_Y], s[r, READ_TH] = t, x, y, th
-        _odometry(s, r, t, forward, turn, True, heading_tau, speed_tau, gyro_bias_on, accel_bias_on)
-    return -1
-
-
-@njit(int64(TABLE, ROWS, TABLE), cache=True)
-def _estimates(s: np.ndarray, rows: np.ndarray, out: np.ndarray) -> int:
-    """Each row's ``x, y, θ, vx, vy, speed, yaw rate`` at its latest push, into ``out``: the position
-    carried forward from its latest odometry at its speed."""
-    for k in range(rows.size):
-        if not 0 <= rows[k] < s.shape[0]:
-            return k * 8 + _NO_ROW
-    for k in range(rows.size):
-        r = rows[k]
-        x, y = _arc(s[r, X], s[r, Y], s[r, THETA_AT_ODO], s[r, THETA], s[r, SPEED] * (s[r, T] - s[r, T_ODO]))
-        theta, speed = s[r, THETA], s[r, SPEED]
-        out[k, 0], out[k, 1], out[k, 2] = x, y, theta
-        out[k, 3], out[k, 4] = speed * math.cos(theta), speed * math.sin(theta)
-        out[k, 5], out[k, 6] = speed, s[r, OMEGA]
-    return -1
-
-
 class FusionBank:
     """The complementary filters of ``n`` wheeled robots, one row each; see the module docstring.
 
@@ -389,9 +161,12 @@ class FusionBank:
         poses = np.asarray(poses0, dtype=np.float64)
         if poses.ndim != 2 or poses.shape[1] != 3:
             raise ValueError(f"poses0 must be rows of three numbers (x, y, theta), got {poses0!r}")
+        from agents import fusion_kernels  # numba, loaded when a robot first fuses, not with the brains
+
+        self._k = fusion_kernels
         self.config = FusionConfig() if config is None else config
         self.n = len(poses)
-        self.table = np.full((self.n, COLUMNS), math.nan)
+        self.table = np.full((self.n, fusion_kernels.COLUMNS), math.nan)
         self._all = np.arange(self.n, dtype=np.int64)
         cfg = self.config
         self._gains = (
@@ -427,16 +202,18 @@ class FusionBank:
         for name, values in (("poses", poses), ("speed0", speed), ("yaw_rate0", rate)):
             if not np.all(np.isfinite(values)):
                 raise ValueError(f"{name} must be finite numbers, got {values!r}")
-        s = self.table
+        s, c = self.table, self._k
         s[rows] = 0.0
-        s[rows, T] = s[rows, T_IMU] = s[rows, T_ODO] = t0
-        s[rows, X], s[rows, Y] = poses[:, 0], poses[:, 1]
-        s[rows, THETA] = s[rows, THETA_AT_ODO] = s[rows, THETA_ODO] = poses[:, 2]
-        s[rows, OMEGA], s[rows, SPEED] = rate, speed
-        s[rows, GYRO] = math.nan
-        s[rows, READ_T] = t0 if readings is not None else math.inf
+        s[rows, c.T] = s[rows, c.T_IMU] = s[rows, c.T_ODO] = t0
+        s[rows, c.X], s[rows, c.Y] = poses[:, 0], poses[:, 1]
+        s[rows, c.THETA] = s[rows, c.THETA_AT_ODO] = s[rows, c.THETA_ODO] = poses[:, 2]
+        s[rows, c.OMEGA], s[rows, c.SPEED] = rate, speed
+        s[rows, c.GYRO] = math.nan
+        s[rows, c.READ_T] = t0 if readings is not None else math.inf
         if readings is not None:
-            s[np.ix_(rows, [READ_X, READ_Y, READ_TH])] = np.asarray(readings, dtype=np.float64).reshape(k, 3)
+            s[np.ix_(rows, [c.READ_X, c.READ_Y, c.READ_TH])] = np.asarray(readings, dtype=np.float64).reshape(
+                k, 3
+            )
 
     def push_imu(
         self, t: float, accel_body: ArrayLike, gyro_z: ArrayLike, rows: ArrayLike | None = None
@@ -453,7 +230,7 @@ class FusionBank:
         readings = np.empty((len(rows), 3))
         readings[:, :2] = np.asarray(accel_body, dtype=np.float64).reshape(len(rows), 2)
         readings[:, 2] = np.asarray(gyro_z, dtype=np.float64).reshape(len(rows))
-        self._check(_push_imu(self.table, rows, float(t), readings), rows, t, "an IMU sample")
+        self._check(self._k.push_imu(self.table, rows, float(t), readings), rows, t, "an IMU sample")
 
     def push_odometry(
         self, t: float, d_forward: ArrayLike, d_theta: ArrayLike | None = None, rows: ArrayLike | None = None
@@ -469,7 +246,9 @@ class FusionBank:
         increments[:, 0] = np.asarray(d_forward, dtype=np.float64).reshape(len(rows))
         if d_theta is not None:
             increments[:, 1] = np.asarray(d_theta, dtype=np.float64).reshape(len(rows))
-        refused = _push_odometry(self.table, rows, float(t), increments, d_theta is not None, *self._gains)
+        refused = self._k.push_odometry(
+            self.table, rows, float(t), increments, d_theta is not None, *self._gains
+        )
         self._check(refused, rows, t, "an odometry increment")
 
     def push_readings(self, t: float, poses: ArrayLike, rows: ArrayLike | None = None) -> None:
@@ -483,7 +262,10 @@ class FusionBank:
         rows = self._rows(rows)
         poses = np.asarray(poses, dtype=np.float64).reshape(len(rows), 3)
         self._check(
-            _push_readings(self.table, rows, float(t), poses, *self._gains), rows, t, "an odometry reading"
+            self._k.push_readings(self.table, rows, float(t), poses, *self._gains),
+            rows,
+            t,
+            "an odometry reading",
         )
 
     def estimates(self, rows: ArrayLike | None = None) -> NDArray[np.float64]:
@@ -491,7 +273,7 @@ class FusionBank:
         carried forward from its latest odometry)."""
         rows = self._rows(rows)
         out = np.empty((len(rows), 7))
-        self._check(_estimates(self.table, rows, out), rows, self.table[0, T], "an estimate")
+        self._check(self._k.estimates(self.table, rows, out), rows, self.table[0, self._k.T], "an estimate")
         return out
 
     def poses(self, rows: ArrayLike | None = None) -> NDArray[np.float64]:
@@ -501,9 +283,9 @@ class FusionBank:
     def state(self, row: int) -> FusionState:
         """Row ``row``'s estimate at its latest push."""
         x, y, theta, vx, vy, speed, rate = self.estimates([row])[0].tolist()
-        s = self.table[row]
+        s, c = self.table[row], self._k
         return FusionState(
-            float(s[T]), x, y, theta, vx, vy, speed, rate, float(s[GYRO_BIAS]), float(s[ACCEL_BIAS])
+            float(s[c.T]), x, y, theta, vx, vy, speed, rate, float(s[c.GYRO_BIAS]), float(s[c.ACCEL_BIAS])
         )
 
     def _rows(self, rows: ArrayLike | None) -> NDArray[np.int64]:
@@ -513,4 +295,4 @@ class FusionBank:
     def _check(self, refused: int, rows: NDArray[np.int64], t: float, what: str) -> None:
         if refused >= 0:
             row = int(rows[refused // 8])
-            raise ValueError(f"{what} at {t} for row {row} refused: {_REASONS[refused % 8]}")
+            raise ValueError(f"{what} at {t} for row {row} refused: {self._k.REASONS[refused % 8]}")
