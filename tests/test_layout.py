@@ -12,7 +12,7 @@ PACKAGES = ("comms", "agents", "swarm", "scenarios")
 STDLIB = set(sys.stdlib_module_names)
 ALLOWED = {
     "comms": {"comms", "zenoh"},
-    # numba: the brains' per-robot filters are compiled loops (agents.odometry_fusion); it runs on a
+    # numba: the brains' per-robot filters are compiled loops (agents.fusion_kernels); it runs on a
     # robot's own CPU (x86-64 and aarch64), as numpy does.
     "agents": {"agents", "comms", "numpy", "numba", "scipy"},
 }
