@@ -133,6 +133,13 @@ class FusionState:
         return np.array([self.x, self.y, self.theta])
 
 
+def load_kernels() -> None:
+    """Load the filter's compiled loops now (on a fresh install, compile them: seconds), not at a
+    robot's first odometry reading: a process paced by the wall clock (``swarm agent``) calls it
+    before its clock starts, so that its robot answers from the first tick."""
+    from agents import fusion_kernels  # noqa: F401  (numba: imported here, not with the brains)
+
+
 class FusionBank:
     """The complementary filters of ``n`` wheeled robots, one row each; see the module docstring.
 

@@ -236,3 +236,24 @@ def test_with_the_simulated_sensors_the_fused_heading_follows_odometry_and_learn
     assert fused < 1.5 * odometry + 0.02
     assert state.gyro_bias == pytest.approx(imu.gyro_bias[0], abs=0.01)
     assert state.speed == pytest.approx(v, abs=0.02)
+
+
+def test_the_filters_kernels_load_with_a_fusing_agent_not_with_the_brains():
+    """In a fresh interpreter: the command's parser and the scenarios import no numba, and an agent
+    process whose robot fuses its odometry has the kernels loaded before its clock starts (on a
+    fresh install compiling them takes seconds, which a real-time robot must not spend at t = 0)."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys\n"
+        "from swarm.cli.main import build_parser\n"
+        "build_parser()\n"
+        "assert 'numba' not in sys.modules, 'the parser loaded numba'\n"
+        "from swarm.procs.agent import AgentProcess\n"
+        "from swarm.scenario import spec\n"
+        "AgentProcess(spec.load('relay'), 1)\n"
+        "assert 'agents.fusion_kernels' in sys.modules, 'the agent left its kernels for later'\n"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr

@@ -46,6 +46,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 import zenoh
 
+from agents.odometry_fusion import load_kernels
 from agents.robot import RobotAgent
 from comms import keys
 from comms.wire import Frame, Inbox, RunKey, WireError, decode, encode
@@ -101,6 +102,8 @@ class AgentProcess:
         fleet = Fleet([robot_limits(r) for r in sc.expanded_robots()])
         poses0, offsets = start_poses(sc)
         self.config = agent_configs(sc, fleet, poses0, offsets)[robot]
+        if self.config.estimator.mode == "odometry":
+            load_kernels()  # before the world's clock starts: compiling takes seconds on a fresh install
         self.secret = sc.comms.key.encode() or None
         self.epoch = secrets.randbits(32)  # this agent's stream: the world echoes it (the handshake)
         self.key: RunKey | None = None  # the run's, once the handshake has told which run is live
