@@ -317,7 +317,6 @@ class Run:
         self.leadership = Leadership(self) if sc.leadership.enabled else None
         # Where the slots are: the mission's, or with front handovers the plan the leader of the moment
         # announced (agents.reassign), what the formation error is measured against.
-        self._front = sc.leadership.enabled and sc.formation.handover == "front"
         self.formation = SlotPlan.fixed(self.offsets)
         if sc.comms.transport == "zenoh" and not authenticated(self.key):
             warn_open("swarm run")  # once the swarm is up: a run that fails to start says only why
@@ -460,9 +459,8 @@ class Run:
                 self._own.on_odometry(world.t, pose[self._hosted], body[self._hosted, 0])
         t_move = world.t - self.scenario.leader.warmup
         if lead is not None and t_move >= 0 and not self.motion.done:
-            slot = (0.0, 0.0)
-            if self.leadership:  # where the leader's brain says its slot is (a front handover moves it)
-                slot = self.agents[lead].lead_slot(world.t) if self._front else tuple(self.offsets[lead])
+            # Where the leader's brain says its slot is (a front handover moves it).
+            slot = self.agents[lead].lead_slot(world.t) if self.leadership else (0.0, 0.0)
             cmd_v[lead], cmd_w[lead] = self.motion.command(t_move, world.pose[lead], slot, lead)
         self._track(cmd_v, cmd_w, alive, lead, driven, moving=t_move >= 0)
         if driven is not None:
@@ -485,7 +483,7 @@ class Run:
                     odometry = self.odometry.poses() if self.odometry.model is not None else None
                     estimate = self.agents[robot].estimator.position
                     t = float(samples.t[k])
-                    slots = self.formation.offsets(t) if self._front else self.offsets
+                    slots = self.formation.offsets(t)
                     self.trace.record(t, world.pose, estimate, robot, slots, alive, odometry)
             if self._own is not None:
                 self._hosted_imu(samples, alive)
@@ -557,6 +555,7 @@ class Run:
         self.readings = r
         bounds = np.searchsorted(r.observer, np.arange(self.n + 1))
         tau = self.scenario.follower.correction_tau
+        poses = None if self.flock is None else self.own_poses()  # the hosted followers' own, once
         for observer in np.flatnonzero((bounds[1:] > bounds[:-1]) & alive).tolist():
             lo, hi = bounds[observer], bounds[observer + 1]
             if observer in self.agents:
@@ -564,12 +563,15 @@ class Run:
                     world.t, r.target[lo:hi], r.range[lo:hi], r.bearing[lo:hi]
                 )
             elif self.flock is not None:  # a hosted follower of the one leader (leadership off)
-                self._hosted_sees(observer, r.target[lo:hi], r.range[lo:hi], r.bearing[lo:hi], tau)
+                readings = r.target[lo:hi], r.range[lo:hi], r.bearing[lo:hi]
+                self._hosted_sees(observer, poses[observer], *readings, tau)
 
-    def _hosted_sees(self, robot: int, targets, distances, bearings, tau: float) -> None:
-        """A hosted follower's brain takes its readings (as :meth:`RobotAgent.on_range_bearing`)."""
+    def _hosted_sees(
+        self, robot: int, pose: NDArray[np.float64], targets, distances, bearings, tau: float
+    ) -> None:
+        """A hosted follower's brain takes its readings (as :meth:`RobotAgent.on_range_bearing`), from
+        ``pose``, where it thinks it is (:meth:`own_poses`)."""
         row = int(self._row_of[robot])
-        pose = self.odometry.poses()[robot] if self._own is None else self._own.poses()[row]
         seen, slots = ahead_sightings(pose, robot, self.lead, self.offsets, targets, distances, bearings)
         if len(seen):
             self.flock.see(row, self.world.t, seen, slots, tau)
