@@ -119,12 +119,6 @@ class SlotPlan:
             return self.to
         return self.frm + s * (self.to - self.frm)
 
-    def offset(self, robot: int, t: float) -> tuple[float, float]:
-        """Robot ``robot``'s slot at ``t``."""
-        s = self.fraction(t)
-        (fx, fy), (tx, ty) = self.frm[robot].tolist(), self.to[robot].tolist()
-        return fx + s * (tx - fx), fy + s * (ty - fy)
-
 
 def front_plan(plan: SlotPlan, slots: ArrayLike, front: int, leader: int, t: float) -> SlotPlan | None:
     """The plan a new ``leader`` broadcasts at ``t``: the formation re-formed with it in front.

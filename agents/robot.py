@@ -228,13 +228,15 @@ class RobotAgent:
             position, heading = self.stream_pose(pose)
             self.leader.take_over(position, heading, velocity, t, odometry)
 
+    def slots(self, t: float) -> NDArray[np.float64] | tuple[tuple[float, float], ...]:
+        """Every robot's slot in the formation's frame at ``t``, by id: the mission's, unless a front
+        handover's plan moves them (:class:`agents.front.FrontHandover`)."""
+        return self.config.slots if self.front is None else self.front.plan.offsets(t)
+
     def lead_slot(self, t: float) -> tuple[float, float]:
         """Its slot in the formation's frame at ``t``: where its driver (a route, a person) should put
-        it relative to the formation's reference point. Its start slot unless a front handover
-        moves it."""
-        if self.front is None:
-            return self.config.offset
-        return self.front.plan.offset(self.robot, t)
+        it relative to the formation's reference point (:meth:`slots`)."""
+        return tuple(float(v) for v in self.slots(t)[self.robot])
 
     def stream_pose(self, pose: ArrayLike) -> tuple[NDArray[np.float64], float]:
         """Where odometry ``pose`` ``(x, y, θ)`` is in the formation's stream coordinates.
@@ -310,7 +312,7 @@ class RobotAgent:
             self.pose,
             self.robot,
             leader,
-            self.config.slots if self.front is None else self.front.plan.offsets(t),
+            self.slots(t),
             targets,
             np.asarray(distances),
             np.asarray(bearings),
@@ -380,7 +382,7 @@ class RobotAgent:
                 if self.front.moving(t):  # a planned handover waits while the formation re-forms
                     role.defer(ordered)
                     return events
-            return events + role.plan(t, battery, ordered, self._goal_distances())
+            return events + role.plan(t, battery, ordered, self._goal_distances(t))
         if self.front is not None:
             plan = self.front.follow(self.following, self.term)
             if plan is not None and self.follower is not None:
@@ -397,13 +399,13 @@ class RobotAgent:
             self.follow(leader, elector.term)
         return events
 
-    def _goal_distances(self) -> dict[int, float] | None:
+    def _goal_distances(self, t: float) -> dict[int, float] | None:
         """Each present robot's distance to the goal, where the formation puts it around this leader."""
         goal = self.role.policy.goal
         if goal is None:
             return None
         x, y, th = (float(v) for v in self.pose)
-        slots = np.asarray(self.config.slots, dtype=np.float64)
+        slots = np.asarray(self.slots(t), dtype=np.float64)
         own = slots[self.robot]
         distances = {}
         for robot in self.role.members | {self.robot}:

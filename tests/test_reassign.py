@@ -93,7 +93,7 @@ def test_the_slots_move_on_one_schedule_from_rest_to_rest():
     early, late = plan.offsets(10.4), plan.offsets(12.0)
     assert early[0, 0] == pytest.approx(2.0 * (3 * 0.01 - 2 * 0.001))  # smoothstep: slow off the mark
     assert late.tolist() == [[1.0, 0.0], [1.0, 1.5]]  # half-way in time, half-way for both
-    assert plan.offset(1, 12.0) == (1.0, 1.5)
+    assert plan.offsets(12.0)[1].tolist() == [1.0, 1.5]
 
 
 def test_a_plan_crosses_the_wire_and_a_bad_one_is_refused():
