@@ -16,9 +16,15 @@ follower test: a world and two agents).
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
+import hashlib
+import importlib
+import importlib.util
 import multiprocessing
 import os
 import subprocess
+import tempfile
 from pathlib import Path
 
 import pytest
@@ -47,6 +53,40 @@ for fd, path in ((1, log), (2, errors)):
 from swarm.cli.procs import main
 sys.exit(main(args))
 """
+
+KERNELS = ("swarm.sim.kernels", "agents.fusion_kernels")
+"""The numba modules: each compiles its kernels when first imported after a fresh clone or an edit
+(7–10 s and 3–5 s of CPU), then loads them from numba's cache beside it (about a second)."""
+
+
+@contextlib.contextmanager
+def _only_one_compiles(module: str):
+    """Hold a lock of ``module``'s own (a file in the temporary directory, per source file) while
+    importing it: another process importing it meanwhile waits, then loads what this one cached."""
+    origin = importlib.util.find_spec(module).origin
+    digest = hashlib.sha256(origin.encode()).hexdigest()[:16]
+    with open(Path(tempfile.gettempdir()) / f"swarm-numba-{digest}.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(lock, fcntl.LOCK_UN)
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    """In each pytest-xdist worker, before it collects (which imports both numba modules, through
+    the doctests if nothing else): import them in turns. Without it, every worker of a fresh clone
+    compiles both sets of kernels at once (some 13 s of CPU each); with it, worker 0 compiles the
+    simulator's while worker 1 compiles the filters', and each then loads the other's from the
+    cache. Nothing else changes: every worker imports both modules anyway."""
+    worker = getattr(config, "workerinput", None)
+    if worker is None:  # the controller, or a run without xdist: one process, nothing to share
+        return
+    first = int(worker["workerid"].removeprefix("gw")) % len(KERNELS)
+    for module in KERNELS[first:] + KERNELS[:first]:
+        with _only_one_compiles(module):
+            importlib.import_module(module)
+
 
 _server: multiprocessing.context.BaseContext | None = None
 
