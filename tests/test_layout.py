@@ -1,6 +1,7 @@
 """The architecture: dependencies point one way, no import circles, and the data ships with the package."""
 
 import ast
+import functools
 import sys
 from importlib import resources
 from pathlib import Path
@@ -33,10 +34,12 @@ def _type_checking(node: ast.If) -> bool:
     )
 
 
-def imports(path: Path) -> list[str]:
+@functools.cache
+def imports(path: Path) -> tuple[str, ...]:
     """Every module ``path`` imports at run time (anywhere, functions included; not under TYPE_CHECKING).
 
-    ``from a.b import c`` names ``a.b.c`` when that is a module of ours, else ``a.b``.
+    ``from a.b import c`` names ``a.b.c`` when that is a module of ours, else ``a.b``. Parsed once
+    per file and process (the tests below read every file, each parse of all of them some 0.4 s).
     """
     found: list[str] = []
 
@@ -55,7 +58,7 @@ def imports(path: Path) -> list[str]:
             visit(child)
 
     visit(ast.parse(path.read_text()))
-    return found
+    return tuple(found)
 
 
 def graph() -> dict[str, set[str]]:
