@@ -1,6 +1,7 @@
 """The front handover: the re-forming plan, its wire format, and a run with it."""
 
 import itertools
+import json
 import math
 from pathlib import Path
 
@@ -187,15 +188,67 @@ def test_a_forged_malformed_or_foreign_plan_moves_no_slot_and_is_counted():
         run.close()
 
 
-def test_robots_in_their_own_processes_refuse_front_handovers_on_one_line(tmp_path):
-    """The world process drives the leader from the mission's slots: front handovers run in
-    process only, and both processes say so before they open anything."""
-    from swarm.procs.agent import AgentProcess
-    from swarm.procs.world import WorldProcess
-    from swarm.scenario.schema import ScenarioError
+def test_the_world_process_drives_by_the_leaders_plan_and_drops_any_other(tmp_path):
+    """``swarm world`` takes the slots from the leader's FORMATION frames, as its robots do: junk,
+    a frame without the run's key, a plan no leader could make, and an older term's are dropped
+    and counted; a sound plan from a robot that does not lead moves nothing; the leader's does,
+    with a ``formation`` event."""
+    import io
 
-    sc = scenario.load("relay", ["formation.handover=front"])
-    with pytest.raises(ScenarioError, match=r'handover = "front" runs in process only .* swarm world'):
-        WorldProcess(sc, tmp_path)
-    with pytest.raises(ScenarioError, match=r"in process only .* swarm agent"):
-        AgentProcess(sc, 1)
+    from swarm.procs.world import WorldProcess
+
+    world = WorldProcess(scenario.load("relay", ["formation.handover=front"]), tmp_path)
+    world._events, world.log = io.StringIO(), None
+    slots = world.plant.offsets
+    world.leader, world.leader_term = 1, 3
+    sound = front_plan(SlotPlan.fixed(slots), slots, 0, 1, 2.0)
+    world._plan(keys.formation("relay", 1), b"\x00junk")
+    world._plan(keys.formation("relay", 1), encode_plan(sound, 1, 3, 1, 2.0))  # no key
+    world._plan(
+        keys.formation("relay", 1),
+        encode_plan(SlotPlan(slots, slots * 1.5, 2.0, 4.0), 1, 3, 2, 2.0, world.key),
+    )
+    world._plan(keys.formation("relay", 2), encode_plan(sound, 2, 3, 1, 2.0, world.key))  # not the leader
+    world._follow_plan(2.0)
+    assert world.plan.same(SlotPlan.fixed(slots)) and not world.records
+    dropped = world.plan_inboxes[1].dropped
+    assert dropped["malformed"] == dropped["unauthenticated"] == dropped["bad_payload"] == 1
+    world._plan(keys.formation("relay", 1), encode_plan(sound, 1, 3, 3, 2.1, world.key))
+    world._plan(keys.formation("relay", 1), encode_plan(SlotPlan.fixed(slots), 1, 2, 4, 2.2, world.key))
+    assert world.plan_inboxes[1].dropped["stale_term"] == 1  # term 2 after term 3
+    world._follow_plan(2.2)
+    assert world.plan.same(sound)
+    assert [(e["kind"], e["robot"], e["term"]) for e in world.records] == [("formation", 1, 3)]
+
+
+@pytest.mark.realtime
+@pytest.mark.xdist_group("realtime")
+def test_front_handovers_across_processes_re_form_around_the_new_leader(tmp_path, forked):
+    """relay with every robot in its own process and front handovers: the first scheduled handover
+    (about 4.7 s) re-forms the wedge around its new leader, on the plan it broadcast, which the
+    world drives and measures by (the others move metres in the formation's frame; measured
+    against the mission's slots they would be that far off)."""
+    from test_processes import Swarm
+
+    sets = [
+        "formation.handover=front",
+        "leadership.rotate_every=4.0",
+        "output.log=false",
+        "output.plot=false",
+    ]
+    s = Swarm(tmp_path, "relay", 5, 10, sets, start=forked)
+    try:
+        metrics = s.finish()
+        events = [json.loads(line) for line in (s.out / "events.jsonl").read_text().splitlines()]
+    finally:
+        s.close()
+    handover = next(e for e in events if e["kind"] == "handover")
+    plans = [e for e in events if e["kind"] == "formation"]
+    assert handover["reason"] == "schedule" and plans and plans[0]["robot"] == handover["robot"]
+    plan = SlotPlan(
+        np.array(plans[0]["from"]), np.array(plans[0]["to"]), plans[0]["start"], plans[0]["duration"]
+    )
+    moved = np.hypot(*(plan.offsets(10.0) - plan.frm).T)
+    assert moved.max() > 1.0  # measured: 1.7 m by the end
+    assert metrics["leadership"]["formation"]["rms_m"] < 0.15  # measured: 0.04 m
+    assert metrics["collisions"]["robot"] == 0

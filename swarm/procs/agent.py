@@ -61,7 +61,7 @@ from swarm.procs.protocol import (
 )
 from swarm.run.runner import warn_open
 from swarm.scenario.configs import agent_configs
-from swarm.scenario.spec import Scenario, in_process_only, robot_limits
+from swarm.scenario.spec import Scenario, robot_limits
 from swarm.sim.kinematics import Fleet
 from swarm.sim.plant import start_poses
 
@@ -97,7 +97,6 @@ class AgentProcess:
             raise ValueError(f"--robot {robot} is not one of the {n} robots of {scenario.name}")
         self.scenario = sc = scenario
         self.robot = robot
-        in_process_only(sc, "swarm agent")
         self.options = options or AgentOptions()
         fleet = Fleet([robot_limits(r) for r in sc.expanded_robots()])
         poses0, offsets = start_poses(sc)

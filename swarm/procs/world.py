@@ -52,6 +52,7 @@ import zenoh
 from numpy.typing import NDArray
 
 from agents.messages import decode_symbols
+from agents.reassign import SlotPlan, decode_plan
 from agents.robot import order_frame
 from comms import keys
 from comms.wire import Inbox, Kind, RunKey, authenticated, encode
@@ -67,7 +68,7 @@ from swarm.run.leadership import HandoverLog
 from swarm.run.metrics import dropped_report, formation_errors, leadership_metrics
 from swarm.run.runner import DROP_EVENTS_S, StopRequest, warn_open
 from swarm.scenario.configs import scene_of
-from swarm.scenario.spec import Scenario, in_process_only, star_codec
+from swarm.scenario.spec import Scenario, star_codec
 from swarm.sim.battery import Batteries
 from swarm.sim.imu import ImuSamples
 from swarm.sim.plant import Plant, odometry_readout, range_bearing_sensors, with_overrides
@@ -127,7 +128,6 @@ class WorldProcess:
     ) -> None:
         self.options = options or WorldOptions()
         self.scenario = sc = with_overrides(scenario, seed, duration)
-        in_process_only(sc, "swarm world")
         self.plant = Plant(sc, np.random.Generator(np.random.PCG64(sc.seed)))
         self.out = Path(out)
         self.world = self.plant.world
@@ -155,6 +155,13 @@ class WorldProcess:
         self.trace_poses: list[NDArray[np.float64]] = []
         self.trace_leaders: list[int] = []
         self.trace_driven: list[NDArray[np.bool_]] = []
+        self.trace_slots: list[NDArray[np.float64]] = []
+        # Where the leader's brain says the slots are: the mission's, or a front handover's plan as the
+        # leader broadcasts it (its driver, the world's route, puts it in its slot of the plan).
+        self.front = sc.formation.handover == "front"
+        self.plan = SlotPlan.fixed(self.plant.offsets)
+        self._plans_of: dict[int, tuple[int, SlotPlan]] = {}  # each robot's latest plan, and its term
+        self.plan_inboxes = [Inbox(self.key, keys.sender) for _ in range(n)]
         # The world's side of rotating leadership, as in swarm run (swarm.run.leadership): batteries,
         # crashes and reboots (a SENSOR flag powers the robot's brain off and on), operator orders.
         lead = sc.leadership
@@ -191,6 +198,7 @@ class WorldProcess:
         self.token = self.bus.announce(keys.world(sc.swarm))
         self.inboxes = [Inbox(self.key, keys.sender) for _ in range(self.n)]  # DRIVE frames, per robot
         self.symbol_inboxes = [Inbox(self.key, keys.sender) for _ in range(self.n)]
+        self.plans = self.bus.subscribe(keys.formation(sc.swarm, "*")) if self.front else None
         self.shared_drops: Counter[str] = Counter()  # about no robot of the scenario's
         self._unknown_tokens: set[str] = set()
         self._reported_drops: dict[int | None, Counter[str]] = {}
@@ -305,6 +313,9 @@ class WorldProcess:
         self._drives(t)
         for message in self.symbols.drain():
             self._symbols(t, message.key, message.payload)
+        if self.plans is not None:
+            for message in self.plans.drain():
+                self._plan(message.key, message.payload)
         if t + 1e-9 >= self._next_drop_check:
             self._next_drop_check += DROP_EVENTS_S
             self._drop_events(t)
@@ -318,6 +329,8 @@ class WorldProcess:
             self._event({"t": t, "kind": "agent_answering" if fresh[i] else "agent_silent", "robot": int(i)})
         self.answering = fresh & heard
         self._choose_leader(t, driven)
+        if self.plans is not None:
+            self._follow_plan(t)
         v, w = np.zeros(self.n), np.zeros(self.n)
         t_move = t - sc.leader.warmup
         if t_move >= 0:
@@ -325,7 +338,7 @@ class WorldProcess:
             v[follow], w[follow] = self.drive_v[follow], self.drive_w[follow]
             lead = self.leader
             if lead is not None and not self.calibrating[lead] and not plant.motion.done:
-                slot = tuple(plant.offsets[lead]) if sc.leadership.enabled else (0.0, 0.0)
+                slot = tuple(self.plan.offsets(t)[lead]) if sc.leadership.enabled else (0.0, 0.0)
                 v[lead], w[lead] = plant.motion.command(t_move, world.pose[lead], slot, lead)
         before = world.pose[:, :2].copy()
         world.step(v, w)
@@ -388,6 +401,39 @@ class WorldProcess:
             t, m.leader, m.term, m.seq, s.direction.tolist(), s.level.tolist(), s.magnitude.tolist()
         )
 
+    def _plan(self, key: str, payload: bytes) -> None:
+        """A ``FORMATION`` frame: a robot's plan of the slots, kept until it is the leader's (it may
+        come before the leader's first drive frame says it leads). A bad one is dropped and counted:
+        malformed, forged, replayed or of an older term than that robot's last (its inbox), or one no
+        leader could have made (``bad_payload``)."""
+        robot = keys.robot_of(key)
+        if robot is None or robot >= self.n:
+            self.shared_drops["unknown_robot"] += 1
+            return
+        inbox = self.plan_inboxes[robot]
+        frame = inbox.accept(payload, key)
+        if frame is None:
+            return
+        try:
+            plan = decode_plan(frame, self.plant.offsets)
+        except ValueError:
+            inbox.dropped["bad_payload"] += 1
+            return
+        self._plans_of[robot] = (frame.term, plan)
+
+    def _follow_plan(self, t: float) -> None:
+        """Drive by the leader's plan of the slots, as its robots do (``FrontHandover.follow``): its
+        latest, if of its term (another robot's moves nothing); a ``formation`` event when it changes."""
+        lead = self.leader
+        term, plan = self._plans_of.get(lead, (-1, self.plan)) if lead is not None else (-1, self.plan)
+        if term < (self.leader_term or 0) or plan.same(self.plan):
+            return
+        self.plan = plan
+        details = {"from": plan.frm.tolist(), "to": plan.to.tolist(), "start": plan.start}
+        self._event(
+            {"t": t, "kind": "formation", "term": term, "robot": lead, **details, "duration": plan.duration}
+        )
+
     def _record(self, samples: ImuSamples | None, v: NDArray, w: NDArray, driven: NDArray[np.bool_]) -> None:
         world, log = self.world, self.log
         self._steps += 1
@@ -396,11 +442,12 @@ class WorldProcess:
             self.trace_poses.append(world.pose.copy())
             self.trace_leaders.append(-1 if self.leader is None else self.leader)
             self.trace_driven.append(driven.copy())
+            self.trace_slots.append(self.plan.offsets(world.t).copy())
             if log:
                 log.poses(world.t, world.pose, world.velocity)
                 log.commands(world.t, v, w)
                 if self.leader is not None and self.scenario.leadership.enabled:  # /formation, as swarm run
-                    now = world.pose[None], np.array([self.leader]), self.plant.offsets[None], driven[None]
+                    now = world.pose[None], np.array([self.leader]), self.trace_slots[-1][None], driven[None]
                     log.formation(world.t, formation_errors(*now)[0])
         if log:  # /roles: who leads (gold), whose brain is off or gone (grey), when either changes
             up = self.powered & self.present
@@ -416,7 +463,10 @@ class WorldProcess:
 
     def dropped(self) -> tuple[dict[int, Counter[str]], Counter[str]]:
         """What the world dropped, by reason: per robot whose keys it came on, and about none of them."""
-        robots = {i: self.inboxes[i].dropped + self.symbol_inboxes[i].dropped for i in range(self.n)}
+        robots = {
+            i: self.inboxes[i].dropped + self.symbol_inboxes[i].dropped + self.plan_inboxes[i].dropped
+            for i in range(self.n)
+        }
         return robots, self.shared_drops + self.bus.dropped()
 
     def _drop_events(self, t: float) -> None:
@@ -594,7 +644,7 @@ class WorldProcess:
         poses, leaders = np.array(self.trace_poses)[keep], leaders[keep]
         if sc.formation.frame == "start" and not sc.leadership.enabled:
             poses[np.arange(len(poses)), leaders, 2] = poses[0, leaders[0], 2]
-        slots = np.broadcast_to(self.plant.offsets, (len(poses), self.n, 2))
+        slots = np.array(self.trace_slots)[keep]
         return formation_errors(poses, leaders, slots, np.array(self.trace_driven)[keep])
 
     def _summary(self, report: dict) -> dict:
@@ -645,7 +695,7 @@ class WorldProcess:
         if not sc.leadership.enabled or not keep.any():
             return {}
         t, poses = np.array(self.trace_t)[keep], np.array(self.trace_poses)[keep]
-        slots = np.broadcast_to(self.plant.offsets, (len(poses), self.n, 2))
+        slots = np.array(self.trace_slots)[keep]
         period = 1.0 / sc.output.pose_rate_hz
         report = leadership_metrics(
             t,

@@ -190,7 +190,7 @@ class FormationSpec:
         offsets: for ``custom``, each follower's slot ``[x, y]`` in the leader's frame, m.
         frame: ``leader`` (the slots turn with the leader) or ``start`` (fixed in its start frame).
         handover: ``keep`` (every robot keeps its slot through a handover) or ``front`` (the new
-            leader takes the front slot, the others the slots of least motion; in process only).
+            leader takes the front slot, the others the slots of least motion).
     """
 
     shape: str = "wedge"
@@ -856,18 +856,6 @@ def star_codec(scenario: Scenario) -> StarCodec:
     """The codec the scenario's swarm agreed on (``[codec]``)."""
     c = scenario.codec
     return StarCodec(directions=c.directions, bits=c.bits, feedback=c.feedback)
-
-
-def in_process_only(scenario: Scenario, command: str) -> None:
-    """Refuse what only ``swarm run`` does, on one line: a front handover's re-forming (the world
-    process drives the leader from the mission's slots, not from its brain's plan).
-
-    Raises:
-        ScenarioError: ``formation.handover = "front"``.
-    """
-    if scenario.formation.handover == "front":
-        message = 'formation.handover = "front" runs in process only (swarm run)'
-        raise ScenarioError(f"{message}, not in {command}")
 
 
 def robot_limits(spec: RobotSpec) -> DiffDriveLimits | AckermannLimits:
