@@ -239,14 +239,14 @@ def test_hosted_followers_through_handovers_and_a_crash_equal_a_brain_each(brain
     connection, each woken only when it has work (agents.hosting): the same run, event for event.
 
     Brains that use only the odometry of their IMU samples skip whole cycles between heartbeats."""
-    # relay's events brought forward, so that 15 s hold them all (45 s as shipped)
-    soon = ["leadership.rotate_every=6.0", "leadership.crashes=[{t = 10.0, robot = -1, restart = 3.0}]"]
+    # relay's events brought forward, so that 9 s hold them all (45 s as shipped)
+    soon = ["leadership.rotate_every=3.5", "leadership.crashes=[{t = 6.0, robot = -1, restart = 2.0}]"]
     sc = scenario.load("relay", ["comms.transport=local", *soon, *brains])
-    runs = [Run(sc, Path("unused"), duration=15.0, host_followers=hosted) for hosted in (True, False)]
+    runs = [Run(sc, Path("unused"), duration=9.0, host_followers=hosted) for hosted in (True, False)]
     try:
         assert runs[0].host is not None and runs[1].host is None
         events: list[list[dict]] = [[], []]
-        for _ in range(1500):  # the handover at 6.6 s, the leader's crash at 10 s, its reboot at 13 s
+        for _ in range(900):  # the handover at 4.1 s, the leader's crash at 6 s, its reboot at 8 s
             for run, seen in zip(runs, events, strict=True):
                 run.step()
                 seen += run.events

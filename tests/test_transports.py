@@ -21,19 +21,19 @@ def outcome(name, transport, tmp_path, duration, *overrides):
 
 
 # The leadership scenarios' events brought forward, so that a short run holds them all. relay: an
-# election, a scheduled handover at 6.6 s, the leader's crash at 10 s (a split vote, then a new
-# leader) and its reboot at 13 s. partition_heal: the majority elects at 5.6 s, and at the heal (10 s)
-# the old leader steps down.
-RELAY_SOON = ("leadership.rotate_every=6.0", "leadership.crashes=[{t = 10.0, robot = -1, restart = 3.0}]")
-HEAL_SOON = ("comms.faults.partitions=[{start = 5.0, end = 10.0, groups = [[0, 1]]}]",)
+# election, a scheduled handover at 4.1 s, the leader's crash at 6 s (prevotes and votes refused,
+# then a new leader) and its reboot at 8 s. partition_heal: the majority elects at 3.65 s, and at
+# the heal (6 s) the old leader steps down.
+RELAY_SOON = ("leadership.rotate_every=3.5", "leadership.crashes=[{t = 6.0, robot = -1, restart = 2.0}]")
+HEAL_SOON = ("comms.faults.partitions=[{start = 3.0, end = 6.0, groups = [[0, 1]]}]",)
 
 
 @pytest.mark.parametrize(
     ("name", "duration", "overrides"),
     [
         ("experiment1", 8.0, ()),
-        ("relay", 15.0, RELAY_SOON),  # elections, a scheduled handover, a crash and a reboot
-        ("partition_heal", 12.0, ("comms.faults.loss=0.05", *HEAL_SOON)),  # faults are drawn identically too
+        ("relay", 9.0, RELAY_SOON),  # elections, a scheduled handover, a crash and a reboot
+        ("partition_heal", 7.5, ("comms.faults.loss=0.05", *HEAL_SOON)),  # faults are drawn identically too
         ("experiment1", 8.0, ("comms.zenoh.recovery=64",)),  # through zenoh.ext's advanced pub/sub
     ],
 )
