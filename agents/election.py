@@ -108,8 +108,9 @@ import math
 import secrets
 import struct
 from collections import Counter
-from collections.abc import Collection
+from collections.abc import Callable, Collection
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -414,6 +415,28 @@ class Elector:
         return self._deadline
 
     @property
+    def lease_from(self) -> int | None:
+        """The leader whose next heartbeat, in this term and with this robot's roster, would do nothing
+        but renew its lease and redraw its timer (what :meth:`renew` does); ``None`` if one could do more.
+
+        A follower that knows its term's leader and sees it present, with no pre-election or
+        transfer of its own under way: its tick at such a heartbeat emits nothing and sends nothing.
+        """
+        leader = self._leader
+        if (
+            leader is None
+            or leader == self.robot
+            or self._role != FOLLOWER
+            or self._prevoting
+            or self._transfer is not None
+            or self._deadline is None
+            or not self._leader_known
+            or leader not in self._present
+        ):
+            return None
+        return leader
+
+    @property
     def saved(self) -> tuple[int, int | None]:
         """``(term, voted_for)``: what Raft keeps on stable storage across a restart (and :attr:`roster`)."""
         return self._term, self._voted_for
@@ -433,6 +456,8 @@ class Elector:
         """
         if not 0.0 <= score <= 1.0:
             raise ValueError(f"score must be in [0, 1], got {score!r}")
+        if self._host is not None and self._host.holds(self.robot):
+            raise RuntimeError(f"robot {self.robot}: its host took heartbeats for it and did not renew it")
         self._t, self._score = t, score
         self._events = events = []
         if self._deadline is None:
@@ -469,8 +494,23 @@ class Elector:
         if self._transfer is not None:
             self._check_transfer()
         if self._host is not None:
-            self._host.wake_at(self.robot, self.next_wake)
+            leader = self.lease_from
+            lease = None if leader is None else (leader, self._term, self._roster_tail)
+            self._host.wake_at(self.robot, self.next_wake, lease)
         return events
+
+    def renew(self, t: float, beats: int, score: float) -> None:
+        """Its leader's ``beats`` heartbeats, the last at ``t``, that its host took for it while it had
+        nothing else to do (:attr:`lease_from`, :meth:`ElectionHost.settle`): what its ticks at them
+        would have done. Each renewed its lease and redrew its timer from ``score``, its score then;
+        only the last draw counts, the ones before it only advance its generator.
+        """
+        if beats > 1:
+            self._rng.random(beats - 1)  # the same stream as beats - 1 single draws
+        self._t, self._score = t, score
+        self._heard[self._leader] = t
+        self._leader_seen = t
+        self._reset_timer()
 
     def _receive(self) -> list[Frame]:
         """What arrived on its own subscription for it: authentic, new, from another robot."""
@@ -836,59 +876,114 @@ class ElectionHost:
     broadcast to every hosted elector but its sender's and an answer to its
     target alone. Each elector, after its tick, tells the host when its timers
     next need it (:attr:`Elector.next_wake`); :meth:`due` is then an array
-    compare, and a follower whose leader's heartbeats arrive costs one tick per
-    heartbeat instead of one per cycle. Hosted electors elect exactly as they
-    would each on a connection of its own (a test runs both).
+    compare. Hosted electors elect exactly as they would each on a connection
+    of its own (a test runs both).
+
+    With ``idle_heartbeats`` a heartbeat costs nothing per follower either. A
+    follower that knows its term's leader (:attr:`Elector.lease_from`) would do
+    only one thing at that leader's next heartbeat: renew its lease and redraw
+    its timer. So the host decodes the heartbeat once, finds with one array
+    compare the followers for which it is only that (same leader, same term,
+    same roster, nothing else in their mail), and holds it for them instead of
+    posting it; after :meth:`due`, :meth:`settle` posts it to those due anyway
+    and takes it for the others: it records when it came, how many came, and
+    each one's battery then (the score's input; the robot's own reading, as
+    the caller hands it), and wakes the elector no later than its earliest
+    possible deadline, the heartbeat's time plus the minimum election timeout.
+    Before the elector next ticks, or when that moment comes, the host replays
+    them (:meth:`Elector.renew`), the robot scoring itself from that battery as
+    it would have then (the scorer its robot gave, :meth:`scores`): its lease,
+    its timer and its generator's draws are those of a tick at every
+    heartbeat, and it is ticked only when its real deadline passes. A follower
+    whose leader is alive and heard is then never ticked at all.
 
     Args:
         bus: the host's connection.
         swarm: the swarm's name.
         key: the swarm's key.
+        idle_heartbeats: take renewing heartbeats for the electors whose robots gave a
+            scorer (see above); the caller must then :meth:`settle` every cycle.
     """
 
-    def __init__(self, bus: Bus, swarm: str, key: Key = None) -> None:
+    _ARRAYS: ClassVar[dict[str, object]] = {  # by robot id, and what a robot not hosted has
+        "_joined": False,
+        "_unread": False,  # frames in its mail
+        "_wake": math.inf,  # when its elector next needs a tick
+        "_lo": 0.0,  # its minimum election timeout
+        "_follows": -1,  # the leader whose heartbeat only renews its lease (Elector.lease_from), or -1
+        "_term": 0,  # its term, while it follows
+        "_roster": -1,  # its roster, as a number (ElectionHost._rosters)
+        "_held": 0,  # renewing heartbeats held for it this cycle (collect to settle)
+        "_beats": 0,  # renewing heartbeats taken for it since its last tick
+        "_heard_at": -math.inf,  # when the last of those came
+        "_gauge": 0.0,  # its battery then
+    }
+
+    def __init__(self, bus: Bus, swarm: str, key: Key = None, idle_heartbeats: bool = False) -> None:
         self._sub = bus.subscribe(election_pattern(swarm))
         self.inbox = Inbox(key, keys.sender)
+        self.idle_heartbeats = idle_heartbeats
         self._electors: dict[int, Elector] = {}
         self._mail: dict[int, list[Frame]] = {}
-        self._unread: set[int] = set()  # the robots with frames in their mail
-        self._wake = np.full(0, np.inf)  # by robot id: when its elector next needs a tick
+        for name, fill in self._ARRAYS.items():
+            setattr(self, name, np.full(0, fill))
+        self._rosters: dict[bytes, int] = {}  # every roster (its wire form) an elector reported, numbered
+        self._scorers: dict[int, Callable[[float], float]] = {}  # a robot's score from its battery
+        self._held_frames: list[tuple[Frame, NDArray[np.bool_]]] = []  # this cycle's, and for whom
         self._counted: Counter[str] = Counter()  # the inbox's drops handed on to the electors
 
     def join(self, elector: Elector) -> None:
         """Host ``elector`` (a rebooted robot's replaces its old one); it is due at once."""
         robot = elector.robot
         if robot >= len(self._wake):
-            grown = np.full(max(robot + 1, 2 * len(self._wake)), np.inf)
-            grown[: len(self._wake)] = self._wake
-            self._wake = grown
+            size = max(robot + 1, 2 * len(self._wake))
+            for name, fill in self._ARRAYS.items():
+                old = getattr(self, name)
+                grown = np.full(size, fill, dtype=old.dtype)
+                grown[: len(old)] = old
+                setattr(self, name, grown)
+        self._forget(robot)
+        self._scorers.pop(robot, None)
         self._electors[robot] = elector
         self._mail[robot] = []
+        self._joined[robot] = True
         self._wake[robot] = -math.inf
+        self._lo[robot] = elector.config.election_timeout[0]
 
     def leave(self, elector: Elector) -> None:
         """``elector`` is closed: what it had not read yet is dropped with it."""
         robot = elector.robot
         if self._electors.get(robot) is elector:
             del self._electors[robot], self._mail[robot]
-            self._unread.discard(robot)
-            self._wake[robot] = math.inf
+            self._scorers.pop(robot, None)
+            self._forget(robot)
+
+    def _forget(self, robot: int) -> None:
+        """No elector of ``robot``'s here: nothing held, taken or posted for it."""
+        for name, fill in self._ARRAYS.items():
+            getattr(self, name)[robot] = fill
+        for _, held in self._held_frames:
+            held[robot] = False
 
     def collect(self) -> None:
         """Drain the connection once: every frame accepted once, handed to the electors it is for.
 
         A frame dropped (forged, replayed, ...) is counted in the inbox of every
         elector it was for, as each would have counted it on a connection of its own.
+        With ``idle_heartbeats``, a heartbeat that only renews a follower's lease is
+        held for it (until :meth:`settle`) rather than posted.
         """
-        electors, mail, dropped = self._electors, self._mail, self.inbox.dropped
+        for robot in np.flatnonzero(self._held).tolist():  # held in a cycle nobody settled: posted
+            self._post_held(robot)
+        self._held_frames.clear()
+        electors, dropped = self._electors, self.inbox.dropped
         for message in self._sub.drain():
             key = message.key
             head, _, last = key.rpartition("/")
             if last == "election":  # a broadcast: for everyone but its sender
-                sender = keys.robot_of(key)
-                targets = [robot for robot in electors if robot != sender]
+                sender, target = keys.robot_of(key), None
             elif head.endswith("/election") and last.isdigit() and int(last) in electors:
-                targets = [int(last)]
+                sender, target = None, int(last)
             else:
                 continue  # an answer for a robot not hosted here
             before = sum(dropped.values())
@@ -897,34 +992,125 @@ class ElectionHost:
                 if sum(dropped.values()) > before:
                     reason = next(r for r, count in dropped.items() if count > self._counted[r])
                     self._counted[reason] += 1
-                    for robot in targets:
+                    for robot in [target] if target is not None else [r for r in electors if r != sender]:
                         electors[robot].inbox.dropped[reason] += 1
                 continue
-            for robot in targets:
-                if robot != frame.sender:
-                    mail[robot].append(frame)
-                    self._unread.add(robot)
+            if target is not None:
+                if target != frame.sender:
+                    self._post(target, frame)
+                continue
+            targets = self._joined
+            renewing = self._renewing(frame)
+            if renewing is not None:
+                self._held_frames.append((frame, renewing))
+                self._held += renewing
+                targets = targets & ~renewing
+            for robot in np.flatnonzero(targets).tolist():
+                if robot != sender and robot != frame.sender:
+                    self._post(robot, frame)
+        for robot in np.flatnonzero((self._held > 0) & self._unread).tolist():
+            self._post_held(robot)  # more came for it after: it reads them all, in order
+
+    def _renewing(self, frame: Frame) -> NDArray[np.bool_] | None:
+        """Which electors ``frame`` would only renew the lease of (a heartbeat, decoded once as each
+        elector's ``_unpack`` would), if any may be held; ``None`` if none."""
+        if not self.idle_heartbeats or frame.kind != Kind.HEARTBEAT:
+            return None
+        payload, size = frame.payload, HEARTBEAT.size
+        if len(payload) < size + COUNT.size:
+            return None
+        (count,) = COUNT.unpack_from(payload, size)
+        (score,) = HEARTBEAT.unpack_from(payload)
+        if len(payload) != size + COUNT.size + 2 * count or not math.isfinite(score):
+            return None  # each elector counts it as bad_payload
+        roster = self._rosters.get(payload[size:])
+        if roster is None:
+            return None  # no follower has the sender's roster: each learns from it
+        same = (self._follows == frame.sender) & (self._term == frame.term) & (self._roster == roster)
+        return same & ~self._unread
+
+    def _post(self, robot: int, frame: Frame) -> None:
+        self._mail[robot].append(frame)
+        self._unread[robot] = True
+
+    def _post_held(self, robot: int) -> None:
+        """What was held for ``robot`` goes into its mail, ahead of what came after."""
+        self._mail[robot][:0] = [frame for frame, held in self._held_frames if held[robot]]
+        self._held[robot] = 0
+        self._unread[robot] = True
 
     def mail(self, robot: int) -> list[Frame]:
         """What arrived for ``robot``'s elector since it last looked (it looks in its tick)."""
         frames = self._mail[robot]
         if frames:
             self._mail[robot] = []
-            self._unread.discard(robot)
+            self._unread[robot] = False
         return frames
 
-    def wake_at(self, robot: int, t: float) -> None:
-        """``robot``'s elector next needs a tick at ``t`` (its :attr:`Elector.next_wake`)."""
+    def wake_at(self, robot: int, t: float, lease: tuple[int, int, bytes] | None = None) -> None:
+        """``robot``'s elector next needs a tick at ``t`` (its :attr:`Elector.next_wake`); ``lease``:
+        ``(leader, term, roster)`` if that leader's heartbeat would only renew its lease
+        (:attr:`Elector.lease_from`, its term, its roster's wire form)."""
         self._wake[robot] = t
+        if lease is None or robot not in self._scorers:
+            self._follows[robot] = -1
+        else:
+            leader, self._term[robot], roster = lease
+            self._follows[robot] = leader
+            self._roster[robot] = self._rosters.setdefault(roster, len(self._rosters))
 
     def due(self, t: float, n: int) -> NDArray[np.bool_]:
-        """``(n,)`` which of robots ``0..n-1`` have an elector with frames to read or a timer due at ``t``."""
-        wake = self._wake[:n]
+        """``(n,)`` which of robots ``0..n-1`` have an elector with frames to read or a timer due at ``t``.
+
+        An elector a heartbeat is held for is not due for its timer: the heartbeat restarts it.
+        One whose heartbeats were taken is renewed from them once its lease may lapse, and is
+        due when its deadline, now known, passes.
+        """
+        for robot in np.flatnonzero((self._beats > 0) & (self._wake <= t)).tolist():
+            self._renew(robot)
+        m = min(n, len(self._wake))
         due = np.zeros(n, dtype=bool)
-        due[: len(wake)] = wake <= t
-        unread = [robot for robot in self._unread if robot < n]
-        due[unread] = True
+        due[:m] = ((self._wake[:m] <= t) & (self._held[:m] == 0)) | self._unread[:m]
         return due
+
+    def settle(self, t: float, due: NDArray[np.bool_], battery: NDArray[np.float64]) -> None:
+        """The heartbeats held this cycle: posted to the electors ``due`` ticks anyway (``(n,)``, by
+        robot), taken for the others, with ``battery`` (``(n,)``, by robot), each one's charge now.
+
+        An elector they are taken for is woken when its lease may lapse (now plus its minimum
+        election timeout), if nothing else wakes it first. Those ``due`` are renewed from what
+        was taken for them before, ready to tick.
+        """
+        held = np.flatnonzero(self._held)
+        if len(held):
+            for robot in held[due[held]].tolist():
+                self._post_held(robot)
+            idle = held[~due[held]]
+            self._beats[idle] += self._held[idle]
+            self._heard_at[idle] = t
+            self._gauge[idle] = battery[idle]
+            self._wake[idle] = t + self._lo[idle]
+            self._held[idle] = 0
+            self._held_frames.clear()
+        m = min(len(due), len(self._beats))
+        for robot in np.flatnonzero(due[:m] & (self._beats[:m] > 0)).tolist():
+            self._renew(robot)
+
+    def scores(self, robot: int, scorer: Callable[[float], float]) -> None:
+        """``robot``'s score is ``scorer(battery)`` (its battery alone): its leader's heartbeats may be
+        taken for it (with ``idle_heartbeats``). Given again by each elector of the robot's that joins."""
+        self._scorers[robot] = scorer
+
+    def _renew(self, robot: int) -> None:
+        """``robot``'s elector takes the heartbeats taken for it, scored from its battery then."""
+        beats, self._beats[robot] = int(self._beats[robot]), 0
+        elector = self._electors[robot]
+        elector.renew(float(self._heard_at[robot]), beats, self._scorers[robot](float(self._gauge[robot])))
+        self._wake[robot] = elector.next_wake
+
+    def holds(self, robot: int) -> bool:
+        """Whether heartbeats were taken for ``robot``'s elector that it has not renewed from yet."""
+        return bool(self._beats[robot])
 
     def close(self) -> None:
         """Stop listening (the bus is the caller's)."""

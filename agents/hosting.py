@@ -19,6 +19,10 @@ Given the swarm's name, the host also hosts its robots' electors
 says which robots have anything to decide in a cycle (:meth:`FlockHost.due`):
 a follower whose leader is alive and heard has nothing to do between two
 heartbeats, and its brain (:meth:`agents.robot.RobotAgent.decide`) need not run.
+With ``idle_heartbeats`` it need not run at the heartbeats either: the host
+takes a heartbeat that would only renew a follower's lease for it, and its
+brain catches up when it next has something to decide (a frame, its lease
+lapsing, presence, an order).
 """
 
 from __future__ import annotations
@@ -47,6 +51,11 @@ class FlockHost:
         turn_with_leader: as :class:`agents.flock.FollowerFlock` takes it.
         key: the swarm's key.
         swarm: the swarm's name, to host the robots' electors too (``None``: flocks only).
+        idle_heartbeats: with ``swarm``, let the electors' host take the heartbeats that would only
+            renew a follower's lease (:class:`agents.election.ElectionHost`), so that its brain does
+            not decide at them. Only where a follower's decision at such a heartbeat would do nothing
+            else: its score must not read its pose (no goal), and it must not look for its leader's
+            formation plans at every decision (front handovers); :meth:`due` then needs the batteries.
     """
 
     def __init__(
@@ -56,6 +65,7 @@ class FlockHost:
         turn_with_leader: bool = True,
         key: Key = None,
         swarm: str | None = None,
+        idle_heartbeats: bool = False,
     ):
         self.bus = bus
         self.codec = codec
@@ -66,7 +76,7 @@ class FlockHost:
         self._drained: set[FollowerFlock] = set()  # the flocks drained this cycle
         self._flocks: list[FollowerFlock] = []  # the flocks some robot still follows through
         self._dropped: Counter[str] = Counter()  # what the flocks no one follows any more dropped
-        self.elections = None if swarm is None else ElectionHost(bus, swarm, key)
+        self.elections = None if swarm is None else ElectionHost(bus, swarm, key, idle_heartbeats)
         # Doorbells: a presence token coming or going, an operator's order for one of its robots.
         self._presence = None if swarm is None else bus.watch(keys.presence(swarm, "*"))
         self._orders = None if swarm is None else bus.subscribe(keys.command(swarm, "*"))
@@ -80,22 +90,31 @@ class FlockHost:
         if self.elections is not None:
             self.elections.collect()
 
-    def due(self, t: float, n: int) -> NDArray[np.bool_]:
+    def due(self, t: float, n: int, battery: NDArray[np.float64] | None = None) -> NDArray[np.bool_]:
         """``(n,)`` the robots ``0..n-1`` whose brain has something to decide at ``t``.
 
         Those whose elector has frames to read or a timer due (leaders: every
         cycle), everyone when a presence token came or went (each robot's own
         watch then has news), and a robot an operator sent an order. For any
         other robot :meth:`agents.robot.RobotAgent.decide` would do nothing.
-        Call it once a cycle, after the world's events (crashes, reboots).
+        With ``idle_heartbeats``, a heartbeat that only renews a lease is then
+        taken for the others (:meth:`agents.election.ElectionHost.settle`), with
+        ``battery`` ``(n,)``, each robot's own charge now, what its brain would
+        have scored itself from. Call it once a cycle, after the world's events
+        (crashes, reboots).
         """
-        due = self.elections.due(t, n)
+        elections = self.elections
+        due = elections.due(t, n)
         if self._presence.drain():
             due[:] = True
         for message in self._orders.drain():
             robot = keys.robot_of(message.key)
             if robot is not None and robot < n:
                 due[robot] = True
+        if elections.idle_heartbeats:
+            if battery is None:
+                raise ValueError("a host that takes heartbeats for its robots needs their batteries")
+            elections.settle(t, due, battery)
         return due
 
     def seat(

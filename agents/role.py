@@ -126,6 +126,10 @@ class Role:
             quiet=quiet,
             host=host,
         )
+        if host is not None and policy.goal is None:
+            # Its score then reads its battery alone, so its host may take its leader's heartbeats
+            # for it and score it later as it would have scored itself at each (ElectionHost.settle).
+            host.scores(robot, self._score_of_battery)
         self._presence = bus.watch(keys.presence(swarm, "*"))
         self._members: set[int] = set()
         self._back_at: dict[int, float] = {}  # when a robot's presence came back after it had gone
@@ -156,6 +160,10 @@ class Role:
         elif self.elector.term == 0 and self.robot == self.designated:
             nearness = 1.0
         return leadership_score(battery, nearness, self.policy.suitability)
+
+    def _score_of_battery(self, battery: float) -> float:
+        """Its score with no goal: from its battery alone (and its term, for the designated leader)."""
+        return self.score(battery, ())
 
     def tick(self, t: float, battery: float, position: ArrayLike) -> list[ElectionEvent]:
         """Read presence and the election's traffic, fire its timers; what the elector did."""

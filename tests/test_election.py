@@ -12,6 +12,7 @@ import struct
 import numpy as np
 import pytest
 
+from agents.eightstar import StarCodec
 from agents.election import (
     ANSWER,
     EVENT_KINDS,
@@ -23,6 +24,9 @@ from agents.election import (
     Elector,
     election_key,
 )
+from agents.hosting import FlockHost
+from agents.role import HandoverPolicy, Role
+from comms import keys
 from comms.bus import LocalNetwork
 from comms.faults import FaultSpec, Partition
 from comms.wire import Frame, Kind, RunKey, encode
@@ -503,3 +507,91 @@ def test_an_elector_host_hands_a_broadcast_to_all_but_its_sender_and_an_answer_t
     assert [f.kind for f in host.mail(2)] == [Kind.HEARTBEAT]
     assert host.mail(0) == []  # its own heartbeat
     assert host.inbox.dropped == {}
+
+
+# -- followers that sleep through their leader's heartbeats ------------------------------------
+
+
+def _run_roles(
+    hosted: bool, hang: bool, n: int = 5, seed: int = 7
+) -> tuple[list[dict], dict[int, list[float]]]:
+    """``n`` robots' roles for 8 s, batteries draining at rates of their own; the leader crashes at 3 s
+    (its presence goes) or, with ``hang``, falls silent (its presence stays: only the followers'
+    timers, drawn at its last heartbeat, tell).
+
+    Each robot announces its presence on its own bus. Hosted, the roles' electors share a
+    :class:`FlockHost` that takes the heartbeats that only renew a follower's lease, and a role
+    ticks only in the cycles the host says it is due; otherwise every role ticks every cycle on a
+    connection of its own. A hosted elector that ticks as a follower must have had frames in its
+    mail, a deadline passed or news of presence: anything else fails here.
+
+    Returns every event, and when each robot's elector ticked as a follower.
+    """
+    network = LocalNetwork(lockstep=True)
+    host = FlockHost(network.connect(), StarCodec(), swarm="h", idle_heartbeats=True) if hosted else None
+    buses = [network.connect() for _ in range(n)]
+    for i, bus in enumerate(buses):
+        bus.announce(keys.presence("h", i))  # its presence lasts as long as its connection
+    rngs = np.random.default_rng(seed).spawn(n)
+    policy = HandoverPolicy(election=CONFIG)
+    elections = None if host is None else host.elections
+    roles = [
+        Role(i, buses[i], "h", policy, rngs[i], None, range(n), 0, (0.0, 0.0), host=elections)
+        for i in range(n)
+    ]
+    network.settle()
+    drain = np.linspace(0.02, 0.04, n)  # the scores fall at rates of their own: the timers follow them
+    events, follower_ticks, alive, presence_news = [], {i: [] for i in range(n)}, set(range(n)), False
+
+    def watched(role: Role):
+        elector, tick = role.elector, role.elector.tick
+
+        def checked(t, members, score):
+            if elector.role != LEADER:
+                follower_ticks[elector.robot].append(t)
+                if elections is not None:
+                    woken = elections._unread[elector.robot] or t >= elector.next_wake or presence_news
+                    assert woken, f"robot {elector.robot} ticked at {t} with nothing to do"
+            return tick(t, members, score)
+
+        elector.tick = checked
+
+    for role in roles:
+        watched(role)
+    for k in range(800):
+        t = k * 0.01
+        presence_news = False
+        if k == 300:  # the leader crashes (its elector, its connection and its presence go) or hangs
+            crashed = next(role.robot for role in roles if role.elector.role == LEADER)
+            alive.discard(crashed)
+            if not hang:
+                roles[crashed].close()
+                buses[crashed].close()
+                presence_news = True
+                network.settle()
+        battery = 1.0 - drain * t
+        if host is not None:
+            host.next_cycle()
+            due = host.due(t, n, battery)
+        for role in roles:
+            if role.robot in alive and (host is None or due[role.robot]):
+                events += [e.as_dict() for e in role.tick(t, float(battery[role.robot]), (0.0, 0.0))]
+        network.settle()
+    return events, follower_ticks
+
+
+@pytest.mark.parametrize("hang", [False, True])
+def test_hosted_followers_sleep_through_heartbeats_and_elect_as_roles_ticked_every_cycle(hang):
+    """A heartbeat that only renews a follower's lease is taken by the host: the follower's elector is
+    not ticked for it, yet every term, vote, leader and time is as with every role ticked every cycle
+    (its lease, its timer and its generator's draws replayed from the heartbeats, scored from its
+    battery as it was at each)."""
+    alone, _ = _run_roles(False, hang)
+    hosted, ticks = _run_roles(True, hang)
+    assert hosted == alone
+    assert [e["kind"] for e in alone].count("leader") == 2  # elected, then again after the crash
+    # Between the first election and the crash, and after the second, the followers sleep.
+    leaders = [e["robot"] for e in alone if e["kind"] == "leader"]
+    for robot, times in ticks.items():
+        if robot not in leaders:
+            assert not [t for t in times if 1.5 <= t < 3.0 or t >= 5.0], (robot, times)

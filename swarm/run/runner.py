@@ -279,8 +279,11 @@ class Run:
         # In process the host also hosts the robots' electors (agents.election.ElectionHost); over Zenoh
         # each keeps its own subscription, so that what the transport drops is counted per robot.
         elections = sc.swarm if sc.comms.transport == "local" else None
+        # Its electors' host takes the heartbeats that only renew a follower's lease, where the brain's
+        # decision at one would do nothing more: no goal in its score, no front handover's plans to read.
+        idle = not first.front_handover and (first.handover is None or first.handover.goal is None)
         self.host = (
-            FlockHost(self.network.connect(), first.codec, first.turn_with_leader, first.key, elections)
+            FlockHost(self.network.connect(), first.codec, first.turn_with_leader, first.key, elections, idle)
             if shareable and sc.leadership.enabled
             else None
         )
@@ -514,7 +517,9 @@ class Run:
         (:class:`swarm.sim.odometry.OdometryReadout`). Robots the run hosts
         decide only in the cycles they have work in (:meth:`agents.hosting.FlockHost.due`:
         frames, a timer, presence, an order), in id order as all of them would;
-        a follower hearing its leader's heartbeats decides once per heartbeat.
+        a follower hearing its leader's heartbeats does not decide at all: its host
+        takes them for it (:class:`agents.election.ElectionHost`), and it renews its
+        lease from them when it next has something to decide.
         """
         leadership = self.leadership
         events = leadership.world_events(t)
@@ -522,7 +527,7 @@ class Run:
         up = leadership.alive & self._has_brain
         deciding = up
         if self.host is not None and self.host.elections is not None:  # then only when there is work
-            deciding = up & self.host.due(t, self.n)
+            deciding = up & self.host.due(t, self.n, leadership.battery)
             self._read_odometry(t, up & ~deciding, pose, body)
         self._deciding = deciding
         robot_events = []
