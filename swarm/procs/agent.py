@@ -49,6 +49,8 @@ import zenoh
 from agents.odometry_fusion import load_kernels
 from agents.robot import RobotAgent
 from comms import keys
+from comms.bus import Bus
+from comms.faults import FaultSpec, FaultStats, FaultyBus, robot_from_key
 from comms.wire import Frame, Inbox, RunKey, WireError, decode, encode
 from comms.zenoh_bus import ZenohConfig, ZenohNetwork
 from swarm.procs.protocol import (
@@ -117,6 +119,8 @@ class AgentProcess:
         self.sightings = 0  # range-and-bearing readings handed to its brain
         self._seq = 0
         self._dropped: Counter[str] = Counter()  # before the run is known, and earlier boots' brains
+        self.now = 0.0  # the simulated time of the latest sensor frame: the faults' clock
+        self.faults = FaultStats()  # what the scenario's comms.faults did to earlier boots' messages
 
     def _say(self, text: str) -> None:
         print(f"robot {self.robot}: {text}", flush=True)
@@ -149,7 +153,7 @@ class AgentProcess:
         # a term, so it must not vote for a while (see Elector); a reboot kept its term and vote.
         quiet = 2.0 * sc.leadership.election.election_timeout[1] if late and not reboot else 0.0
         self.agent = agent = RobotAgent(
-            c, self.network.connect(), t0=t0, rejoin=late, rng=rng, saved=self.saved, quiet=quiet
+            c, self._brains_bus(), t0=t0, rejoin=late, rng=rng, saved=self.saved, quiet=quiet
         )
         self.booted = True
         self._link_token.close()
@@ -161,10 +165,21 @@ class AgentProcess:
                 agent.follow(c.leader, 0, await_keyframe=True)
         self._say(f"started at t={first.t:.2f} s as {'leader' if agent.is_leader else 'follower'}")
 
+    def _brains_bus(self) -> Bus:
+        """The brain's own connection, behind the scenario's ``comms.faults`` as in ``swarm run``: on
+        what it receives, on the simulated clock, seeded as there (the link to the world is not
+        faulted: in process a robot's sensors are no messages)."""
+        bus = self.network.connect()
+        faults = self.scenario.comms.faults
+        if faults == FaultSpec.none():
+            return bus
+        return FaultyBus(bus, self.robot, faults, self.scenario.seed, lambda: self.now, robot_from_key)
+
     def _shut_down(self, t: float) -> None:
         """The world powered the robot off: its brain and its connection go; its storage stays."""
         self.saved = self.agent.stable_storage
         self._dropped += self.agent.dropped_by_reason()
+        self.faults += self._fault_stats()
         self.agent.close()
         self.agent = None
         self._say(f"powered off at t={t:.2f} s")
@@ -172,6 +187,7 @@ class AgentProcess:
     def _answer(self, batch: list[Sensor]) -> None:
         """Feed a batch of sensor frames to the brain, and answer the latest with a DRIVE."""
         latest = batch[-1]
+        self.now = latest.t
         if not latest.powered:
             if self.agent is not None:
                 self._shut_down(latest.t)
@@ -244,6 +260,11 @@ class AgentProcess:
             self._drive(Drive(sensor.t, calibrating=True), RunKey(self.secret or b"", run))
         return []
 
+    def _fault_stats(self) -> FaultStats:
+        """What the faults did to the running brain's messages (none without faults or a brain)."""
+        bus = None if self.agent is None else self.agent.bus
+        return bus.stats if isinstance(bus, FaultyBus) else FaultStats()
+
     def dropped(self) -> Counter[str]:
         """What this agent dropped, by reason: its handshake's, its inbox's, its brain's and elector's."""
         counts = Counter(self._dropped)
@@ -277,7 +298,16 @@ class AgentProcess:
                 "" if follower is None else " (slot moved {:+.3f}, {:+.3f} m)".format(*follower.correction[0])
             )
             seen = f", {self.sightings} range-and-bearing readings{shift}"
-        self._say(f"{why}: {self.frames} sensor frames, {self.drives} drives sent{seen}; dropped: {dropped}")
+        faults = self.faults + self._fault_stats()
+        hurt = ""
+        if self.scenario.comms.faults != FaultSpec.none():
+            hurt = (
+                f"; faults: {faults.dropped_loss} lost, {faults.dropped_partition} cut off by a partition,"
+                f" {faults.delayed} delayed, {faults.duplicated} duplicated, {faults.reordered} reordered"
+            )
+        self._say(
+            f"{why}: {self.frames} sensor frames, {self.drives} drives sent{seen}; dropped: {dropped}{hurt}"
+        )
         return code
 
     def _loop(self) -> str:
