@@ -151,6 +151,16 @@ class FlockHost:
         self._flocks.append(flock)
         return FlockSeat(flock, 0, self)
 
+    def seated(self) -> list[tuple[FollowerFlock, NDArray[np.intp], NDArray[np.intp]]]:
+        """Every flock some robot follows through, as ``(flock, its robots, their rows)`` (``(k,)`` each):
+        the seats open now (a robot leaves its seat when it leads, stops or crashes)."""
+        seated = []
+        for flock in self._flocks:
+            rows = np.flatnonzero(flock.active)
+            if len(rows):
+                seated.append((flock, np.asarray(flock.robots, dtype=np.intp)[rows], rows))
+        return seated
+
     def drain(self, flock: FollowerFlock) -> None:
         """Let ``flock`` receive, once per cycle."""
         if flock not in self._drained:

@@ -289,6 +289,7 @@ class Run:
         )
         self.samples = None  # the IMU samples of the last tick
         self.agents: dict[int, RobotAgent] = {}
+        self._calibrated = np.zeros(self.n, dtype=bool)  # a brain whose IMU is known to have calibrated
         for c in self.configs:
             if c.robot not in hosted:
                 self.agents[c.robot] = self.boot(c.robot)
@@ -336,6 +337,7 @@ class Run:
         if old is not None:
             self._dropped_before[robot] = self._dropped_before.get(robot, Counter()) + old.dropped_by_reason()
         rng = None if self._role_rngs is None else self._role_rngs[robot]
+        self._calibrated[robot] = False  # a new brain calibrates anew
         return RobotAgent(
             self.configs[robot], self._bus(robot), t0=t0, rejoin=rejoin, host=self.host, rng=rng, saved=saved
         )
@@ -596,11 +598,15 @@ class Run:
         warm-up (``moving`` false: the IMUs calibrate at rest). A robot the
         policy drives (``driven``) still receives but gets no pursuit.
         """
-        followers = [
-            (agent.robot, follower)
-            for agent in self.agents.values()
-            if alive[agent.robot] and agent.robot != lead and (follower := agent.tracking()) is not None
-        ]
+        if self.host is not None:  # every follower is a seat of its flocks: asked flock by flock
+            followers, seated = [], self._tracking_seats(alive, lead)
+        else:
+            followers = [
+                (agent.robot, follower)
+                for agent in self.agents.values()
+                if alive[agent.robot] and agent.robot != lead and (follower := agent.tracking()) is not None
+            ]
+            seated = []
         flock = self.flock
         if flock is not None:
             flock.receive()
@@ -610,6 +616,8 @@ class Run:
         tracks = np.zeros(self.n, dtype=bool)
         if followers:
             tracks[[robot for robot, _ in followers]] = True
+        for _, robots, _ in seated:
+            tracks[robots] = True
         if hosted:
             tracks[self._hosted] = self._own is None or not self._own.calibrating
         if driven is not None:
@@ -626,13 +634,38 @@ class Run:
             _, robots, rows = seats.setdefault(id(follower.flock), (follower.flock, [], []))
             robots.append(robot)
             rows.append(follower.row)
-        for flock_of, robots, rows in seats.values():
+        for flock_of, robots, rows in [*seats.values(), *seated]:
             slot[robots], slot_velocity[robots] = flock_of.slot[rows], flock_of.slot_velocity[rows]
         if hosted:
             slot[self._hosted], slot_velocity[self._hosted] = flock.slot, flock.slot_velocity
         v, w = pursuit_commands(self.own_poses(), slot, slot_velocity, self._gains)
         np.copyto(cmd_v, v, where=tracks)
         np.copyto(cmd_w, w, where=tracks)
+
+    def _tracking_seats(
+        self, alive: NDArray[np.bool_], lead: int | None
+    ) -> list[tuple[FollowerFlock, NDArray[np.intp], NDArray[np.intp]]]:
+        """The robots in seats of the host's flocks that track a slot now, as ``(flock, robots, rows)``.
+
+        What :meth:`RobotAgent.tracking` says robot by robot, flock by flock: a robot has a
+        seat only while it follows (not while it leads, nor once it is down), every flock with
+        one is drained (once a cycle), and a seated robot tracks once its flock has a slot and
+        its own IMU has calibrated (which, once done, stays done until it reboots).
+        """
+        tracking = []
+        for flock, robots, rows in self.host.seated():
+            keep = alive[robots] & (robots != (-1 if lead is None else lead))
+            if not keep.any():
+                continue
+            robots, rows = robots[keep], rows[keep]
+            self.host.drain(flock)
+            if not flock.slots:
+                continue
+            for robot in robots[~self._calibrated[robots]].tolist():
+                self._calibrated[robot] = not self.agents[robot].estimator.calibrating
+            ready = self._calibrated[robots]
+            tracking.append((flock, robots[ready], rows[ready]))
+        return tracking
 
     def own_poses(self) -> NDArray[np.float64]:
         """``(n, 3)`` where each robot's brain thinks it is (:attr:`agents.robot.RobotAgent.pose`):
