@@ -11,7 +11,8 @@ Zenoh session and sockets, running the commands' very ``main`` (:func:`swarm.cli
 the same arguments, its stdout and stderr in a file: signals, SIGKILL and exit statuses are a
 process's. What it skips, a fresh interpreter starting the command and tearing down, the test
 that runs ``python -m swarm.cli.procs`` itself still goes through (tests/test_processes.py's
-follower test: a world and two agents).
+follower test: a world and two agents), and ``python -m swarm.cli.main`` tests/test_cli.py's
+console-script test. ``swarm run`` interrupted by Ctrl-C or SIGTERM is forked the same way.
 """
 
 from __future__ import annotations
@@ -31,7 +32,8 @@ import pytest
 
 PRELOAD = [  # what the two commands import as they run (none of it opens anything at import)
     "swarm.cli.procs",
-    "swarm.procs.world",  # numpy, pymunk, zenoh
+    "swarm.cli.main",  # `swarm run` (its Ctrl-C and SIGTERM tests, tests/test_run.py and test_cli.py)
+    "swarm.procs.world",  # numpy, pymunk, zenoh; swarm.run.runner
     "swarm.procs.agent",  # the brains (agents.odometry_fusion's numba kernels)
     "swarm.sim.kernels",  # the simulator's numba kernels (imported when the world builds one)
     "scenarios",  # the shipped scenarios' package (importlib.resources)
@@ -43,15 +45,15 @@ PRELOAD = [  # what the two commands import as they run (none of it opens anythi
 ]
 
 # Run by the forked child (``exec`` is pickled by name, so the fork server imports nothing of the
-# tests): ``swarm ARGS`` with stdout in LOG, stderr in ERRORS (LOG too by default), its exit status.
+# tests): ``swarm ARGS`` with stdout in LOG, stderr in ERRORS (LOG too by default), its exit status;
+# ENTRY's ``main`` (swarm.cli.procs's for ``world`` and ``agent``, swarm.cli.main's for the others).
 COMMAND = """
-import os, sys
+import importlib, os, sys
 for fd, path in ((1, log), (2, errors)):
     opened = os.open(path, os.O_WRONLY | os.O_APPEND)
     os.dup2(opened, fd)
     os.close(opened)
-from swarm.cli.procs import main
-sys.exit(main(args))
+sys.exit(importlib.import_module(entry).main(args))
 """
 
 KERNELS = ("swarm.sim.kernels", "agents.fusion_kernels")
@@ -100,13 +102,20 @@ def _forkserver() -> multiprocessing.context.BaseContext:
 
 
 class Forked:
-    """A forked ``swarm world|agent`` process, with the part of :class:`subprocess.Popen` the tests use."""
+    """A forked ``swarm`` process, with the part of :class:`subprocess.Popen` the tests use.
 
-    def __init__(self, log: Path, args: list[str], errors: Path | None = None) -> None:
+    ``swarm world|agent ...`` by default (:func:`swarm.cli.procs.main`); ``entry="swarm.cli.main"``
+    for the other commands (``swarm run ...``: :func:`swarm.cli.main.main`).
+    """
+
+    def __init__(
+        self, log: Path, args: list[str], errors: Path | None = None, entry: str = "swarm.cli.procs"
+    ) -> None:
         self.args = list(args)
         for path in {Path(log), Path(errors or log)}:
             path.write_text("")  # there from the start, as a Popen's output file
         scope = {"__name__": "__swarm__", "log": str(log), "errors": str(errors or log), "args": self.args}
+        scope["entry"] = entry
         self._process = _forkserver().Process(target=exec, args=(COMMAND, scope), daemon=True)
         self._process.start()
         self.pid = self._process.pid
@@ -135,6 +144,8 @@ class Forked:
 
 @pytest.fixture(scope="session")
 def forked():
-    """``forked(log, args, errors=None)``: ``swarm ARGS`` (``world ...``, ``agent ...``) forked, its
-    output in ``log`` (its stderr in ``errors`` if given)."""
+    """``forked(log, args, errors=None, entry="swarm.cli.procs")``: ``swarm ARGS`` (``world ...``,
+    ``agent ...``; ``run ...`` with ``entry="swarm.cli.main"``) forked, its output in ``log`` (its
+    stderr in ``errors`` if given). The fork server is one per pytest-xdist worker: tests that fork
+    share the ``realtime`` group, whose worker starts it once."""
     return Forked

@@ -145,28 +145,26 @@ def test_a_run_says_what_it_wrote_and_counts_its_followers(tmp_path, capsys):
     assert not (out / "run.mcap").exists()
 
 
-def test_sigterm_ends_a_run_like_ctrl_c_keeping_its_metrics_and_plot(tmp_path):
+@pytest.mark.xdist_group("realtime")  # forked from the fork server that worker keeps (tests/conftest.py)
+def test_sigterm_ends_a_run_like_ctrl_c_keeping_its_metrics_and_plot(tmp_path, forked):
     import signal
     import time
 
     out = tmp_path / "run"
     command = ["run", "experiment1", "--transport", "local", "--set", "output.log=false", "--quiet"]
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "swarm.cli.main", *command, "--out", str(out)],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
+    errors = tmp_path / "stderr"
+    proc = forked(tmp_path / "stdout", [*command, "--out", str(out)], errors=errors, entry="swarm.cli.main")
     try:
         deadline = time.monotonic() + 30
         while not (out / "events.jsonl").exists():  # execute opens it just before its loop
-            assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
+            assert proc.poll() is None and time.monotonic() < deadline, errors.read_text()
             time.sleep(0.05)
         time.sleep(0.25)  # into the loop (a few simulated seconds), far from the end of a 75 s scenario
         proc.send_signal(signal.SIGTERM)
-        _, err = proc.communicate(timeout=30)
+        proc.wait(timeout=30)
     finally:
         proc.kill()
+    err = errors.read_text()
     assert proc.returncode == 130, err
     assert "Traceback" not in err and f"interrupted: partial metrics, plot and log in {out}" in err
     metrics = json.loads((out / "metrics.json").read_text())

@@ -3,8 +3,6 @@
 import hashlib
 import json
 import signal
-import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -142,31 +140,24 @@ def test_the_gif_frames_the_swarm_and_rings_the_leader_of_the_moment():
 
 
 @pytest.mark.slow
-def test_ctrl_c_leaves_a_readable_log_and_partial_metrics(tmp_path):
+@pytest.mark.xdist_group("realtime")  # forked from the fork server that worker keeps (tests/conftest.py)
+def test_ctrl_c_leaves_a_readable_log_and_partial_metrics(tmp_path, forked):
     out = tmp_path / "interrupted"
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "swarm.cli.main",
-            "run",
-            "experiment1",
-            "--out",
-            str(out),
-            "--duration",
-            "600",
-            "--quiet",
-        ],
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-    log = out / "run.mcap"
-    deadline = time.monotonic() + 60
-    # 50 kB: some 6 s simulated, half a dozen flushed chunks (the log flushes every simulated second)
-    while time.monotonic() < deadline and (not log.exists() or log.stat().st_size < 50_000):
-        time.sleep(0.1)
-    proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=60)
+    errors = tmp_path / "stderr"
+    args = ["run", "experiment1", "--out", str(out), "--duration", "600", "--quiet"]
+    proc = forked(tmp_path / "stdout", args, errors=errors, entry="swarm.cli.main")
+    try:
+        log = out / "run.mcap"
+        deadline = time.monotonic() + 60
+        # 20 kB: some 4 s simulated, a few flushed chunks (the log flushes every simulated second)
+        while time.monotonic() < deadline and (not log.exists() or log.stat().st_size < 20_000):
+            assert proc.poll() is None, errors.read_text()
+            time.sleep(0.1)
+        proc.send_signal(signal.SIGINT)
+        proc.wait(timeout=60)
+    finally:
+        proc.kill()
+    err = errors.read_text()
     assert proc.returncode == 130, err
     assert "Traceback" not in err
     metrics = json.loads((out / "metrics.json").read_text())
