@@ -371,7 +371,8 @@ def test_the_policy_drives_its_robots_and_the_leader_keeps_to_its_route():
 
 
 def test_roles_change_with_leadership_and_the_agent_set_stays():
-    env = parallel_env("handover_schedule", max_cycles=700, set={**QUICK, "leadership.rotate_every": 2.5})
+    # the lead moves at cycle 288 (measured: robot_0, then robot_1; robot_2 at 541)
+    env = parallel_env("handover_schedule", max_cycles=400, set={**QUICK, "leadership.rotate_every": 2.5})
     obs, _ = env.reset(seed=0)
     leaders, column = set(), FIELD["is_leader"]
     while env.agents:

@@ -64,8 +64,8 @@ def test_a_run_writes_metrics_plot_and_log(name, tmp_path, request):
 @SHARED
 def test_same_seed_same_run_and_another_seed_another(tmp_path, experiment1):
     a, _, a_out = experiment1
-    b, _ = quick("experiment1", tmp_path / "b")
-    quiet = ["output.log=false", "output.plot=false"]  # c is only fingerprinted
+    quiet = ["output.log=false", "output.plot=false"]  # b and c are fingerprinted, b's metrics.json read
+    b, _ = quick("experiment1", tmp_path / "b", *quiet)  # (the log and the plot change no number)
     c = Run(scenario.load("experiment1", quiet), tmp_path / "c", seed=99, duration=8.0)
     execute(c, progress=False)
     assert fingerprint(a) == fingerprint(b)
