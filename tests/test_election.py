@@ -543,16 +543,29 @@ def _run_roles(
     drain = np.linspace(0.02, 0.04, n)  # the scores fall at rates of their own: the timers follow them
     events, follower_ticks, alive, presence_news = [], {i: [] for i in range(n)}, set(range(n)), False
 
+    mail = {}  # what each elector's last look in its mail found
+    if elections is not None:
+        look = elections.mail
+
+        def counted(robot):
+            frames = look(robot)
+            mail[robot] = len(frames)
+            return frames
+
+        elections.mail = counted
+
     def watched(role: Role):
         elector, tick = role.elector, role.elector.tick
 
         def checked(t, members, score):
-            if elector.role != LEADER:
+            follower, wake = elector.role != LEADER, elector.next_wake
+            events = tick(t, members, score)
+            if follower:
                 follower_ticks[elector.robot].append(t)
                 if elections is not None:
-                    woken = elections._unread[elector.robot] or t >= elector.next_wake or presence_news
+                    woken = mail[elector.robot] or t >= wake or presence_news
                     assert woken, f"robot {elector.robot} ticked at {t} with nothing to do"
-            return tick(t, members, score)
+            return events
 
         elector.tick = checked
 
