@@ -11,7 +11,7 @@ Zenoh session and sockets, running the commands' very ``main`` (:func:`swarm.cli
 the same arguments, its stdout and stderr in a file: signals, SIGKILL and exit statuses are a
 process's. What it skips, a fresh interpreter starting the command and tearing down, the test
 that runs ``python -m swarm.cli.procs`` itself still goes through (tests/test_processes.py's
-follower test: a world and two agents), and ``python -m swarm.cli.main`` tests/test_cli.py's
+follower test: a world and an agent), and ``python -m swarm.cli.main`` tests/test_cli.py's
 console-script test. ``swarm run`` interrupted by Ctrl-C or SIGTERM is forked the same way.
 """
 

@@ -1,10 +1,10 @@
 """Robots in their own processes: a real-time world and one agent process per robot, over Zenoh.
 
-Every process is real, on loopback with an explicit free port: the follower test's are
-``python -m swarm.cli.procs`` (the very commands ``swarm world`` and ``swarm agent``), the others'
-are forked from a warm interpreter to run the same ``main`` (tests/conftest.py: two seconds of
-start-up less, each). Nothing sleeps and hopes: the tests poll the world's status lines and
-the processes' exits with deadlines. The world keeps to the wall clock, so each
+Every process is real, on loopback with an explicit free port: the follower test's world and
+follower's agent are ``python -m swarm.cli.procs`` (the very commands ``swarm world`` and ``swarm
+agent``), the other processes are forked from a warm interpreter to run the same ``main``
+(tests/conftest.py: two seconds of start-up less, each). Nothing sleeps and hopes: the tests poll
+the world's status lines and the processes' exits with deadlines. The world keeps to the wall clock, so each
 run takes its simulated duration over its speed, plus start-up: most run at ``SPEED`` (the
 agents keep up at twice real time on two cores, measured; their brains run on the simulated
 time their frames carry), the follower and Ctrl-C tests at real time.
@@ -158,11 +158,16 @@ def test_range_and_bearing_readings_reach_each_agent_and_move_its_slot(wedge_wit
     assert metrics["formation"]["robot_1"]["rms_m"] < 0.3
 
 
-def test_the_follower_follows_a_leader_in_another_process(swarms, tmp_path):
-    # The commands themselves, each in a fresh interpreter, at real time (the default): the agents
-    # answer (nearly) every tick even on busy cores, where at --speed 2 they fell to half (measured).
+def test_the_follower_follows_a_leader_in_another_process(swarms, tmp_path, forked):
+    # The commands themselves, the world and the follower's agent each in a fresh interpreter (the
+    # leader's agent is forked, as in the other tests: a third fresh interpreter would start the
+    # same command again, some 2 s of CPU), at real time (the default): the agents answer (nearly)
+    # every tick even on busy cores, where at --speed 2 they fell to half (measured).
     # The 2 s warm-up, then 4 s on the route.
-    s = swarms(tmp_path, "experiment1", 2, 6, start=command, speed=None)
+    def start(log_path, args):
+        return (forked if log_path.name == "agent0.log" else command)(log_path, args)
+
+    s = swarms(tmp_path, "experiment1", 2, 6, start=start, speed=None)
     metrics = s.finish()
     assert [a.returncode for a in s.agents] == [0, 0]
     assert metrics["status"] == "complete" and metrics["simulated_s"] == pytest.approx(6.0)
