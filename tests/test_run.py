@@ -172,11 +172,9 @@ def test_ctrl_c_leaves_a_readable_log_and_partial_metrics(tmp_path, forked):
 def test_run_command_end_to_end(tmp_path, capsys):
     assert main(["run", "experiment2", "--duration", "5", "--quiet", "--out", str(tmp_path / "e2")]) == 0
     assert "end-to-end RMS" in capsys.readouterr().out
-    out = tmp_path / "local"
-    assert (
-        main(["run", "experiment2", "--duration", "5", "--quiet", "--transport", "local", "--out", str(out)])
-        == 0
-    )
+    out = tmp_path / "local"  # only its metrics.json is read: no log or plot (they change no number)
+    local = ["--transport", "local", "--set", "output.log=false", "--set", "output.plot=false"]
+    assert main(["run", "experiment2", "--duration", "5", "--quiet", *local, "--out", str(out)]) == 0
     assert json.loads((out / "metrics.json").read_text()) == json.loads(
         (tmp_path / "e2" / "metrics.json").read_text()
     )
