@@ -46,13 +46,16 @@ PRELOAD = [  # what the two commands import as they run (none of it opens anythi
 
 # Run by the forked child (``exec`` is pickled by name, so the fork server imports nothing of the
 # tests): ``swarm ARGS`` with stdout in LOG, stderr in ERRORS (LOG too by default), its exit status;
-# ENTRY's ``main`` (swarm.cli.procs's for ``world`` and ``agent``, swarm.cli.main's for the others).
+# ENTRY's ``main`` (swarm.cli.procs's for ``world`` and ``agent``, swarm.cli.main's for the others),
+# with the modules named in HIDE made unimportable first (an install without an extra's package).
 COMMAND = """
 import importlib, os, sys
 for fd, path in ((1, log), (2, errors)):
     opened = os.open(path, os.O_WRONLY | os.O_APPEND)
     os.dup2(opened, fd)
     os.close(opened)
+for name in hide:
+    sys.modules[name] = None
 sys.exit(importlib.import_module(entry).main(args))
 """
 
@@ -105,17 +108,23 @@ class Forked:
     """A forked ``swarm`` process, with the part of :class:`subprocess.Popen` the tests use.
 
     ``swarm world|agent ...`` by default (:func:`swarm.cli.procs.main`); ``entry="swarm.cli.main"``
-    for the other commands (``swarm run ...``: :func:`swarm.cli.main.main`).
+    for the other commands (``swarm run ...``: :func:`swarm.cli.main.main`). ``hide``: top-level
+    modules the child cannot import (none of them imported by the fork server).
     """
 
     def __init__(
-        self, log: Path, args: list[str], errors: Path | None = None, entry: str = "swarm.cli.procs"
+        self,
+        log: Path,
+        args: list[str],
+        errors: Path | None = None,
+        entry: str = "swarm.cli.procs",
+        hide: tuple[str, ...] = (),
     ) -> None:
         self.args = list(args)
         for path in {Path(log), Path(errors or log)}:
             path.write_text("")  # there from the start, as a Popen's output file
         scope = {"__name__": "__swarm__", "log": str(log), "errors": str(errors or log), "args": self.args}
-        scope["entry"] = entry
+        scope |= {"entry": entry, "hide": tuple(hide)}
         self._process = _forkserver().Process(target=exec, args=(COMMAND, scope), daemon=True)
         self._process.start()
         self.pid = self._process.pid
@@ -144,8 +153,8 @@ class Forked:
 
 @pytest.fixture(scope="session")
 def forked():
-    """``forked(log, args, errors=None, entry="swarm.cli.procs")``: ``swarm ARGS`` (``world ...``,
-    ``agent ...``; ``run ...`` with ``entry="swarm.cli.main"``) forked, its output in ``log`` (its
-    stderr in ``errors`` if given). The fork server is one per pytest-xdist worker: tests that fork
-    share the ``realtime`` group, whose worker starts it once."""
+    """``forked(log, args, errors=None, entry="swarm.cli.procs", hide=())``: ``swarm ARGS``
+    (``world ...``, ``agent ...``; ``run ...`` with ``entry="swarm.cli.main"``) forked, its output
+    in ``log`` (its stderr in ``errors`` if given). The fork server is one per pytest-xdist worker:
+    tests that fork share the ``realtime`` group, whose worker starts it once."""
     return Forked

@@ -204,18 +204,19 @@ def test_swarm_world_streams_its_tf_live_at_its_own_speed(tmp_path, forked):
     assert not (out / "run.mcap").exists()  # output.log off: the viewers got the messages all the same
 
 
-def test_swarm_world_live_without_the_sdk_says_which_extra_on_one_line(tmp_path):
-    import subprocess
-    import sys
-
+@pytest.mark.xdist_group("realtime")  # forked from the fork server that worker keeps (tests/conftest.py)
+def test_swarm_world_live_without_the_sdk_says_which_extra_on_one_line(tmp_path, forked):
     from comms.zenoh_config import free_port
 
-    code = "import sys; sys.modules['foxglove'] = None; from swarm.cli.procs import main; sys.exit(main())"
+    # the fork server never imports the SDK (swarm.log.live imports it when a view starts)
     args = ["world", "experiment1", "--listen", f"tcp/127.0.0.1:{free_port()}", "--live", "0", "--wait", "0"]
     args += ["--duration", "3", "--out", str(tmp_path / "w")]
-    done = subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True, timeout=60)
-    assert done.returncode != 0
-    assert done.stderr.strip().splitlines() == ["--live needs the Foxglove SDK: pip install '.[live]'"], (
-        done.stderr
-    )
+    errors = tmp_path / "stderr"
+    world = forked(tmp_path / "stdout", args, errors=errors, hide=("foxglove",))
+    try:
+        assert world.wait(timeout=60) != 0
+    finally:
+        world.kill()
+    stderr = errors.read_text()
+    assert stderr.strip().splitlines() == ["--live needs the Foxglove SDK: pip install '.[live]'"], stderr
     assert not (tmp_path / "w").exists()  # refused before the world opened anything
