@@ -275,6 +275,15 @@ def bench_env(
     }
 
 
+def _rate(per_s: float) -> str:
+    """A rate as the tables print it: one decimal, or two significant digits below one a second.
+
+    >>> _rate(3578.34), _rate(0.0486)
+    ('3,578.3', '0.049')
+    """
+    return f"{per_s:,.1f}" if per_s >= 1 else f"{per_s:.2g}"
+
+
 def format_env(result: dict) -> str:
     """The table ``swarm bench env`` prints: at equal simulated time first, then per tick."""
     rows = [
@@ -282,7 +291,7 @@ def format_env(result: dict) -> str:
             f"{r['n']:,}",
             f"{r['ticks']}",
             f"{r['ours']['steps_per_s']:,.0f}",
-            f"{r['mpe']['steps_per_s']:,.1f}",
+            _rate(r["mpe"]["steps_per_s"]),
             f"{r['ratio']:,.2f}×",
             f"{r['ours_per_tick']['steps_per_s']:,.0f}",
             f"{r['ratio_per_tick']:,.2f}×",
@@ -330,7 +339,7 @@ def format_env(result: dict) -> str:
                     [
                         f"{r['n']:,}",
                         f"{v['envs']:,}",
-                        f"{v['env_steps_per_s']:,.1f}",
+                        _rate(v["env_steps_per_s"]),
                         f"{r['ours']['steps_per_s']:,.0f}",
                         f"{v['ratio']:,.2f}×",
                     ]
