@@ -38,8 +38,10 @@ from numpy.typing import ArrayLike, NDArray
 
 from agents.eightstar import StarCodec
 from agents.messages import Keyframe, decode_keyframe, decode_symbols
+from agents.path_heading import PathHeading
 from agents.pursuit import PursuitConfig, PursuitGains, pursuit_command, pursuit_commands
 from agents.reconstruct import VerletStream
+from agents.sighted_turn import SightedTurn
 from comms import keys
 from comms.bus import Bus
 from comms.wire import Inbox, Key, Kind
@@ -133,6 +135,9 @@ class FollowerFlock:
         self._stream = VerletStream()
         self._seen_at: dict[int, float] = {}  # per row, when it last saw its leader
         self._heading = 0.0
+        self._path = (
+            PathHeading()
+        )  # the heading read from the stream's positions, once it has gone far enough
         self._frames()
         self._next_seq: int | None = None
         self.bad_payloads = 0
@@ -148,6 +153,10 @@ class FollowerFlock:
         self.slot_velocity = np.zeros((k, 2))
         self.correction = np.zeros((k, 2))
         """``(k, 2)`` how far each slot is moved by what the robot sees of its leader (own frame)."""
+        self.turn = np.zeros(k)
+        """``(k,)`` how far each robot turns the formation in its own frame beyond the stream's heading:
+        the turn between the stream's path and where it sees the robots on it (:meth:`see`)."""
+        self._turns: dict[int, SightedTurn] = {}  # per row, the fit of its turn from its sightings
         self._plan: SlotPlan | None = None  # a front handover's plan of the slots, and whose it is
         self._plan_leader = 0
 
@@ -185,6 +194,7 @@ class FollowerFlock:
         self.slot = np.zeros((len(self.robots), 2))
         self.slot_velocity = np.zeros((len(self.robots), 2))
         self.correction = np.vstack([self.correction, np.zeros((1, 2))])
+        self.turn = np.append(self.turn, 0.0)
         self._frames()
         return len(self.robots) - 1
 
@@ -239,6 +249,7 @@ class FollowerFlock:
         if last is not None and keyframe.t < last:
             return  # older than what we have; the next one will do
         self._stream.restore(keyframe.t, keyframe.position, keyframe.velocity, keyframe.accel)
+        self._path.restart()  # the stream may have jumped
         if self.turn_with_leader and math.hypot(*keyframe.velocity) > MOVING:
             self._heading = math.atan2(keyframe.velocity[1], keyframe.velocity[0])
         if self._awaiting and not self.slots:  # joined: a slot to track now, moving as the leader moves
@@ -267,10 +278,14 @@ class FollowerFlock:
         velocity = self._stream.velocity
         speed = math.hypot(*velocity)
         if self.turn_with_leader and speed > MOVING:
+            previous = self._heading
             turn = math.atan2(velocity[1], velocity[0]) - self._heading
             turn = (turn + math.pi) % (2.0 * math.pi) - math.pi
             travel = speed * (t - last) if last is not None else HEADING_TRAVEL
             self._heading += turn * min(travel / HEADING_TRAVEL, 1.0)
+            heading = self._path.update(position, speed, previous)
+            if heading is not None:
+                self._heading = heading
         self._record(t, position)
 
     def _record(self, t: float, position: NDArray[np.float64]) -> None:
@@ -280,7 +295,15 @@ class FollowerFlock:
             slots = self._plan.offsets(t)
             self.leader_slot = slots[self._plan_leader]  # where the sightings expect the leader too
             relative = slots[list(self.robots)] - self.leader_slot
-        turned = _turn(relative, self._heading) - self.offset
+        if self.leader_path and self.turn.any():
+            # The stream's path as this robot sees it is turned by its turn (:meth:`_fit_turn`): so is
+            # each step along it, which the correction would otherwise chase over its time constant.
+            step = _rotate(
+                np.broadcast_to(position - self.leader_path[-1], self.correction.shape), *self._into_own
+            )
+            self.correction += _rotate(step, np.cos(self.turn), np.sin(self.turn)) - step
+        heading = self._heading + self.turn
+        turned = _rotate(relative, np.cos(heading), np.sin(heading)) - self.offset
         slot = self.start[:, :2] + _rotate(position + turned, *self._into_own) + self.correction
         if self.slots:
             self.slot_velocity = (slot - self.slot) / (t - self.times[-1])
@@ -336,7 +359,7 @@ class FollowerFlock:
             seen[~leader] -= lag
             if not len(seen):
                 return
-        relative = _turn(slots - self.leader_slot, self._heading)
+        relative = _turn(slots - self.leader_slot, self._heading + self.turn[row])
         q = ahead + relative - self.offset[row]
         c, s = self._into_own[0][row], self._into_own[1][row]
         expected = self.start[row, :2] + np.column_stack(
@@ -346,6 +369,12 @@ class FollowerFlock:
         near = leader | (np.hypot(*(errors - self.correction[row]).T) < SEEN_GATE_M)
         if not near.any():
             return
+        if math.hypot(*self._stream.velocity) > MOVING:
+            turn = self._turns.setdefault(row, SightedTurn()).fit(
+                ahead, seen[near], expected[near], slots[near]
+            )
+            if turn is not None:
+                self.turn[row] = turn
         error = errors[near].mean(axis=0)
         dt = now - self._seen_at.get(row, now - 0.1)
         self._seen_at[row] = now
