@@ -63,12 +63,12 @@ OWN = np.full((1, 2), np.nan)
 """The slot of the sighting that is the follower itself: where its odometry puts it."""
 
 HEADING_TRAVEL = 0.2
-"""m: the formation's heading follows the reconstructed velocity's direction over about this much
-travel. The codec's velocity is off by up to a sample's quantisation (a few cm/s when the leader
-brakes), which turns a direction read at a low speed by a tenth of a radian; weighted by the
-distance travelled, a braking leader's last samples hardly turn it (a slot 4 m away was off by
-0.6 m for as long as the formation stood), and a moving leader's heading lags by the curvature
-times this travel (0.01 rad on a 20 m turn).
+"""m: until the stream has gone far enough for its path's arc (:mod:`agents.path_heading`), the
+formation's heading follows the reconstructed velocity's direction over about this much travel.
+The codec's velocity is off by up to a sample's quantisation (a few cm/s when the leader brakes),
+which turns a direction read at a low speed by a tenth of a radian; weighted by the distance
+travelled, slow samples hardly turn it, and a moving leader's heading lags by the curvature times
+this travel (0.01 rad on a 20 m turn): the arc has neither fault.
 """
 
 

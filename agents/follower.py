@@ -10,9 +10,10 @@ slot at time ``t`` is
     start + R(θ_start) · (P_L(t) − o + R(ψ_L(t))·(o − o_L))
 
 where ``P_L`` is the position of the leader followed (slot ``o_L``) in stream
-coordinates, reconstructed from the symbols, and ``ψ_L`` its heading, taken as
-the direction of its reconstructed velocity while it moves, weighted by the
-distance travelled (``agents.flock.HEADING_TRAVEL``; or held at zero
+coordinates, reconstructed from the symbols, and ``ψ_L`` its heading, the
+tangent of the reconstructed path where the leader is (:mod:`agents.path_heading`),
+turned by what the follower sees of the leader's track when it closes its loop
+(:mod:`agents.sighted_turn`); or held at zero
 when the formation does not turn with the leader: the follower then replays
 the leader's path shifted by its offset, as in the reference paper). This holds
 wherever the leader starts, beside, ahead or behind, and through handovers: a
