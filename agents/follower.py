@@ -15,7 +15,7 @@ tangent of the reconstructed path where the leader is (:mod:`agents.path_heading
 turned by what the follower sees of the leader's track when it closes its loop
 (:mod:`agents.sighted_turn`); or held at zero
 when the formation does not turn with the leader: the follower then replays
-the leader's path shifted by its offset, as in the reference paper). This holds
+the leader's path shifted by its offset, as in the reference paper. This holds
 wherever the leader starts, beside, ahead or behind, and through handovers: a
 new leader streams in the same coordinates, so a follower only changes ``o_L``.
 
