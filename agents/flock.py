@@ -161,6 +161,12 @@ class FollowerFlock:
         self._plan_leader = 0
 
     @property
+    def curvature(self) -> float | None:
+        """1/m, left positive: the curvature of the leader's path as its stream draws it now (its
+        last arc if the stream stopped), ``None`` before the stream has gone far enough."""
+        return self._path.curvature
+
+    @property
     def dropped(self) -> int:
         """Messages dropped: malformed, forged, replayed, of an old term, or with a bad payload."""
         return sum(self.inbox.dropped.values()) + self.bad_payloads + self.stale

@@ -61,6 +61,11 @@ class PathHeading:
             None  # at the last sample: x, y, heading, curvature
         )
 
+    @property
+    def curvature(self) -> float | None:
+        """1/m, left positive: the curvature of the arc the stream is on, ``None`` before it has one."""
+        return None if self._arc is None else self._arc[3]
+
     def restart(self) -> None:
         """The stream may have jumped (a keyframe taken over): read the arc afresh."""
         self._track.clear()

@@ -36,6 +36,7 @@ from agents.formation import slot_positions
 from agents.front import FrontHandover
 from agents.hosting import FlockHost
 from agents.leader import LeaderBrain, symbols_key
+from agents.leadership_score import heading_step
 from agents.messages import SymbolMessage
 from agents.pursuit import PursuitConfig
 from agents.role import HandoverPolicy, Role
@@ -179,6 +180,7 @@ class RobotAgent:
                 voted_for=saved[1],
                 quiet=quiet,
                 host=None if host is None else host.elections,
+                turn=self.turn_if_led,
             )
         if rejoin:
             return  # a reboot: it waits to hear who leads before it leads or follows
@@ -250,6 +252,25 @@ class RobotAgent:
         dx, dy = float(pose[0]) - x0, float(pose[1]) - y0
         ox, oy = self.config.offset
         return np.array([ox + c * dx + s * dy, oy - s * dx + c * dy]), float(pose[2]) - th0
+
+    def turn_if_led(self) -> float:
+        """rad: how far the formation's frame would turn if this robot took the lead now.
+
+        Its slots turn with the leader's heading, and in a bend robots in other
+        ranks head otherwise (:func:`agents.leadership_score.heading_step`): from
+        the curvature of the stream of the leader it follows (the last it drew,
+        if that leader went silent) and the two slots. 0 while it follows no one
+        or the stream has no arc yet.
+        """
+        follower, leader = self.follower, self.following
+        if follower is None or leader is None or self._odometry is None:
+            return 0.0
+        curvature = follower.flock.curvature
+        if curvature is None:
+            return 0.0
+        slots = self.slots(self._odometry[0])
+        own, theirs = slots[self.robot], slots[leader]
+        return heading_step(curvature, float(own[0] - theirs[0]), float(own[1] - theirs[1]))
 
     def follow(self, leader: int, term: int, await_keyframe: bool = True) -> None:
         """Follow ``leader`` (serving ``term``) in this robot's own slot; frames of an older term are dropped.

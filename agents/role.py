@@ -23,14 +23,16 @@ back from a reboot is still catching up with its slot. A crash needs no trigger:
 make the others elect a new leader (:mod:`agents.election`).
 
 Each robot's score for the election (:mod:`agents.leadership_score`) is its own:
-its battery, its kind, and how near the goal it is measured against how far it
-started (no robot knows the others' distances).
+its battery, its kind, how near the goal it is measured against how far it
+started (no robot knows the others' distances), and, in a bend, how far the
+formation's frame would turn if it took the lead (from its leader's stream and
+the slots), so that a crashed leader's place goes to a robot in its rank.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Collection
+from collections.abc import Callable, Collection
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -90,6 +92,8 @@ class Role:
         start_xy: where the robot started, in its odometry frame (the scale of its goal nearness).
         term, voted_for, quiet: what a restart passes back (see :class:`agents.election.Elector`).
         host: the computer's :class:`agents.election.ElectionHost`, if it hosts the robot with others.
+        turn: how far the formation's frame would turn if the robot took the lead now
+            (``RobotAgent.turn_if_led``), for its score; none: it never would.
     """
 
     def __init__(
@@ -108,8 +112,10 @@ class Role:
         voted_for: int | None = None,
         quiet: float = 0.0,
         host: ElectionHost | None = None,
+        turn: Callable[[], float] | None = None,
     ) -> None:
         self.robot = robot
+        self._turn = turn
         self.policy = policy
         self.roster = frozenset(roster)
         self.designated = designated
@@ -159,10 +165,12 @@ class Role:
             nearness = max(0.0, 1.0 - d / self._goal_scale)
         elif self.elector.term == 0 and self.robot == self.designated:
             nearness = 1.0
-        return leadership_score(battery, nearness, self.policy.suitability)
+        turn = 0.0 if self._turn is None else self._turn()
+        return leadership_score(battery, nearness, self.policy.suitability, turn)
 
     def _score_of_battery(self, battery: float) -> float:
-        """Its score with no goal: from its battery alone (and its term, for the designated leader)."""
+        """Its score with no goal: from its battery (and its term, for the designated leader, and
+        the turn its robot reads now)."""
         return self.score(battery, ())
 
     def tick(self, t: float, battery: float, position: ArrayLike) -> list[ElectionEvent]:

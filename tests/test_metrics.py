@@ -119,3 +119,22 @@ def test_a_handover_in_a_turn_costs_the_heading_step_times_the_distance():
     chords = [2 * math.sin(math.radians(5.0)) * math.dist(slots[1], slots[i]) for i in (0, 2, 3)]
     assert h["heading_share_m"] == pytest.approx(np.mean(chords))
     assert h["transient_m"] == pytest.approx(h["heading_share_m"])  # nothing else moved
+
+
+def test_the_heading_step_is_taken_between_the_two_leaders_whatever_the_sample_at_the_handover():
+    """In a run the handover's time is a sample's own, and the trace still has the old leader at
+    it: the step is from the old leader's last sample to the new one's first, never from the old
+    leader to itself (which read as no step at all)."""
+    from swarm.run.metrics import leadership_metrics
+
+    slots = np.array([[0.0, 0.0], [-1.5, 1.0], [-1.5, -1.0]])
+    t = np.round(np.arange(0.0, 4.0, 0.1), 10)
+    poses = np.zeros((len(t), 3, 3))
+    poses[..., :2] = slots + np.array([10.0, 5.0])
+    poses[:, 1, 2] = math.radians(4.0)  # robot 1 heads 4° left of robot 0 throughout
+    leaders = np.where(t <= 2.0, 0, 1)  # the sample at 2.0 is still robot 0's
+    alive = np.ones((len(t), 3), dtype=bool)
+    handover = {"t": 2.0, "term": 2, "robot": 1, "from": 0, "reason": "schedule"}
+    every = np.broadcast_to(slots, poses[..., :2].shape)
+    report = leadership_metrics(t, poses, leaders, every, alive, [handover], 10.0, 0.1, 0.1, 0.5)
+    assert report["handovers"][0]["heading_step_deg"] == pytest.approx(4.0)

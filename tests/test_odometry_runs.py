@@ -291,7 +291,8 @@ def test_the_loop_holds_the_goals_of_honest_sensing(name: str, correction: str |
     """Issue 19's goals, one seed each, with the shipped defaults (typical odometry, the odometry
     estimator, datasheet IMU): wedge end-to-end within 0.5 m without the correction and 0.10 m
     with it; relay (which turns the correction on) within 0.15 m formation RMS through its
-    handovers and crash, with no robot contact. (One run each, so that the workers share them.)"""
+    handovers and crash, with no robot contact, and its crash (in a bend) cheap. (One run each, so
+    that the workers share them.)"""
     quiet = ["comms.transport=local", "output.log=false", "output.plot=false"]
     sets = [] if correction is None else [f"follower.correction={correction}"]
     sc = scenario.load(name, [*quiet, *sets])
@@ -309,3 +310,9 @@ def test_the_loop_holds_the_goals_of_honest_sensing(name: str, correction: str |
     leadership = report["leadership"]
     assert leadership["formation"]["rms_m"] < bound and len(leadership["handovers"]) == 3
     assert report["collisions"]["robot"] == 0
+    # The leader crashes in a bend: the robot in its rank, which heads as it did, takes over (its
+    # score loses nothing for the turn), so the frame the followers hold hardly turns. Robot 3, a
+    # rank behind, took over before, with a 4.6° step and a 0.25 m transient.
+    crash = next(h for h in leadership["handovers"] if h["reason"] == "crash")
+    assert (crash["from"], crash["robot"]) == (1, 2), crash
+    assert abs(crash["heading_step_deg"]) < 1.0 and crash["transient_m"] < 0.10, crash

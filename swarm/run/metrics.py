@@ -236,6 +236,8 @@ def heading_step(
     slots: NDArray[np.float64],
     counted: NDArray[np.bool_],
     at: float,
+    old: int,
+    new: int,
 ) -> dict[str, float]:
     """How far the new leader's heading is from the old one's at a handover, and what that alone costs.
 
@@ -247,11 +249,14 @@ def heading_step(
     robots counted just after the handover: the part of its transient that is
     the frame's turn, not a robot's motion.
     """
-    after = int(np.searchsorted(t, at))
-    if after == 0 or after >= len(t):
+    # The first sample led by the new leader from ``at`` on (the sample at ``at`` itself may still be
+    # the old one's), and the last the old leader led before it.
+    led = np.flatnonzero((t >= at) & (leaders == new))
+    before = np.flatnonzero(leaders[: led[0]] == old) if len(led) else led
+    if not len(before):
         return {"heading_step_deg": math.nan, "heading_share_m": math.nan}
-    old, new = leaders[after - 1], leaders[after]
-    step = float(np.angle(np.exp(1j * (poses[after, new, 2] - poses[after - 1, old, 2]))))
+    after, last = int(led[0]), int(before[-1])
+    step = float(np.angle(np.exp(1j * (poses[after, new, 2] - poses[last, old, 2]))))
     offsets = slots[after] - slots[after, new]
     reach = np.hypot(offsets[:, 0], offsets[:, 1])[counted[after]]
     share = float(np.mean(2.0 * math.sin(abs(step) / 2.0) * reach)) if reach.size else math.nan
@@ -314,7 +319,7 @@ def leadership_metrics(
         e = err[:, i][~np.isnan(err[:, i])]
         per_robot[f"robot_{i}"] = {**_stats(e), "time_as_leader_s": float(np.sum(leaders == i) * period)}
     transients = [
-        {**h, **heading_step(t, poses, leaders, slots, ~np.isnan(err), h["t"])}
+        {**h, **heading_step(t, poses, leaders, slots, ~np.isnan(err), h["t"], h["from"], h["robot"])}
         for h in handover_transients(t, mean, handovers, window_s, margin)
     ]
     valid = mean[~np.isnan(mean)]
