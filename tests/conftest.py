@@ -59,9 +59,9 @@ for name in hide:
 sys.exit(importlib.import_module(entry).main(args))
 """
 
-KERNELS = ("swarm.sim.kernels", "agents.fusion_kernels")
+KERNELS = ("swarm.sim.kernels", "agents.fusion_kernels", "swarm.sim.sight_kernels")
 """The numba modules: each compiles its kernels when first imported after a fresh clone or an edit
-(7–10 s and 3–5 s of CPU), then loads them from numba's cache beside it (about a second)."""
+(7–10 s, 3–5 s and 9–12 s of CPU), then loads them from numba's cache beside it (about a second)."""
 
 
 @contextlib.contextmanager
@@ -79,11 +79,11 @@ def _only_one_compiles(module: str):
 
 
 def pytest_configure(config: pytest.Config) -> None:
-    """In each pytest-xdist worker, before it collects (which imports both numba modules, through
+    """In each pytest-xdist worker, before it collects (which imports every numba module, through
     the doctests if nothing else): import them in turns. Without it, every worker of a fresh clone
-    compiles both sets of kernels at once (some 13 s of CPU each); with it, worker 0 compiles the
-    simulator's while worker 1 compiles the filters', and each then loads the other's from the
-    cache. Nothing else changes: every worker imports both modules anyway."""
+    compiles every set of kernels at once; with it, worker 0 starts with the simulator's while
+    worker 1 starts with the filters' (then the sensor's), each loading from the cache what another
+    compiled. Nothing else changes: every worker imports every module anyway."""
     worker = getattr(config, "workerinput", None)
     if worker is None:  # the controller, or a run without xdist: one process, nothing to share
         return

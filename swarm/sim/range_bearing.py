@@ -51,6 +51,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from comms import checks
+from swarm.sim.sight_kernels import both_ways, open_pairs
 
 FloatArray = NDArray[np.float64]
 
@@ -187,20 +188,13 @@ class Obstacles:
     def __len__(self) -> int:
         return len(self.circles) + len(self.polygons)
 
-    def blocks(self, start: FloatArray, end: FloatArray) -> NDArray[np.bool_]:
-        """``(p,)``: whether each segment ``start[k] → end[k]`` (``(p, 2)`` each) crosses an obstacle.
+    def polygons_block(self, start: FloatArray, end: FloatArray) -> NDArray[np.bool_]:
+        """``(p,)``: whether each segment ``start[k] → end[k]`` (``(p, 2)`` each) crosses a polygon.
 
-        A segment that only touches a circle or a polygon's corner is not blocked.
+        Cyrus–Beck clipping of every segment against every polygon, in chunks. A segment
+        that only touches a corner is not blocked. (The circles are tested with the robots'
+        discs, by :func:`swarm.sim.sight_kernels.open_pairs`.)
         """
-        blocked = np.zeros(len(start), dtype=bool)
-        if len(self.circles):
-            blocked |= _discs_block(start, end, self.circles[:, :2], self.circles[:, 2])
-        if len(self.polygons):
-            blocked |= self._polygons_block(start, end)
-        return blocked
-
-    def _polygons_block(self, start: FloatArray, end: FloatArray) -> NDArray[np.bool_]:
-        """Cyrus–Beck clipping of every segment against every polygon, in chunks."""
         out = np.zeros(len(start), dtype=bool)
         size = max(1, _CHUNK // self._offset.size)
         for lo in range(0, len(start), size):
@@ -268,7 +262,10 @@ def line_of_sight(
     if xy.ndim != 2 or xy.shape[1] != 2:
         raise ValueError(f"xy must have shape (n, 2), got {xy.shape}")
     r = _radii(radii, len(xy))
-    return _visible(xy, r, obstacles, max_range, robots_occlude)
+    i, j = _visible(xy, r, obstacles, max_range, robots_occlude)
+    seen = np.zeros((len(xy), len(xy)), dtype=bool)
+    seen[i, j] = seen[j, i] = True
+    return seen
 
 
 class RangeBearingSensors:
@@ -342,7 +339,9 @@ def sense(
     r = _radii(radii, len(poses))
     xy = poses[:, :2]
     occluders = obstacles if config.obstacles_occlude else None
-    observer, target = np.nonzero(_visible(xy, r, occluders, config.max_range, config.robots_occlude))
+    observer, target = both_ways(
+        len(xy), *_visible(xy, r, occluders, config.max_range, config.robots_occlude)
+    )
     if config.drop_probability > 0:
         kept = rng.random(observer.size) >= config.drop_probability
         observer, target = observer[kept], target[kept]
@@ -354,8 +353,8 @@ def sense(
     z = rng.standard_normal((observer.size, 3))
     measured = true_range * np.exp(config.range_log_sigma * z[:, 0]) + config.range_sigma * z[:, 1]
     return RangeBearingReadings(
-        observer=observer.astype(np.int64),
-        target=target.astype(np.int64),
+        observer=observer,
+        target=target,
         range=np.maximum(measured, 0.0),
         bearing=_wrap(true_bearing + config.bearing_sigma * z[:, 2]),
         true_range=true_range,
@@ -365,53 +364,19 @@ def sense(
 
 def _visible(
     xy: FloatArray, radii: FloatArray, obstacles: Obstacles | None, max_range: float, robots_occlude: bool
-) -> NDArray[np.bool_]:
-    """:func:`line_of_sight` on checked arrays: each unordered pair tested once."""
-    n = len(xy)
-    i, j = np.triu_indices(n, 1)
-    gap = xy[j] - xy[i]
-    near = np.hypot(gap[:, 0], gap[:, 1]) <= max_range
-    i, j = i[near], j[near]
-    blocked = np.zeros(i.size, dtype=bool)
-    if robots_occlude and n > 2:
-        blocked |= _discs_block(xy[i], xy[j], xy, radii, skip=(i, j))
-    if obstacles is not None and len(obstacles):
-        open_ = ~blocked
-        blocked[open_] = obstacles.blocks(xy[i[open_]], xy[j[open_]])
-    i, j = i[~blocked], j[~blocked]
-    seen = np.zeros((n, n), dtype=bool)
-    seen[i, j] = seen[j, i] = True
-    return seen
+) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """The pairs ``i < j`` that see each other (:func:`line_of_sight`), ordered by ``i``, then ``j``.
 
-
-def _discs_block(
-    start: FloatArray,
-    end: FloatArray,
-    centre: FloatArray,
-    radius: FloatArray,
-    skip: tuple[NDArray[np.int64], NDArray[np.int64]] | None = None,
-) -> NDArray[np.bool_]:
-    """``(p,)``: whether each segment passes strictly inside any disc (except the two in ``skip``)."""
-    out = np.zeros(len(start), dtype=bool)
-    size = max(1, _CHUNK // max(len(centre), 1))
-    cx, cy = centre[:, 0], centre[:, 1]
-    r2 = radius * radius
-    for lo in range(0, len(start), size):
-        # Component by component on (segments, discs) arrays: no (p, m, 2) intermediates.
-        x0, y0 = start[lo : lo + size, 0:1], start[lo : lo + size, 1:2]
-        dx, dy = end[lo : lo + size, 0:1] - x0, end[lo : lo + size, 1:2] - y0
-        length2 = dx * dx + dy * dy
-        wx, wy = cx - x0, cy - y0  # from each segment's start to each centre
-        t = (wx * dx + wy * dy) / np.where(length2 > 0, length2, 1.0)
-        t = np.minimum(np.maximum(t, 0.0), 1.0)
-        ox, oy = wx - t * dx, wy - t * dy
-        inside = ox * ox + oy * oy < r2
-        if skip is not None:
-            rows = np.arange(len(x0))
-            inside[rows, skip[0][lo : lo + size]] = False
-            inside[rows, skip[1][lo : lo + size]] = False
-        out[lo : lo + size] = inside.any(axis=1)
-    return out
+    The range, the robots' discs and the obstacles' circles are tested in one compiled pass
+    (:func:`swarm.sim.sight_kernels.open_pairs`: a grid, so not every pair against every disc);
+    the pairs left are clipped against the polygons.
+    """
+    circles = obstacles.circles if obstacles is not None else np.zeros((0, 3))
+    i, j = open_pairs(xy, radii, float(max_range), robots_occlude, circles)
+    if obstacles is not None and obstacles.polygons and i.size:
+        open_ = ~obstacles.polygons_block(xy[i], xy[j])
+        i, j = i[open_], j[open_]
+    return i, j
 
 
 def _wrap(angle: FloatArray) -> FloatArray:
