@@ -133,8 +133,10 @@ class Role:
             host=host,
         )
         if host is not None and policy.goal is None:
-            # Its score then reads its battery alone, so its host may take its leader's heartbeats
-            # for it and score it later as it would have scored itself at each (ElectionHost.settle).
+            # Its score then reads its battery and the turn its lead would bring (from its stream,
+            # which its flock goes on reading), so its host may take its leader's heartbeats for it
+            # and score it when it renews (ElectionHost.settle): as it would have scored itself at
+            # its last heartbeat, the turn read up to a minimum election timeout later.
             host.scores(robot, self._score_of_battery)
         self._presence = bus.watch(keys.presence(swarm, "*"))
         self._members: set[int] = set()
