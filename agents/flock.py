@@ -356,7 +356,7 @@ class FollowerFlock:
         ahead = self._stream.position + self._stream.velocity * max(now - t, 0.0)
         slots = np.asarray(slots, dtype=np.float64).reshape(-1, 2)
         itself = np.isnan(slots[:, 0])
-        leader = np.all(slots == self.leader_slot, axis=1)
+        leader = (slots[:, 0] == self.leader_slot[0]) & (slots[:, 1] == self.leader_slot[1])
         if itself.any():
             moving = math.hypot(*self.slot_velocity[row]) > MOVING
             keep = ~itself & (leader | moving)
@@ -367,10 +367,7 @@ class FollowerFlock:
                 return
         relative = _turn(slots - self.leader_slot, self._heading + self.turn[row])
         q = ahead + relative - self.offset[row]
-        c, s = self._into_own[0][row], self._into_own[1][row]
-        expected = self.start[row, :2] + np.column_stack(
-            [c * q[:, 0] - s * q[:, 1], s * q[:, 0] + c * q[:, 1]]
-        )
+        expected = self.start[row, :2] + _rotate(q, self._into_own[0][row], self._into_own[1][row])
         errors = seen - expected
         near = leader | (np.hypot(*(errors - self.correction[row]).T) < SEEN_GATE_M)
         if not near.any():
@@ -406,16 +403,6 @@ class FollowerFlock:
         self._sub.close()
 
 
-def sighting(pose: ArrayLike, distance: float, bearing: float) -> NDArray[np.float64]:
-    """Where a range-and-bearing reading puts the robot read, in the reader's odometry frame.
-
-    >>> sighting((1.0, 0.0, math.pi / 2), 2.0, 0.0).round(9).tolist()
-    [1.0, 2.0]
-    """
-    x, y, th = (float(v) for v in pose)
-    return np.array([x + distance * math.cos(th + bearing), y + distance * math.sin(th + bearing)])
-
-
 def ahead_sightings(
     pose: ArrayLike,
     robot: int,
@@ -430,21 +417,31 @@ def ahead_sightings(
     The leader it follows, and the robots whose slots are nearer the leader's
     than its own: the ranks ahead of it, which see the leader or ranks ahead of
     them in turn (a rank behind would feed its own error back). ``pose`` is
-    the follower's odometry; ``slots`` every robot's, by id. The last row is
+    the follower's odometry ``(x, y, θ)``; a reading at ``distance``, ``bearing``
+    puts its robot at ``(x + distance·cos(θ + bearing), y + distance·sin(θ + bearing))``.
+    ``slots`` is every robot's slot, by id; only the leader's, the follower's and the targets'
+    rows are read (a mission's slots are a tuple of every robot's: made a whole array at each
+    reading they cost more than all the rest at a thousand robots). The last row is
     the follower itself, where ``pose`` puts it, its slot :data:`OWN`: what
     :meth:`FollowerFlock.see` measures its own tracking lag by.
 
     >>> seen, slots = ahead_sightings((0, 0, 0), 1, 0, [[0, 0], [-1, 0]], [0], np.ones(1), np.zeros(1))
     >>> seen.tolist(), slots.tolist()
     ([[1.0, 0.0], [0.0, 0.0]], [[0.0, 0.0], [nan, nan]])
+    >>> seen, _ = ahead_sightings((1.0, 0.0, math.pi / 2), 1, 0, [[0, 0], [-1, 0]], [0], [2.0], [0.0])
+    >>> seen.round(9).tolist()  # facing +y, the leader 2 m dead ahead
+    [[1.0, 2.0], [1.0, 0.0]]
     """
-    table = np.asarray(slots, dtype=np.float64)
-    reach = np.hypot(*(table - table[leader]).T)
     targets = np.asarray(targets, dtype=np.int64)
-    keep = (targets == leader) | ((targets != robot) & (reach[targets] < reach[robot] - 1e-9))
-    seen = [sighting(pose, float(d), float(b)) for d, b in zip(distances[keep], bearings[keep], strict=True)]
-    seen.append(np.asarray(pose, dtype=np.float64)[:2])
-    return np.array(seen).reshape(-1, 2), np.vstack([table[targets[keep]], OWN])
+    table = np.array([slots[k] for k in (leader, robot, *targets.tolist())], dtype=np.float64).reshape(-1, 2)
+    reach = np.hypot(*(table - table[0]).T)  # the leader's row first, then the follower's, then the targets'
+    keep = (targets == leader) | ((targets != robot) & (reach[2:] < reach[1] - 1e-9))
+    x, y, th = (float(v) for v in pose)
+    distance = np.asarray(distances, dtype=np.float64)[keep]
+    angle = th + np.asarray(bearings, dtype=np.float64)[keep]
+    # numpy's cosine and sine of float64 are the C library's, as math's are (swarm/sim/kernels.py)
+    seen = np.column_stack([x + distance * np.cos(angle), y + distance * np.sin(angle)])
+    return np.vstack([seen, [x, y]]), np.vstack([table[2:][keep], OWN])
 
 
 def _turn(v: NDArray[np.float64], angle: float) -> NDArray[np.float64]:

@@ -46,7 +46,10 @@ class SightedTurn:
     them (see the module docstring)."""
 
     def __init__(self) -> None:
-        self._sums: dict[tuple[float, float], NDArray[np.float64]] = {}  # per slot seen: weighted sums
+        # Per slot seen, in the order first seen: the slot (formation frame) and its weighted sums
+        # w, Σa, Σb, Σ b·aᵀ (row-major), one row each.
+        self._slots = np.zeros((0, 2))
+        self._sums = np.zeros((0, 9))
         self._at: NDArray[np.float64] | None = None  # the stream's position at the last fit
 
     def fit(
@@ -59,24 +62,53 @@ class SightedTurn:
         """Take one cycle's sightings: robots in ``slots`` (``(m, 2)``, the formation's frame) seen at
         ``seen`` and expected at ``expected`` (``(m, 2)`` each, the follower's frame), the stream at
         ``ahead``; the turn that takes the expected tracks onto the seen ones, rad (``None`` while
-        the tracks spread less than :data:`TURN_SPREAD`)."""
+        the tracks spread less than :data:`TURN_SPREAD`).
+
+        The sums are whole arrays, a row per slot in the order the slots were first seen (every
+        row's weight at least 1e-3: a row fading below is dropped); the sums over the rows are
+        added up from zero in that order (``np.add.accumulate``, which adds row after row), as the
+        sums were when they were kept slot by slot.
+        """
         at, self._at = self._at, ahead.copy()
-        sums = self._sums
         if at is not None:
-            fade = math.exp(-math.hypot(*(ahead - at)) / TURN_TRAVEL)
-            for key in list(sums):
-                sums[key] *= fade
-                if sums[key][0] < 1e-3:  # a robot no longer seen (or a slot a plan has moved on)
-                    del sums[key]
-        for a, b, slot in zip(seen, expected, slots, strict=True):
-            track = sums.setdefault((float(slot[0]), float(slot[1])), np.zeros(9))
-            track += (1.0, a[0], a[1], b[0], b[1], b[0] * a[0], b[0] * a[1], b[1] * a[0], b[1] * a[1])
-        h = np.zeros(4)  # Σ w (b − b̄)(a − ā)ᵀ over the tracks, row-major
-        weight = 0.0
-        for w, ax, ay, bx, by, *ba in sums.values():
-            if w > 0:
-                h += np.array(ba) - np.array([bx * ax, bx * ay, by * ax, by * ay]) / w
-                weight += w
-        if weight > 0 and h[0] + h[3] > TURN_SPREAD * weight:
-            return math.atan2(h[1] - h[2], h[0] + h[3])
+            self._sums *= math.exp(-math.hypot(*(ahead - at)) / TURN_TRAVEL)
+            kept = self._sums[:, 0] >= 1e-3  # else a robot no longer seen (or a slot a plan has moved on)
+            if not kept.all():
+                self._slots, self._sums = self._slots[kept], self._sums[kept]
+        slots = np.asarray(slots, dtype=np.float64).reshape(-1, 2)
+        rows = self._rows(slots)
+        a, b = np.asarray(seen, dtype=np.float64), np.asarray(expected, dtype=np.float64)
+        terms = np.empty((len(a), 9))  # w, a, b, b·aᵀ row-major
+        terms[:, 0] = 1.0
+        terms[:, 1:3], terms[:, 3:5] = a, b
+        terms[:, 5:] = (b[:, :, None] * a[:, None, :]).reshape(-1, 4)
+        np.add.at(self._sums, rows, terms)  # in the sightings' order, should a slot come twice
+        sums = self._sums
+        # Per track w (b − b̄)(a − ā)ᵀ = Σ b·aᵀ − Σb·Σaᵀ / w, row-major, and w; over the tracks from zero
+        tracks = np.zeros((len(sums) + 1, 5))
+        tracks[1:, :4] = sums[:, 5:] - (sums[:, 3:5, None] * sums[:, None, 1:3]).reshape(-1, 4) / sums[:, :1]
+        tracks[1:, 4] = sums[:, 0]
+        h0, h1, h2, h3, weight = np.add.accumulate(tracks, axis=0)[-1]
+        if weight > 0 and h0 + h3 > TURN_SPREAD * weight:
+            return math.atan2(h1 - h2, h0 + h3)
         return None
+
+    def _rows(self, slots: NDArray[np.float64]) -> NDArray[np.int64]:
+        """The row of each of ``slots`` (``(m, 2)``), a new zero row added for a slot not seen before
+        (in the order of ``slots``; once, should it come twice)."""
+        if not len(slots):
+            return np.zeros(0, dtype=np.int64)
+        same = self._same(slots)
+        new = np.flatnonzero(~same.any(axis=1))
+        if new.size:  # rare: a robot seen for the first time, or again after a while
+            for k in new.tolist():
+                if not self._same(slots[k : k + 1]).any():
+                    self._slots = np.vstack([self._slots, slots[k]])
+                    self._sums = np.vstack([self._sums, np.zeros(9)])
+            same = self._same(slots)
+        return np.argmax(same, axis=1)
+
+    def _same(self, slots: NDArray[np.float64]) -> NDArray[np.bool_]:
+        """``(m, k)``: whether each of ``slots`` is each slot of the rows (equal as floats: 0.0 is −0.0)."""
+        known = self._slots
+        return (slots[:, None, 0] == known[None, :, 0]) & (slots[:, None, 1] == known[None, :, 1])
