@@ -39,6 +39,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy.optimize import linear_sum_assignment
 
 from comms.wire import Frame, Key, Kind, encode
 
@@ -168,9 +169,6 @@ def _around(
     cost += blocked * passes_near(now[:, None, :], places[None, :, :], now[leader], clearance)
     cost[leader, :] = cost[:, place] = blocked
     cost[leader, place] = 0.0
-    # 0.3–0.5 s to import (scipy.linalg with it): only for front handovers, not every robot's start
-    from scipy.optimize import linear_sum_assignment
-
     robots, chosen = linear_sum_assignment(cost)
     to = places[chosen[np.argsort(robots)]]
     if cost[robots, chosen].max() >= blocked or closest_approach(now, to) < clearance:
