@@ -110,9 +110,9 @@ def _blocked_by_robots(
 
 
 @njit(cache=True)
-def _grow(a: np.ndarray, used: int) -> np.ndarray:
-    """``a`` with twice the room, its first ``used`` entries kept."""
-    out = np.empty(2 * a.size, dtype=a.dtype)
+def _grow(a: np.ndarray, used: int, more: int) -> np.ndarray:
+    """``a`` with room for ``more`` entries after its first ``used`` (and at least twice the room)."""
+    out = np.empty(max(2 * a.size, used + more), dtype=a.dtype)
     out[:used] = a[:used]
     return out
 
@@ -178,8 +178,8 @@ def open_pairs(
     candidates = np.empty(n, dtype=np.int64)
     found = 0
     for i in range(n):
-        if finite:  # the robots after i in the cells within range, in id order
-            count = 0
+        count = 0  # the robots after i in the cells within range (all after i if the range is inf)
+        if finite:
             col_lo = _cell(xy[i, 0] - ring, low[0], size, shape[0])
             col_hi = _cell(xy[i, 0] + ring, low[0], size, shape[0])
             row_lo = _cell(xy[i, 1] - ring, low[1], size, shape[1])
@@ -191,31 +191,35 @@ def open_pairs(
                         if items[e] > i:
                             candidates[count] = items[e]
                             count += 1
-            targets = np.sort(candidates[:count])
         else:
-            targets = np.arange(i + 1, n)
-        for j in targets:
-            dx, dy = xy[j, 0] - xy[i, 0], xy[j, 1] - xy[i, 1]
+            for j in range(i + 1, n):
+                candidates[count] = j
+                count += 1
+        x0, y0 = xy[i, 0], xy[i, 1]
+        kept = 0  # those i sees, moved to the front
+        for c in range(count):
+            j = candidates[c]
+            dx, dy = xy[j, 0] - x0, xy[j, 1] - y0
             if not math.hypot(dx, dy) <= max_range:
                 continue
             if occlude and _blocked_by_robots(i, j, xy, r2, reach, low, size, shape, start, items):
                 continue
-            x0, y0 = xy[i, 0], xy[i, 1]
-            ex, ey = xy[j, 0] - x0, xy[j, 1] - y0
-            length2 = ex * ex + ey * ey
+            length2 = dx * dx + dy * dy
             hidden = False
-            for c in range(circles.shape[0]):
+            for m in range(circles.shape[0]):
                 if crosses(
-                    x0, y0, ex, ey, length2, circles[c, 0], circles[c, 1], circles[c, 2] * circles[c, 2]
+                    x0, y0, dx, dy, length2, circles[m, 0], circles[m, 1], circles[m, 2] * circles[m, 2]
                 ):
                     hidden = True
                     break
-            if hidden:
-                continue
-            if found == first.size:
-                first, second = _grow(first, found), _grow(second, found)
-            first[found], second[found] = i, j
-            found += 1
+            if not hidden:
+                candidates[kept] = j
+                kept += 1
+        if found + kept > first.size:
+            first, second = _grow(first, found, kept), _grow(second, found, kept)
+        first[found : found + kept] = i
+        second[found : found + kept] = np.sort(candidates[:kept])  # in id order
+        found += kept
     return first[:found], second[:found]
 
 
