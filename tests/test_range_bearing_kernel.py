@@ -188,3 +188,16 @@ def test_no_robots_one_robot_and_coincident_robots():
         assert i.size == j.size == 0
     assert_same_pairs(np.zeros((5, 2)), np.full(5, 0.2), None, math.inf, True)
     assert_same_pairs(np.zeros((5, 2)), np.zeros(5), None, 1.0, True)
+
+
+@pytest.mark.parametrize("scale", [1e150, 1e155, 1e200])
+def test_robots_so_far_apart_that_the_arithmetic_overflows_give_the_references_pairs(scale):
+    """Past some 1e154 m the squares overflow (the grid's area, the segments' lengths): the kernel
+    then tests every disc in one cell, and its clipping keeps a NaN as numpy's does."""
+    gen = np.random.default_rng(int(math.log10(scale)))
+    xy = gen.uniform(-1, 1, (30, 2)) * scale
+    xy[:10] = gen.uniform(-1, 1, (10, 2))  # and some near the origin, at ordinary distances
+    radii = gen.choice([0.0, 0.2, 0.5], 30)
+    with np.errstate(all="ignore"):
+        for max_range in (math.inf, 1.0, 1e300):
+            assert_same_pairs(xy, radii, Obstacles([[0.0, 0.0, 0.3]]), max_range, True)

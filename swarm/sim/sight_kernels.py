@@ -45,7 +45,10 @@ def crosses(
     """
     wx, wy = cx - x0, cy - y0  # from the segment's start to the centre
     t = (wx * dx + wy * dy) / (length2 if length2 > 0 else 1.0)
-    t = min(max(t, 0.0), 1.0)
+    if t < 0.0:  # clipped into [0, 1] as np.maximum and np.minimum clip: a NaN stays NaN
+        t = 0.0
+    elif t > 1.0:
+        t = 1.0
     ox, oy = wx - t * dx, wy - t * dy
     return ox * ox + oy * oy < r2
 
@@ -58,7 +61,9 @@ def _cell(p: float, low: float, size: float, count: int) -> int:
     range of 1e300 overflows).
     """
     k = np.floor((p - low) / size)
-    return int(min(max(k, 0.0), count - 1.0))
+    if not k > 0.0:  # (or NaN)
+        return 0
+    return int(min(k, count - 1.0))
 
 
 @njit(cache=True)
@@ -155,6 +160,9 @@ def open_pairs(
     size = max(2.0 * reach_max, math.sqrt(width * height / n), max(width, height) / n, slack)
     if not robots_occlude and math.isfinite(max_range):
         size = max(size, max_range)
+    if not (math.isfinite(size) and math.isfinite(width) and math.isfinite(height)):
+        size = 1.0  # robots some 1e154 m apart (the area overflows): one cell, every disc tested
+        width = height = 0.0
     shape = np.array([int(width / size) + 1, int(height / size) + 1])
     cells = shape[0] * shape[1]
     cell_of = np.empty(n, dtype=np.int64)
