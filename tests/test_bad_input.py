@@ -418,6 +418,15 @@ def test_the_fuzzed_keys_are_the_schema():
     assert {"robots[].count", "robots[].limits.track_width", "comms.faults.partitions[].end"} <= fields
 
 
+def test_a_key_with_a_line_break_is_named_on_one_line(tiny_file):
+    """An override's table may have any key; a line break in one is shown escaped (the fuzz below
+    found ``formation.\\n`` printed over two lines)."""
+    with pytest.raises(ScenarioError) as caught:
+        spec.load(tiny_file, ['formation={"a\\nb" = 1}'])
+    assert str(caught.value).startswith(str(tiny_file)) and "\n" not in str(caught.value)
+    assert "'formation.a\\nb'" in str(caught.value)
+
+
 @settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(assignments=ASSIGNMENTS)
 def test_a_hostile_value_is_refused_on_one_line_or_loads(tiny_file, assignments):

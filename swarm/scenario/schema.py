@@ -32,7 +32,20 @@ INFINITE = frozenset({"comms.faults.Partition.end"})
 
 
 class ScenarioError(ValueError):
-    """A scenario file is wrong; the message is one line naming file and key."""
+    """A scenario file is wrong; the message is one line naming file and key.
+
+    A key or value that holds a line break or another unprintable character
+    (an override's table may have any key) shows it escaped, as Python writes
+    it, so that the message stays one line:
+
+    >>> str(ScenarioError("x.toml: unknown key 'formation.\\n'"))
+    "x.toml: unknown key 'formation.\\\\n'"
+    """
+
+    def __init__(self, message: str) -> None:
+        super().__init__(
+            "".join(c if c.isprintable() else c.encode("unicode_escape").decode("ascii") for c in message)
+        )
 
 
 def build(cls: type[T], data: Any, file: Path | str, key: str = "") -> T:
