@@ -51,7 +51,6 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from comms import checks
-from swarm.sim.sight_kernels import both_ways, open_pairs
 
 FloatArray = NDArray[np.float64]
 
@@ -299,6 +298,11 @@ class RangeBearingSensors:
         dt: float,
         rng: np.random.Generator,
     ) -> None:
+        # The line of sight's compiled loops, now (on a fresh install, compiled: some 10 s): a run or
+        # a world process builds its sensors before its clock starts, and a scenario without the
+        # sensor never loads them.
+        from swarm.sim import sight_kernels  # noqa: F401
+
         self.config = config
         self.radii = np.asarray(radii, dtype=np.float64)
         self.obstacles = obstacles
@@ -339,6 +343,8 @@ def sense(
     r = _radii(radii, len(poses))
     xy = poses[:, :2]
     occluders = obstacles if config.obstacles_occlude else None
+    from swarm.sim.sight_kernels import both_ways  # numba: loaded with the first sensor, not the world
+
     observer, target = both_ways(
         len(xy), *_visible(xy, r, occluders, config.max_range, config.robots_occlude)
     )
@@ -371,6 +377,8 @@ def _visible(
     (:func:`swarm.sim.sight_kernels.open_pairs`: a grid, so not every pair against every disc);
     the pairs left are clipped against the polygons.
     """
+    from swarm.sim.sight_kernels import open_pairs
+
     circles = obstacles.circles if obstacles is not None else np.zeros((0, 3))
     i, j = open_pairs(xy, radii, float(max_range), robots_occlude, circles)
     if obstacles is not None and obstacles.polygons and i.size:

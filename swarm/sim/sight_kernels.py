@@ -16,8 +16,10 @@ disc whose centre is within the largest radius of the segment, with room
 to spare for rounding (a disc farther off cannot pass the test).
 
 The kernels have explicit signatures, so they are compiled when this module is
-first imported (by :mod:`swarm.sim.range_bearing`) and cached beside it
-(``cache=True``), as :mod:`swarm.sim.kernels` is.
+first imported and cached beside it (``cache=True``), as :mod:`swarm.sim.kernels`
+is. :mod:`swarm.sim.range_bearing` imports it when a sensor is built (a run's or
+a world process's, before its clock starts) or first read, so that a scenario
+without the sensor neither compiles nor loads it.
 """
 
 from __future__ import annotations
