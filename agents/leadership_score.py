@@ -35,7 +35,7 @@ def _unit(x: float) -> float:
     return min(max(x, 0.0), 1.0)
 
 
-def heading_step(curvature: float, dx: float, dy: float) -> float:
+def heading_offset(curvature: float, dx: float, dy: float) -> float:
     """rad: how much another robot heads off the leader on an arc of ``curvature`` (1/m, left
     positive) when its slot is ``(dx, dy)`` from the leader's, in the formation's frame.
 
@@ -43,9 +43,9 @@ def heading_step(curvature: float, dx: float, dy: float) -> float:
     the leader's left; each robot drives at right angles to the line from that
     centre, so a robot ahead of the leader (``dx > 0``) heads into the turn.
 
-    >>> round(heading_step(0.05, -1.5, 1.5), 4)  # one rank behind, on the inside: heads out of it
+    >>> round(heading_offset(0.05, -1.5, 1.5), 4)  # one rank behind, on the inside: heads out of it
     -0.0809
-    >>> heading_step(0.05, 0.0, -3.0) == heading_step(0.0, -3.0, 0.0) == 0.0  # the same rank; a straight line
+    >>> heading_offset(0.05, 0.0, -3.0) == heading_offset(0.0, -3.0, 0.0) == 0.0  # same rank; straight
     True
     """
     return math.atan2(curvature * dx, 1.0 - curvature * dy)
@@ -59,7 +59,7 @@ def leadership_score(battery: float, nearness: float, kind_suits: float, turn: f
     (:class:`agents.role.Role`: no robot knows the others' distances; with no
     goal, the scenario's designated leader has nearness 1 until the first
     election, so it usually goes first), ``kind_suits`` is :data:`SUITABILITY`
-    of its kind. ``turn`` is :func:`heading_step` of this robot from the leader
+    of its kind. ``turn`` is :func:`heading_offset` of this robot from the leader
     it follows (0 for the leader itself, or on a straight line): ``bend`` grows
     from 0 at :data:`TURN_FREE` to :data:`TURN_PENALTY` at :data:`TURN_FULL`, so
     that when a leader is lost in a bend, a robot in its rank, which heads as it

@@ -36,7 +36,7 @@ from agents.formation import slot_positions
 from agents.front import FrontHandover
 from agents.hosting import FlockHost
 from agents.leader import LeaderBrain, symbols_key
-from agents.leadership_score import heading_step
+from agents.leadership_score import heading_offset
 from agents.messages import SymbolMessage
 from agents.pursuit import PursuitConfig
 from agents.role import HandoverPolicy, Role
@@ -257,7 +257,7 @@ class RobotAgent:
         """rad: how far the formation's frame would turn if this robot took the lead now.
 
         Its slots turn with the leader's heading, and in a bend robots in other
-        ranks head otherwise (:func:`agents.leadership_score.heading_step`): from
+        ranks head otherwise (:func:`agents.leadership_score.heading_offset`): from
         the curvature of the stream of the leader it follows (the last it drew,
         if that leader went silent) and the two slots. 0 while it follows no one
         or the stream has no arc yet.
@@ -270,7 +270,7 @@ class RobotAgent:
             return 0.0
         slots = self.slots(self._odometry[0])
         own, theirs = slots[self.robot], slots[leader]
-        return heading_step(curvature, float(own[0] - theirs[0]), float(own[1] - theirs[1]))
+        return heading_offset(curvature, float(own[0] - theirs[0]), float(own[1] - theirs[1]))
 
     def follow(self, leader: int, term: int, await_keyframe: bool = True) -> None:
         """Follow ``leader`` (serving ``term``) in this robot's own slot; frames of an older term are dropped.

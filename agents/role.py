@@ -137,7 +137,7 @@ class Role:
             # which its flock goes on reading), so its host may take its leader's heartbeats for it
             # and score it when it renews (ElectionHost.settle): as it would have scored itself at
             # its last heartbeat, the turn read up to a minimum election timeout later.
-            host.scores(robot, self._score_of_battery)
+            host.scores(robot, self._score_without_goal)
         self._presence = bus.watch(keys.presence(swarm, "*"))
         self._members: set[int] = set()
         self._back_at: dict[int, float] = {}  # when a robot's presence came back after it had gone
@@ -170,7 +170,7 @@ class Role:
         turn = 0.0 if self._turn is None else self._turn()
         return leadership_score(battery, nearness, self.policy.suitability, turn)
 
-    def _score_of_battery(self, battery: float) -> float:
+    def _score_without_goal(self, battery: float) -> float:
         """Its score with no goal: from its battery (and its term, for the designated leader, and
         the turn its robot reads now)."""
         return self.score(battery, ())
