@@ -238,22 +238,34 @@ def test_with_the_simulated_sensors_the_fused_heading_follows_odometry_and_learn
     assert state.speed == pytest.approx(v, abs=0.02)
 
 
-def test_the_filters_kernels_load_with_a_fusing_agent_not_with_the_brains():
-    """In a fresh interpreter: the command's parser and the scenarios import no numba, and an agent
-    process whose robot fuses its odometry has the kernels loaded before its clock starts (on a
-    fresh install compiling them takes seconds, which a real-time robot must not spend at t = 0)."""
+def test_the_compiled_kernels_load_where_they_are_needed_before_any_clock():
+    """In one fresh interpreter: the command's parser and the scenarios import no numba; a run of a
+    scenario without the range-and-bearing sensor (experiment1) never loads the sensor's kernels;
+    an agent process whose robot fuses its odometry has the filters' kernels before its clock
+    starts, and a world process of a scenario with the sensor (relay) the sensor's (on a fresh
+    install compiling them takes seconds, which a real-time robot or a paced world must not spend
+    at its first reading)."""
     import subprocess
     import sys
 
     code = (
         "import sys\n"
+        "from pathlib import Path\n"
         "from swarm.cli.main import build_parser\n"
         "build_parser()\n"
         "assert 'numba' not in sys.modules, 'the parser loaded numba'\n"
-        "from swarm.procs.agent import AgentProcess\n"
+        "from swarm.run.runner import Run\n"
         "from swarm.scenario import spec\n"
+        "run = Run(spec.load('experiment1', ['comms.transport=local']), Path('unused'))\n"
+        "run.step()\n"
+        "run.close()\n"
+        "assert 'swarm.sim.sight_kernels' not in sys.modules, 'the sensor loaded without a sensor'\n"
+        "from swarm.procs.agent import AgentProcess\n"
         "AgentProcess(spec.load('relay'), 1)\n"
         "assert 'agents.fusion_kernels' in sys.modules, 'the agent left its kernels for later'\n"
+        "from swarm.procs.world import WorldProcess\n"
+        "WorldProcess(spec.load('relay'), Path('unused'))\n"
+        "assert 'swarm.sim.sight_kernels' in sys.modules, 'the world left its kernels for later'\n"
     )
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr

@@ -226,28 +226,3 @@ def test_many_robots_stay_fast_enough_to_run_every_tick():
     poses = np.c_[rng(1).uniform(0, 40, (n, 2)), np.zeros(n)]
     seen = sense(RangeBearingConfig.typical(), poses, np.full(n, 0.2), rng(), Obstacles([[20, 20, 1]]))
     assert 0 < len(seen) < n * (n - 1)
-
-
-def test_the_sensors_kernels_load_with_a_sensor_not_with_the_world():
-    """In a fresh interpreter: a run of a scenario without the sensor (experiment1) never loads the
-    line of sight's compiled loops, and a world process of one with it (relay) has them before its
-    clock starts (on a fresh install they compile for some 10 s, which a paced world must not
-    spend at its first reading)."""
-    import subprocess
-    import sys
-
-    code = (
-        "import sys\n"
-        "from pathlib import Path\n"
-        "from swarm.run.runner import Run\n"
-        "from swarm.scenario import spec\n"
-        "run = Run(spec.load('experiment1', ['comms.transport=local']), Path('unused'))\n"
-        "run.step()\n"
-        "run.close()\n"
-        "assert 'swarm.sim.sight_kernels' not in sys.modules, 'loaded without a sensor'\n"
-        "from swarm.procs.world import WorldProcess\n"
-        "WorldProcess(spec.load('relay'), Path('unused'))\n"
-        "assert 'swarm.sim.sight_kernels' in sys.modules, 'the world left its kernels for later'\n"
-    )
-    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
-    assert done.returncode == 0, done.stderr
