@@ -39,12 +39,14 @@ def check_log(events):
 
 @pytest.mark.slow
 def test_scheduled_rotation_hands_over_every_period_and_recovers(tmp_path):
-    _, metrics, events = run("handover_schedule", tmp_path, 35.0)
+    # every 8 s instead of the shipped 15 s, so that 19 s hold both handovers and 2.4 s after the
+    # second (35 s as shipped); the first election at 0.6 s, so the handovers at 8.6 s and 16.6 s
+    _, metrics, events = run("handover_schedule", tmp_path, 19.0, "leadership.rotate_every=8.0")
     check_log(events)
     handovers = [e for e in events if e["kind"] == "handover"]
     assert [h["reason"] for h in handovers] == ["schedule", "schedule"]
-    assert handovers[0]["t"] == pytest.approx(15.6, abs=0.2) and handovers[1]["t"] == pytest.approx(
-        30.6, abs=0.2
+    assert handovers[0]["t"] == pytest.approx(8.6, abs=0.2) and handovers[1]["t"] == pytest.approx(
+        16.6, abs=0.2
     )
     assert handovers[1]["from"] == handovers[0]["robot"]  # the old leader stays in the swarm
     # Every robot keeps its slot through a handover: with a noiseless IMU it costs the formation
@@ -57,7 +59,8 @@ def test_scheduled_rotation_hands_over_every_period_and_recovers(tmp_path):
 
 @pytest.mark.slow
 def test_low_battery_hands_over_to_the_fullest(tmp_path):
-    r, _, events = run("handover_battery", tmp_path, 25.0, NO_PLOT)
+    # the handover at 16.4 s (robot 0 starts at 45 %, leading drains it below 30 %): 19 s hold it
+    r, _, events = run("handover_battery", tmp_path, 19.0, NO_PLOT)
     check_log(events)
     handover = next(e for e in events if e["kind"] == "handover")
     assert handover["reason"] == "battery" and handover["robot"] == 1  # robot 1 starts fullest
@@ -66,8 +69,10 @@ def test_low_battery_hands_over_to_the_fullest(tmp_path):
 
 @pytest.mark.slow
 def test_a_crashed_leader_is_replaced_quickly_and_steps_down_on_return(tmp_path):
-    # the crash at 20 s, the reboot at 35 s, then 3 s (some ten election timeouts) back in the swarm
-    r, metrics, events = run("leader_crash", tmp_path, 38.0, NO_PLOT)
+    # the crash brought forward from 20 s to 10 s and the reboot from 35 s to 16 s (the formation has
+    # settled by 10 s), then 3 s (some ten election timeouts) back in the swarm: 19 s instead of 38 s
+    crash = "leadership.crashes=[{t = 10.0, robot = -1, restart = 6.0}]"
+    r, metrics, events = run("leader_crash", tmp_path, 19.0, NO_PLOT, crash)
     check_log(events)
     crash = next(e for e in events if e["kind"] == "crash")
     after = next(e for e in events if e["kind"] == "leader" and e["t"] > crash["t"])
@@ -83,15 +88,17 @@ def test_a_crashed_leader_is_replaced_quickly_and_steps_down_on_return(tmp_path)
 
 @pytest.mark.slow
 def test_a_partitioned_minority_elects_nobody_and_rejoins_after_the_heal(tmp_path):
-    # the partition from 15 s to 30 s (the minority steps down at 30.04 s), then 4 s healed
-    r, _, events = run("partition_heal", tmp_path, 34.0, NO_PLOT)
+    # the partition brought forward from 15-30 s to 8-16 s (the minority steps down at 16.01 s),
+    # then 4 s healed: 20 s instead of 34 s
+    cut = "comms.faults.partitions=[{start = 8.0, end = 16.0, groups = [[0, 1]]}]"
+    r, _, events = run("partition_heal", tmp_path, 20.0, NO_PLOT, cut)
     check_log(events)
     minority = {0, 1}
-    during = [e for e in events if e["kind"] == "leader" and 15.0 <= e["t"] < 30.0]
+    during = [e for e in events if e["kind"] == "leader" and 8.0 <= e["t"] < 16.0]
     assert during and all(e["robot"] not in minority for e in during)  # the majority (2, 3, 4) elects
     new = during[0]["robot"]
     assert all(r.agents[i].following == new for i in minority)  # healed: the minority follows it
-    assert not any(e["kind"] == "term" and e["robot"] in minority and 15.0 <= e["t"] < 30.0 for e in events)
+    assert not any(e["kind"] == "term" and e["robot"] in minority and 8.0 <= e["t"] < 16.0 for e in events)
 
 
 def test_an_operators_order_hands_the_lead_to_the_named_robot(tmp_path):
