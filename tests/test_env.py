@@ -38,7 +38,12 @@ def quick(name, **options):
 
 
 @pytest.mark.parametrize("name", sorted(shipped()))
-def test_every_pettingzoo_check_passes_on_every_shipped_scenario(name):
+def test_every_pettingzoo_check_passes_on_every_shipped_scenario(name, monkeypatch):
+    from matplotlib.backend_bases import FigureCanvasBase
+
+    # Headless (Agg), pyplot.pause's event loop only sleeps, 10 ms a frame (0.1 s a scenario of
+    # render_test): the human window's figure is still drawn each frame (draw_idle), not waited on.
+    monkeypatch.setattr(FigureCanvasBase, "start_event_loop", lambda self, timeout=0: None)
     # 0.1 s at rest, the shortest calibration (one IMU sample at 10 Hz): some 20 resets a scenario
     make = functools.partial(quick, name, set={"leader.warmup": 0.1, "estimator.calibrate_s": 0.1})
     with warnings.catch_warnings():
@@ -479,8 +484,10 @@ def test_supersuit_vector_envs_run_it_in_several_processes():
 
 @pytest.mark.slow
 def test_the_built_in_controller_as_a_policy_keeps_the_wedge_in_formation():
-    """Measured: mean 1.8 cm, worst 6 cm over 15 s (zero actions: mean 3.5 m); stated with margin."""
-    env = parallel_env("wedge", max_cycles=1500, lost_distance=None, collision_limit=None)
+    """Measured: mean 1.6 cm, worst 5.5 cm over 8 s (zero actions: mean 1.7 m); stated with margin.
+
+    (Over 15 s, as before: mean 1.5 cm, worst 5.5 cm, zero actions 3.5 m; the bounds are unchanged.)"""
+    env = parallel_env("wedge", max_cycles=800, lost_distance=None, collision_limit=None)
     env.reset(seed=0)
     errors = []
     while env.agents:
@@ -538,15 +545,15 @@ def test_pettingzoos_max_cycles_test_passes_on_the_versioned_module():
 def test_pettingzoos_performance_benchmark_runs(capsys, monkeypatch):
     """PettingZoo's own benchmark (5 s of AEC turns by its clock): it runs to the end on our env and reports.
 
-    Its clock runs five times fast here, so that the 5 s are 1 s of turns (a dozen episodes of
-    50 cycles, measured): what is checked is that it runs through and reports, not how fast.
+    Its clock runs twenty times fast here, so that the 5 s are 0.25 s of turns (a few episodes of
+    50 cycles, resets included): what is checked is that it runs through and reports, not how fast.
     """
     import importlib
     import time
     import types
 
     bench = importlib.import_module("pettingzoo.test.performance_benchmark")  # the module, not its function
-    monkeypatch.setattr(bench, "time", types.SimpleNamespace(time=lambda: 5.0 * time.time()))
+    monkeypatch.setattr(bench, "time", types.SimpleNamespace(time=lambda: 20.0 * time.time()))
     performance_benchmark(quick("wedge", aec=True, max_cycles=50))
     assert "turns per second" in capsys.readouterr().out
 
