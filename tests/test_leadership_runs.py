@@ -105,7 +105,7 @@ def test_an_operators_order_hands_the_lead_to_the_named_robot(tmp_path):
     _, _, events = run(
         "handover_schedule",
         tmp_path,
-        12.0,
+        7.5,  # the order at 6 s, the handover by 7 s at the latest (measured: 6.04 s); was 12 s
         "leadership.rotate_every=0",
         "leadership.commands=[{t = 6.0, robot = 3}]",
         "comms.transport=zenoh",
