@@ -41,9 +41,14 @@ def quick(name, **options):
 def test_every_pettingzoo_check_passes_on_every_shipped_scenario(name, monkeypatch):
     from matplotlib.backend_bases import FigureCanvasBase
 
-    # Headless (Agg), pyplot.pause's event loop only sleeps, 10 ms a frame (0.1 s a scenario of
-    # render_test): the human window's figure is still drawn each frame (draw_idle), not waited on.
+    # Headless (Agg), the human window is never shown: pyplot.pause's event loop only sleeps (10 ms a
+    # frame), and draw_idle rasterizes a figure nobody sees, on every step and reset of render_test's
+    # human pass (some 20 frames a scenario, 0.3 s). Both are skipped here; the human path of the
+    # env's renderer (its pyplot figure, every artist updated each frame, None returned) still runs,
+    # and the same artists are rasterized by the rgb_array pass of render_test just after, as a human
+    # frame is in test_rgb_array_frames_and_a_headless_human_window.
     monkeypatch.setattr(FigureCanvasBase, "start_event_loop", lambda self, timeout=0: None)
+    monkeypatch.setattr(FigureCanvasBase, "draw_idle", lambda self, *args, **kwargs: None)
     # 0.1 s at rest, the shortest calibration (one IMU sample at 10 Hz): some 20 resets a scenario
     make = functools.partial(quick, name, set={"leader.warmup": 0.1, "estimator.calibrate_s": 0.1})
     with warnings.catch_warnings():
