@@ -59,9 +59,11 @@ for name in hide:
 sys.exit(importlib.import_module(entry).main(args))
 """
 
-KERNELS = ("swarm.sim.kernels", "agents.fusion_kernels", "swarm.sim.sight_kernels")
+KERNELS = ("swarm.sim.sight_kernels", "swarm.sim.kernels", "agents.fusion_kernels")
 """The numba modules: each compiles its kernels when first imported after a fresh clone or an edit
-(7–10 s, 3–5 s and 9–12 s of CPU), then loads them from numba's cache beside it (about a second)."""
+(about 8.5, 4.5 and 3.5 s of CPU on a quiet machine), then loads them from numba's cache beside
+it (under a second). In this order two workers split the compiling evenly (:func:`pytest_configure`):
+one compiles the sensor's, the other the simulator's and then the filters'."""
 
 
 @contextlib.contextmanager
@@ -81,9 +83,9 @@ def _only_one_compiles(module: str):
 def pytest_configure(config: pytest.Config) -> None:
     """In each pytest-xdist worker, before it collects (which imports every numba module, through
     the doctests if nothing else): import them in turns. Without it, every worker of a fresh clone
-    compiles every set of kernels at once; with it, worker 0 starts with the simulator's while
-    worker 1 starts with the filters' (then the sensor's), each loading from the cache what another
-    compiled. Nothing else changes: every worker imports every module anyway."""
+    compiles every set of kernels at once; with it, worker 0 starts with the sensor's while
+    worker 1 starts with the simulator's (then the filters'), each loading from the cache what
+    another compiled. Nothing else changes: every worker imports every module anyway."""
     worker = getattr(config, "workerinput", None)
     if worker is None:  # the controller, or a run without xdist: one process, nothing to share
         return
