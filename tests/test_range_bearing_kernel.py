@@ -14,7 +14,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from swarm.sim.range_bearing import Obstacles, RangeBearingConfig, RangeBearingReadings, _wrap, sense
+from swarm.sim.range_bearing import Obstacles, RangeBearingConfig, RangeBearingReadings, read_pairs, sense
 from swarm.sim.sight_kernels import both_ways, open_pairs
 
 NO_CIRCLES = np.zeros((0, 3))
@@ -60,7 +60,8 @@ def reference_pairs(xy, radii, obstacles, max_range, robots_occlude):
 
 
 def reference_sense(config, poses, radii, rng, obstacles=None):
-    """:func:`sense` as it was, from :func:`reference_pairs` (the draws and the arithmetic unchanged)."""
+    """:func:`sense` as it was: the ordered pairs from :func:`reference_pairs` and a full ``(n, n)``
+    matrix (what the kernels replaced), then read as :func:`sense` reads them."""
     xy = poses[:, :2]
     i, j = reference_pairs(
         xy, radii, obstacles if config.obstacles_occlude else None, config.max_range, config.robots_occlude
@@ -68,24 +69,7 @@ def reference_sense(config, poses, radii, rng, obstacles=None):
     seen = np.zeros((len(xy), len(xy)), dtype=bool)
     seen[i, j] = seen[j, i] = True
     observer, target = np.nonzero(seen)
-    if config.drop_probability > 0:
-        kept = rng.random(observer.size) >= config.drop_probability
-        observer, target = observer[kept], target[kept]
-    else:
-        rng.random(observer.size)
-    delta = xy[target] - xy[observer]
-    true_range = np.hypot(delta[:, 0], delta[:, 1])
-    true_bearing = _wrap(np.arctan2(delta[:, 1], delta[:, 0]) - poses[observer, 2])
-    z = rng.standard_normal((observer.size, 3))
-    measured = true_range * np.exp(config.range_log_sigma * z[:, 0]) + config.range_sigma * z[:, 1]
-    return RangeBearingReadings(
-        observer.astype(np.int64),
-        target.astype(np.int64),
-        np.maximum(measured, 0.0),
-        _wrap(true_bearing + config.bearing_sigma * z[:, 2]),
-        true_range,
-        true_bearing,
-    )
+    return read_pairs(config, poses, observer.astype(np.int64), target.astype(np.int64), rng)
 
 
 def assert_same_readings(a, b):

@@ -348,6 +348,19 @@ def sense(
     observer, target = both_ways(
         len(xy), *_visible(xy, r, occluders, config.max_range, config.robots_occlude)
     )
+    return read_pairs(config, poses, observer, target, rng)
+
+
+def read_pairs(
+    config: RangeBearingConfig,
+    poses: FloatArray,
+    observer: NDArray[np.int64],
+    target: NDArray[np.int64],
+    rng: np.random.Generator,
+) -> RangeBearingReadings:
+    """The readings ``observer[k]`` makes of ``target[k]`` (the ordered pairs in line of sight,
+    ordered by observer, then target), with the losses and the noise drawn as :func:`sense` says."""
+    xy = poses[:, :2]
     if config.drop_probability > 0:
         kept = rng.random(observer.size) >= config.drop_probability
         observer, target = observer[kept], target[kept]
