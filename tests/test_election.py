@@ -512,6 +512,22 @@ def test_an_elector_host_hands_a_broadcast_to_all_but_its_sender_and_an_answer_t
 # -- followers that sleep through their leader's heartbeats ------------------------------------
 
 
+def counted_mail(host: ElectionHost) -> dict[int, int]:
+    """Watch ``host``'s mail: the dict it returns holds, by robot, how many frames each robot's
+    elector found at its last look (a hosted elector that ticks as a follower must have had some,
+    or a deadline or news of presence)."""
+    mail: dict[int, int] = {}
+    look = host.mail
+
+    def counted(robot: int) -> list:
+        frames = look(robot)
+        mail[robot] = len(frames)
+        return frames
+
+    host.mail = counted
+    return mail
+
+
 def _run_roles(
     hosted: bool, hang: bool, n: int = 5, seed: int = 7
 ) -> tuple[list[dict], dict[int, list[float]]]:
@@ -543,16 +559,7 @@ def _run_roles(
     drain = np.linspace(0.02, 0.04, n)  # the scores fall at rates of their own: the timers follow them
     events, follower_ticks, alive, presence_news = [], {i: [] for i in range(n)}, set(range(n)), False
 
-    mail = {}  # what each elector's last look in its mail found
-    if elections is not None:
-        look = elections.mail
-
-        def counted(robot):
-            frames = look(robot)
-            mail[robot] = len(frames)
-            return frames
-
-        elections.mail = counted
+    mail = counted_mail(elections) if elections is not None else {}
 
     def watched(role: Role):
         elector, tick = role.elector, role.elector.tick

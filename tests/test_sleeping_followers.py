@@ -18,15 +18,10 @@ def test_a_hosted_followers_elector_is_ticked_only_with_a_frame_or_a_deadline(tm
     host = run.host.elections
     ticks: dict[int, list[float]] = {robot: [] for robot in run.agents}
     idle: list[tuple[int, float]] = []
-    mail, seen = {}, {}  # what each elector's last look in its mail found; the membership it was last given
-    look = host.mail
+    from test_election import counted_mail
 
-    def counted(robot):
-        frames = look(robot)
-        mail[robot] = len(frames)
-        return frames
-
-    host.mail = counted
+    mail = counted_mail(host)  # what each elector's last look in its mail found
+    seen = {}  # the membership it was last given
 
     def watch(robot: int) -> None:
         elector = run.agents[robot].role.elector
