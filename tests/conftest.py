@@ -61,9 +61,10 @@ sys.exit(importlib.import_module(entry).main(args))
 
 KERNELS = ("swarm.sim.sight_kernels", "swarm.sim.kernels", "agents.fusion_kernels")
 """The numba modules: each compiles its kernels when first imported after a fresh clone or an edit
-(about 8.5, 4.5 and 3.5 s of CPU on a quiet machine), then loads them from numba's cache beside
-it (under a second). In this order two workers split the compiling evenly (:func:`pytest_configure`):
-one compiles the sensor's, the other the simulator's and then the filters'."""
+(about 4, 4 and 3 s of CPU on a quiet machine), then loads them from numba's cache beside it
+(under a second). In this order two workers split the compiling as evenly as three sets allow
+(:func:`pytest_configure`): one compiles the sensor's, the other the simulator's and then the
+filters'."""
 
 
 @contextlib.contextmanager

@@ -120,8 +120,23 @@ def _blocked_by_robots(
 def _grow(a: np.ndarray, used: int, more: int) -> np.ndarray:
     """``a`` with room for ``more`` entries after its first ``used`` (and at least twice the room)."""
     out = np.empty(max(2 * a.size, used + more), dtype=a.dtype)
-    out[:used] = a[:used]
+    for k in range(used):  # a loop: a slice assignment costs numba seconds of compiling
+        out[k] = a[k]
     return out
+
+
+@njit(cache=True)
+def _sort(a: np.ndarray, count: int) -> None:
+    """Sort the first ``count`` entries of ``a`` in place, by insertion: a robot's candidates come
+    cell by cell, each cell's in id order, so they are nearly sorted and few (and numba's
+    ``np.sort`` alone costs two seconds of compiling)."""
+    for k in range(1, count):
+        item = a[k]
+        m = k
+        while m > 0 and a[m - 1] > item:
+            a[m] = a[m - 1]
+            m -= 1
+        a[m] = item
 
 
 @njit(PAIRS(float64[:, :], float64[:], float64, boolean, float64[:, :]), cache=True)
@@ -227,8 +242,9 @@ def open_pairs(
                 kept += 1
         if found + kept > first.size:
             first, second = _grow(first, found, kept), _grow(second, found, kept)
-        first[found : found + kept] = i
-        second[found : found + kept] = np.sort(candidates[:kept])  # in id order
+        _sort(candidates, kept)  # in id order
+        for c in range(kept):
+            first[found + c], second[found + c] = i, candidates[c]
         found += kept
     return first[:found], second[:found]
 
