@@ -1,6 +1,7 @@
 """The PettingZoo environment: every PettingZoo check on every shipped scenario, and what they leave out."""
 
 import functools
+import os
 import pickle
 import re
 import warnings
@@ -21,8 +22,11 @@ from pettingzoo.test import (
 
 from swarm import env as swarm_env
 from swarm.env import heuristic_policy, parallel_env
+from swarm.env.options import BASE_SET, PHYSICS
 from swarm.env.spaces import observation_fields
-from swarm.scenario.spec import shipped
+from swarm.log.runlog import read_log
+from swarm.run.runner import Run, execute
+from swarm.scenario.spec import load, shipped
 
 QUICK = {"leader.warmup": 0.3, "estimator.calibrate_s": 0.2}
 """A short warm-up at rest: the checks reset often, and the API does not depend on its length."""
@@ -137,6 +141,8 @@ def test_unknown_or_bad_options_are_errors_that_name_them():
         parallel_env("wedge", ticks=0)
     with pytest.raises(ValueError, match="controlled"):
         parallel_env("wedge", controlled="some")
+    with pytest.raises(ValueError, match="physics must be one of scenario, fast, got 'quick'"):
+        parallel_env("wedge", physics="quick")
     with pytest.raises(ValueError, match=r"weights\.effort"):
         parallel_env("wedge", weights={"effort": -1.0})
     with pytest.raises(ValueError, match=r"imu\.presett"):  # a scenario key is checked like the file's
@@ -487,6 +493,36 @@ def test_supersuit_vector_envs_run_it_in_several_processes():
         envs.close()
 
 
+def _run(name, overrides, seconds, out):
+    """A ``seconds``-long run of ``name`` logged into ``out``: its metrics and every robot's true
+    pose at each 0.1 s (the log's poses, 20 a second with 10 ms ticks, 10 with 0.1 s ones)."""
+    sc = load(name, [*BASE_SET, "output.log=true", *overrides, f"duration={seconds}"])
+    metrics = execute(Run(sc, out), progress=False)
+    t, poses = read_log(out / "run.mcap").poses()
+    tenths = np.isclose(t * 10, np.round(t * 10), atol=1e-6)
+    return metrics, poses[tenths]
+
+
+def test_fast_physics_steps_mpes_dt_and_keeps_the_shipped_ticks_paths(tmp_path):
+    """``physics="fast"`` (0.1 s ticks, one substep) is the same simulator on coarser ticks: over
+    12 s of wedge every robot's true path stays within 0.15 m of the shipped 10 ms ticks' (measured:
+    0.07 m for the leader, 0.11 m for the followers, which answer a tick later), and the followers'
+    end-to-end error is the same within 0.015 m (measured: 0.021 and 0.029 m; over 20 s, 0.0248 m
+    both)."""
+    env = quick("wedge", physics="fast")
+    assert env.scenario.world.dt == 0.1 and env.scenario.world.substeps == 1 and env.step_s == 0.1
+    assert quick("wedge", physics="fast", set={"world.substeps": 3}).scenario.world.substeps == 3  # set wins
+    parallel_api_test(env, num_cycles=15)
+    shipped, shipped_paths = _run("wedge", (), 12.0, tmp_path / "shipped")
+    fast, fast_paths = _run("wedge", PHYSICS["fast"], 12.0, tmp_path / "fast")
+    assert shipped_paths.shape == fast_paths.shape == (121, 6, 3)  # t = 0, 0.1, ..., 12 s
+    apart = np.hypot(*(shipped_paths[:, :, :2] - fast_paths[:, :, :2]).transpose(2, 0, 1))
+    assert apart.max() < 0.15, apart.max(axis=0)
+    assert np.hypot(*(shipped_paths[-1, :, :2] - shipped_paths[0, :, :2]).T).min() > 3.0  # they moved
+    errors = [m["summary"]["end_to_end_rms_m"] for m in (shipped, fast)]
+    assert errors[1] == pytest.approx(errors[0], abs=0.015) and errors[0] < 0.05, errors
+
+
 @pytest.mark.slow
 def test_the_built_in_controller_as_a_policy_keeps_the_wedge_in_formation():
     """Measured: mean 1.6 cm, worst 5.5 cm over 8 s (zero actions: mean 1.7 m); stated with margin.
@@ -515,6 +551,19 @@ def test_the_env_bench_prints_ratios_against_mpe(capsys):
     assert row["ratio"] == pytest.approx(per_step) and row["ratio_per_tick"] > 0
     assert 0 < row["env_share"] < 1
     assert "ours/MPE" in format_env(result)
+
+
+def test_the_env_bench_times_fast_physics_and_ours_batched_over_the_cores():
+    from swarm.bench.env_bench import bench_env, format_env
+
+    result = bench_env((3,), seconds=0.05, physics="fast", batch=(2,))
+    row = result["sizes"][0]
+    assert row["physics"] == "fast" and row["dt"] == 0.1 and row["ticks"] == 1  # one tick is MPE's dt
+    (batched,) = row["batched"]
+    assert batched["copies"] == 2 and batched["workers"] == min(2, os.cpu_count())
+    assert batched["env_steps"] % 2 == 0 and batched["env_steps_per_s"] > 0 and batched["ratio_mpe"] > 0
+    shown = format_env(result)
+    assert "physics: fast" in shown and "ours batched" in shown
 
 
 @pytest.mark.skipif(not hasattr(pettingzoo, "register"), reason="PettingZoo before 1.28 has no registry")

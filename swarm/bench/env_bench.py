@@ -41,12 +41,15 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import pkgutil
 import re
 import time
 from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from swarm.bench.report import sizes_type, table, write_json
 from swarm.scenario.spec import MAX_STEPS
@@ -157,13 +160,62 @@ class _TimedVmas:
         return self.steps / (self.ns * 1e-9)
 
 
-def _ours(scenario: str, n: int, ticks: int) -> Any:
+class _TimedBatch:
+    """``copies`` of ours stepped together in SuperSuit's vector env, over ``workers`` processes.
+
+    The way RL libraries batch a PettingZoo env (``pettingzoo_env_to_vec_env_v1`` then
+    ``concat_vec_envs_v1``: every agent of every copy one row, the copies split between worker
+    processes), so that both cores step copies as VMAS's batch does. Its ``steps`` count env-steps
+    (a batch step is ``copies`` of them), as :class:`_TimedVmas`'s do.
+    """
+
+    def __init__(
+        self, scenario: str, n: int, ticks: int, physics: str, copies: int, workers: int, pool: int, seed: int
+    ) -> None:
+        try:
+            import supersuit
+        except ImportError:
+            raise SystemExit("swarm bench env --batch needs SuperSuit: pip install '.[bench]'") from None
+        one = supersuit.pettingzoo_env_to_vec_env_v1(_ours(scenario, n, ticks, physics))
+        self.env = supersuit.concat_vec_envs_v1(one, copies, num_cpus=workers, base_class="gymnasium")
+        self.env.reset(seed=seed)
+        rng = np.random.default_rng(seed)
+        rows = self.env.num_envs  # agents × copies
+        self.actions = [rng.uniform(-1.0, 1.0, (rows, 2)).astype(np.float32) for _ in range(pool)]
+        self.copies, self.workers = copies, workers
+        self.steps = 0
+        self.ns = 0
+
+    def turn(self, seconds: float) -> None:
+        """Step for about ``seconds`` (at least one batch)."""
+        end = time.perf_counter_ns() + int(seconds * 1e9)
+        k = 0
+        while True:
+            began = time.perf_counter_ns()
+            self.env.step(self.actions[k % len(self.actions)])
+            now = time.perf_counter_ns()
+            self.ns += now - began
+            self.steps += self.copies
+            k += 1
+            if now >= end:
+                return
+
+    @property
+    def rate(self) -> float:
+        return self.steps / (self.ns * 1e-9)
+
+    def close(self) -> None:
+        self.env.close()
+
+
+def _ours(scenario: str, n: int, ticks: int, physics: str = "scenario") -> Any:
     from swarm.env import parallel_env
 
     return parallel_env(
         scenario,
         robots=n,
         ticks=ticks,
+        physics=physics,
         max_cycles=MAX_STEPS // (2 * ticks),  # never reached: no reset inside the timing
         collision_limit=None,
         lost_distance=None,
@@ -177,6 +229,8 @@ def bench_size(
     ticks: int | None = None,
     seed: int = 0,
     vmas_envs: tuple[int, ...] = (),
+    physics: str = "scenario",
+    batch: tuple[int, ...] = (),
 ) -> dict:
     """Time our env and mpe2's ``simple_spread`` at ``n`` robots/agents for about ``seconds`` each.
 
@@ -184,17 +238,20 @@ def bench_size(
     ticks (by default as many as make MPE's ``dt``: equal simulated time per
     step, the headline), ours at one tick a step (the simulator's own rate) and
     MPE; and, if VMAS is installed, its ``simple_spread`` in batches of each
-    of ``vmas_envs`` copies.
+    of ``vmas_envs`` copies. ``physics`` is the env option (``fast``: 0.1 s
+    ticks); ``batch``: ours also as that many copies in SuperSuit's vector env,
+    spread over every core (:class:`_TimedBatch`).
     """
     vmas = vmas_module() if vmas_envs else None
     simple_spread = simple_spread_module()
     mpe_env = simple_spread.parallel_env(N=n, max_cycles=10**9, continuous_actions=True)
     mpe_dt = float(mpe_env.unwrapped.world.dt)
-    probe = _ours(scenario, n, 1)
+    probe = _ours(scenario, n, 1, physics)
     dt = probe.scenario.world.dt
     probe.close()
     ticks = ticks if ticks is not None else max(1, round(mpe_dt / dt))
-    ours_env, tick_env = _ours(scenario, n, ticks), _ours(scenario, n, 1)
+    ours_env, tick_env = _ours(scenario, n, ticks, physics), _ours(scenario, n, 1, physics)
+    ours_batches: list[_TimedBatch] = []
     try:
         ours, per_tick, mpe = (
             _Timed(ours_env, 16, seed),
@@ -202,6 +259,11 @@ def bench_size(
             _Timed(mpe_env, 16, seed),
         )
         batches = [] if vmas is None else [_TimedVmas(vmas, n, envs, 16, seed) for envs in vmas_envs]
+        workers = os.cpu_count() or 1
+        for copies in batch:
+            ours_batches.append(
+                _TimedBatch(scenario, n, ticks, physics, copies, min(workers, copies), 16, seed)
+            )
         run = ours_env.run
         inner = run.step
         sim_ns = [0]
@@ -212,14 +274,17 @@ def bench_size(
             sim_ns[0] += time.perf_counter_ns() - began
 
         run.step = timed_step  # this run only: the bench's own clock round the simulator
-        while min(timed.ns for timed in (ours, per_tick, mpe, *batches)) < seconds * 1e9:
-            for timed in (ours, per_tick, mpe, *batches):
+        timed_all = (ours, per_tick, mpe, *batches, *ours_batches)
+        while min(timed.ns for timed in timed_all) < seconds * 1e9:
+            for timed in timed_all:
                 timed.turn(TURN_S)
         agents = len(ours_env.possible_agents)
     finally:
         ours_env.close()
         tick_env.close()
         mpe_env.close()
+        for timed in ours_batches:
+            timed.close()
     step_us = ours.ns / ours.steps * 1e-3
     sim_us = sim_ns[0] / ours.steps * 1e-3
     vmas_rows = [
@@ -232,9 +297,24 @@ def bench_size(
         }
         for b in batches
     ]
+    batch_rows = [
+        {
+            "copies": b.copies,
+            "workers": b.workers,
+            "env_steps": b.steps,
+            "env_steps_per_s": b.rate,
+            "ratio_mpe": b.rate * ticks * dt / (mpe.rate * mpe_dt),
+            "ratio_vmas": {
+                v["envs"]: b.rate * ticks * dt / (v["env_steps_per_s"] * v["dt"]) for v in vmas_rows
+            },
+        }
+        for b in ours_batches
+    ]
     return {
         "n": n,
         "agents": agents,
+        "physics": physics,
+        "dt": dt,
         "ticks": ticks,
         "step_s": {"ours": ticks * dt, "mpe": mpe_dt},
         "ours": {"steps": ours.steps, "steps_per_s": ours.rate},
@@ -247,6 +327,7 @@ def bench_size(
         "env_us": step_us - sim_us,
         "env_share": (step_us - sim_us) / step_us,
         "vmas": vmas_rows,
+        "batched": batch_rows,
     }
 
 
@@ -256,6 +337,8 @@ def bench_env(
     seconds: float = 2.0,
     ticks: int | None = None,
     vmas_envs: tuple[int, ...] = DEFAULT_VMAS_ENVS,
+    physics: str = "scenario",
+    batch: tuple[int, ...] = (),
 ) -> dict:
     """Every size of ``sizes`` timed (see :func:`bench_size`); VMAS in ``vmas_envs`` batches if installed."""
     if not seconds > 0:
@@ -271,7 +354,11 @@ def bench_env(
         "mpe": {"module": mpe.__name__, "version": version("mpe2")},
         "vmas": None if vmas is None else {"version": version("vmas"), "torch": version("torch")},
         "seconds": seconds,
-        "sizes": [bench_size(n, scenario, seconds, ticks, vmas_envs=vmas_envs) for n in sizes],
+        "physics": physics,
+        "sizes": [
+            bench_size(n, scenario, seconds, ticks, vmas_envs=vmas_envs, physics=physics, batch=batch)
+            for n in sizes
+        ],
     }
 
 
@@ -300,12 +387,20 @@ def format_env(result: dict) -> str:
         ]
         for r in result["sizes"]
     ]
+    physics = result.get("physics", "scenario")
+    tick = f"{result['sizes'][0]['dt'] * 1e3:g} ms" if result["sizes"] else "one"
     lines = [
         f"swarm bench env: {result['scenario']} grown to N robots (followers driven by random actions), "
         f"beside {result['mpe']['module']} (mpe2 {result['mpe']['version']}) with N agents "
         "(continuous random actions; v3 and v4 share physics, dt and observation size)",
+        f"physics: {physics}"
+        + (
+            " (0.1 s ticks, one substep: swarm.env.options.PHYSICS)"
+            if physics == "fast"
+            else " (its own ticks)"
+        ),
         "ours/MPE compares equal simulated time: our step holds its action for `ticks` ticks, as many "
-        "as make MPE's dt; per tick, one 10 ms tick against MPE's 0.1 s (unlike steps, for reference)",
+        f"as make MPE's dt; per tick, one {tick} tick against MPE's 0.1 s (unlike steps unless 0.1 s)",
         f"about {result['seconds']:g} s of stepping each env, in alternating turns; actions sampled "
         "beforehand; Run.step µs and env share: of our step at equal time",
         "",
@@ -348,6 +443,35 @@ def format_env(result: dict) -> str:
                 ],
             ),
         ]
+    batched = [(r, b) for r in result["sizes"] for b in r.get("batched", [])]
+    if batched:
+        vmas_envs = sorted({envs for r, _ in batched for envs in r["batched"][0]["ratio_vmas"]})
+        lines += [
+            "",
+            "ours batched: B copies in SuperSuit's vector env (concat_vec_envs_v1), split between "
+            "worker processes; env-steps/s = batch steps × B; at equal simulated time",
+            table(
+                [
+                    "N",
+                    "B",
+                    "workers",
+                    "ours env-steps/s",
+                    "ours/MPE",
+                    *(f"ours/VMAS B={e}" for e in vmas_envs),
+                ],
+                [
+                    [
+                        f"{r['n']:,}",
+                        f"{b['copies']:,}",
+                        f"{b['workers']}",
+                        f"{b['env_steps_per_s']:,.0f}",
+                        f"{b['ratio_mpe']:,.2f}×",
+                        *(f"{b['ratio_vmas'][e]:,.2f}×" if e in b["ratio_vmas"] else "-" for e in vmas_envs),
+                    ]
+                    for r, b in batched
+                ],
+            ),
+        ]
     return "\n".join(lines)
 
 
@@ -381,12 +505,27 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="B,B,...",
         help="if VMAS is installed, time it in batches of these many copies (default 1,256)",
     )
+    parser.add_argument(
+        "--physics",
+        choices=("scenario", "fast"),
+        default="scenario",
+        help="the env's physics option: the scenario's own 10 ms ticks, or fast (0.1 s ticks)",
+    )
+    parser.add_argument(
+        "--batch",
+        type=sizes_type(1, "16"),
+        default=(),
+        metavar="B,B,...",
+        help="also time ours as B copies in SuperSuit's vector env over every core (default: not)",
+    )
     parser.add_argument("--json", type=Path, help="also write the results to this JSON file")
 
 
 def cmd_env(args: argparse.Namespace) -> int:
     """Run ``swarm bench env`` as ``args`` say, print the table, write the JSON if asked."""
-    result = bench_env(args.sizes, args.scenario, args.seconds, args.ticks, args.vmas_envs)
+    result = bench_env(
+        args.sizes, args.scenario, args.seconds, args.ticks, args.vmas_envs, args.physics, args.batch
+    )
     print(format_env(result))
     if args.json is not None:
         print(f"wrote {write_json(args.json, result)}")

@@ -100,7 +100,9 @@ it): ``robots`` (grow the scenario to N robots, :func:`swarm.scenario.grow.grown
 ``controlled`` (``"followers"``), ``weights`` (a mapping of :class:`Weights`
 fields), ``max_cycles`` (PettingZoo's name; ``max_steps`` is an alias),
 ``ticks`` (1), ``window`` (8), ``neighbours`` (4), ``distance`` (4 m),
-``collision_limit`` (20), ``lost_distance`` (5 m),
+``collision_limit`` (20), ``lost_distance`` (5 m), ``physics`` (``"scenario"``: its own
+10 ms ticks; ``"fast"``: ticks of 0.1 s, one physics substep, so that one step is MPE's
+``dt``: :data:`swarm.env.options.PHYSICS`),
 ``render_mode`` (``None``; ``rgb_array``: an
 ``H×W×3`` uint8 frame from matplotlib's Agg; ``human``: a matplotlib window,
 drawn every step), and ``set``: scenario keys, as a mapping

@@ -24,7 +24,7 @@ from pettingzoo.utils.conversions import parallel_to_aec, parallel_to_aec_wrappe
 from comms import checks
 from swarm.env import rewards
 from swarm.env.actions import ActionReader, ActionScale, from_twist, to_twist
-from swarm.env.options import BASE_SET, RENDER_MODES, Options
+from swarm.env.options import BASE_SET, PHYSICS, RENDER_MODES, Options
 from swarm.env.references import References
 from swarm.env.spaces import STATE_FIELDS, Observer, Situation, global_state, sighted
 from swarm.run.runner import Run
@@ -63,7 +63,7 @@ class SwarmEnv(ParallelEnv, EzPickle):
         # rebuilt on unpickling, not copied.
         EzPickle.__init__(self, str(scenario), **options)
         self.options = opts = Options.parse(options)
-        sc = load(scenario, [*BASE_SET, *opts.set])
+        sc = load(scenario, [*BASE_SET, *PHYSICS[opts.physics], *opts.set])
         self.scenario: Scenario = grown(sc, opts.robots) if opts.robots is not None else sc
         robots = self.scenario.expanded_robots()
         self.n = len(robots)

@@ -15,6 +15,14 @@ RENDER_MODES = ("human", "rgb_array")
 BASE_SET = ('comms.transport="local"', "output.log=false", "output.plot=false", "output.gif=false")
 """Set before the caller's ``set``: the in-process bus (``set`` may ask for Zenoh), and no files."""
 
+PHYSICS = {"scenario": (), "fast": ("world.dt=0.1", "world.substeps=1")}
+"""The ``physics`` option: the scenario's own ticks (10 ms, two physics substeps, as shipped), or
+``fast``, one tick of 0.1 s with one substep: the IMU's own period (10 Hz), so every tick carries
+one sample, one symbol and one control step, and a step of the environment covers MPE's and
+VMAS's ``dt``. It is the same simulator on coarser ticks, not another model: a test holds its
+paths and errors to the shipped ticks' (tests/test_env.py). Set between :data:`BASE_SET` and
+the caller's ``set``, which may still change either key."""
+
 
 @dataclass(frozen=True)
 class Weights:
@@ -52,6 +60,7 @@ class Options:
     collision_limit: int | None = 20
     lost_distance: float | None = 5.0
     render_mode: str | None = None
+    physics: str = "scenario"
     set: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
@@ -69,6 +78,8 @@ class Options:
             checks.whole("collision_limit", self.collision_limit, least=1)
         if self.lost_distance is not None:
             checks.positive("lost_distance", self.lost_distance)
+        if self.physics not in PHYSICS:
+            raise ValueError(f"physics must be one of {', '.join(PHYSICS)}, got {self.physics!r}")
         if self.render_mode is not None and self.render_mode not in RENDER_MODES:
             raise ValueError(
                 f"render_mode must be None or one of {', '.join(RENDER_MODES)}, got {self.render_mode!r}"
