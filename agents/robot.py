@@ -38,6 +38,7 @@ from agents.hosting import FlockHost
 from agents.leader import LeaderBrain, symbols_key
 from agents.leadership_score import heading_offset
 from agents.messages import SymbolMessage
+from agents.path_heading import PathHeading
 from agents.pursuit import PursuitConfig
 from agents.role import HandoverPolicy, Role
 from comms import keys
@@ -151,6 +152,7 @@ class RobotAgent:
         self._order_inbox = Inbox(config.key, keys.sender)
         self._dropped: Counter[str] = Counter()  # what its followers of earlier leaders dropped
         self._odometry: tuple[float, NDArray[np.float64], NDArray[np.float64]] | None = None
+        self._own_path: PathHeading | None = None  # as leader: the arc its own odometry draws
         # When its IMU last sampled: t, where it thought it was (pose), its odometry's reading, velocity.
         self._at_sample: (
             tuple[float, NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]] | None
@@ -208,6 +210,7 @@ class RobotAgent:
             self.front.took_lead(t)
         self.following = None
         self.term = term
+        self._own_path = PathHeading()
         self.leader = LeaderBrain(
             c.robot,
             c.codec,
@@ -403,13 +406,14 @@ class RobotAgent:
                 if self.front.moving(t):  # a planned handover waits while the formation re-forms
                     role.defer(ordered)
                     return events
-            return events + role.plan(t, battery, ordered, self._goal_distances(t))
+            return events + role.plan(t, battery, ordered, self._goal_distances(t), self._turns_if_led(t))
         if self.front is not None:
             plan = self.front.follow(self.following, self.term)
             if plan is not None and self.follower is not None:
                 self.follower.flock.follow_plan(plan, self.following)
         if self.is_leader:
             self.leader = None  # deposed or stepped down: never another symbol in its old term
+            self._own_path = None
         leader = elector.leader
         if (
             leader is not None
@@ -419,6 +423,27 @@ class RobotAgent:
         ):
             self.follow(leader, elector.term)
         return events
+
+    def _turns_if_led(self, t: float) -> dict[int, float] | None:
+        """As leader: rad, for each present robot, how far the formation's frame would turn if it
+        took the lead now (:func:`agents.leadership_score.heading_offset` of its slot from this
+        one's, on the arc this robot's own odometry draws: :class:`agents.path_heading.PathHeading`,
+        as a follower reads its leader's stream); ``None`` until that arc is read."""
+        path = self._own_path
+        if path is None or self._odometry is None:
+            return None
+        pose, speed = self.pose, float(self._odometry[2][0])
+        path.update(pose[:2], speed, float(pose[2]))
+        curvature = path.curvature
+        if curvature is None:
+            return None
+        slots = self.slots(t)
+        ox, oy = (float(v) for v in slots[self.robot])
+        return {
+            robot: heading_offset(curvature, float(slots[robot][0]) - ox, float(slots[robot][1]) - oy)
+            for robot in self.role.members
+            if robot != self.robot
+        }
 
     def _goal_distances(self, t: float) -> dict[int, float] | None:
         """Each present robot's distance to the goal, where the formation puts it around this leader."""

@@ -19,8 +19,12 @@ The successor for ``battery`` and ``schedule`` is the next present robot in id
 order (a leader knows no one else's charge; a successor that is low too hands
 on after its own minimum term), passing over robots whose presence came back
 less than :attr:`HandoverPolicy.settle_s` ago when another will do: a robot
-back from a reboot is still catching up with its slot. A crash needs no trigger: presence and silence
-make the others elect a new leader (:mod:`agents.election`).
+back from a reboot is still catching up with its slot. In a bend it passes over
+too the robots whose lead would turn the formation's frame, when one of its own
+rank, which heads as it does, is there to take it (the turns are the leader's,
+from the arc its own odometry draws and the slots: ``RobotAgent``). A crash needs
+no trigger: presence and silence make the others elect a new leader
+(:mod:`agents.election`).
 
 Each robot's score for the election (:mod:`agents.leadership_score`) is its own:
 its battery, its kind, how near the goal it is measured against how far it
@@ -39,7 +43,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from agents.election import LEADER, ElectionConfig, ElectionEvent, ElectionHost, Elector
-from agents.leadership_score import leadership_score
+from agents.leadership_score import TURN_FREE, leadership_score
 from comms import checks, keys
 from comms.bus import Bus
 from comms.wire import Key
@@ -205,7 +209,12 @@ class Role:
         return events
 
     def plan(
-        self, t: float, battery: float, ordered: list[int], goal_distances: dict[int, float] | None
+        self,
+        t: float,
+        battery: float,
+        ordered: list[int],
+        goal_distances: dict[int, float] | None,
+        turns: dict[int, float] | None = None,
     ) -> list[ElectionEvent]:
         """As leader: hand over if a trigger says so (see the module docstring); what the elector did.
 
@@ -214,6 +223,8 @@ class Role:
                 until the leader may hand over).
             goal_distances: each present robot's distance to the goal as the
                 formation places it (``None`` without a goal).
+            turns: rad, for each other robot, how far the formation's frame would turn if it
+                led now (``RobotAgent``'s, from its own arc); ``None``: not known.
         """
         p = self.policy
         self._orders += ordered
@@ -227,11 +238,11 @@ class Role:
         if named:
             successor, reason = named[0], "command"
         elif p.battery_low and battery < p.battery_low:
-            successor, reason = self._next(t, others), "battery"
+            successor, reason = self._next(t, others, turns), "battery"
         elif goal_distances is not None and (nearer := self._nearer_goal(goal_distances)) is not None:
             successor, reason = nearer, "goal"
         elif p.rotate_every and t - self.led_since >= p.rotate_every:
-            successor, reason = self._next(t, others), "schedule"
+            successor, reason = self._next(t, others, turns), "schedule"
         if successor is None:
             return []
         self._orders.clear()
@@ -251,10 +262,15 @@ class Role:
         """As leader: no handover now (its formation is re-forming), but keep the operators' orders."""
         self._orders += ordered
 
-    def _next(self, t: float, others: list[int]) -> int:
-        """The next present robot after this one, in id order (round robin), settled ones first."""
+    def _next(self, t: float, others: list[int], turns: dict[int, float] | None = None) -> int:
+        """The next present robot after this one, in id order (round robin), settled ones first,
+        and of those, in a bend, one whose lead would not turn the formation's frame (``turns``
+        within :data:`agents.leadership_score.TURN_FREE`: a robot of this one's rank) if any."""
         settled = [i for i in others if t - self._back_at.get(i, -math.inf) >= self.policy.settle_s]
-        return min(settled or others, key=lambda i: (i - self.robot) % (max(self.roster) + 1))
+        candidates = settled or others
+        if turns is not None:
+            candidates = [i for i in candidates if abs(turns.get(i, math.inf)) <= TURN_FREE] or candidates
+        return min(candidates, key=lambda i: (i - self.robot) % (max(self.roster) + 1))
 
     def _nearer_goal(self, distances: dict[int, float]) -> int | None:
         candidates = [r for r in distances if r != self.robot and r in self._live]
