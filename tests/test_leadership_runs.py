@@ -59,14 +59,15 @@ def test_scheduled_rotation_hands_over_every_period_and_recovers(tmp_path):
 
 @pytest.mark.slow
 def test_a_scheduled_handover_in_a_bend_goes_to_a_robot_of_the_leaders_rank(tmp_path):
-    # The third handover as shipped (every 15 s) comes at 45.6 s, in a bend, from robot 2 (the
-    # second rank): round robin would give robot 3, a rank back, whose lead turns the formation's
-    # frame by 4.6° (+0.22 m, measured); robot 1 beside it heads as it does (+0.04 m, measured).
-    _, metrics, events = run("handover_schedule", tmp_path, 46.5, NO_PLOT)
+    # Every 10 s (15 s as shipped), the third handover comes at 30.7 s, in a bend, from robot 2
+    # (the second rank): round robin gives robot 3, a rank back, whose lead turns the formation's
+    # frame by 1.9° (+0.08 m, measured); robot 1 beside it heads as it does (−0.2°, +0.00 m). As
+    # shipped the same comes at 45.7 s: 4.6° and +0.22 m against −0.2° and +0.04 m.
+    _, metrics, events = run("handover_schedule", tmp_path, 31.5, NO_PLOT, "leadership.rotate_every=10.0")
     handovers = [(e["reason"], e["from"], e["robot"]) for e in events if e["kind"] == "handover"]
     assert handovers == [("schedule", 0, 1), ("schedule", 1, 2), ("schedule", 2, 1)]
     third = metrics["leadership"]["handovers"][2]
-    assert abs(third["heading_step_deg"]) < 1.0 and third["transient_m"] < 0.1, third
+    assert abs(third["heading_step_deg"]) < 1.0 and third["transient_m"] < 0.05, third
 
 
 @pytest.mark.slow
