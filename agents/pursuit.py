@@ -14,7 +14,9 @@ A follower's reference is its formation slot, a point that moves with the
   heading;
 * a robot just past a slot that has stopped (a leader that braked harder than
   the robot can) backs into it, steering its rear by pure pursuit, within
-  :data:`REVERSE_RADIUS` of it.
+  :data:`agents.pursuit_kernels.REVERSE_RADIUS` of it.
+
+The arithmetic is one compiled loop over the robots (:func:`agents.pursuit_kernels.pursuit`).
 
 >>> cfg = PursuitConfig(max_speed=1.0)
 >>> v, w = pursuit_command(np.array([0.0, 0.0, 0.0]), np.array([1.0, 0.0]), np.array([0.5, 0.0]), cfg)
@@ -26,16 +28,10 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, fields
 
 import numpy as np
 from numpy.typing import NDArray
-
-REVERSE_RADIUS = 1.0
-"""m: a robot this near a slot it has overshot, a slot standing still, backs into it."""
-
-REVERSE_SLOT_SPEED = 0.05
-"""m/s: below this a slot is taken as standing (a formation that has stopped)."""
 
 
 @dataclass(frozen=True)
@@ -74,34 +70,28 @@ class PursuitConfig:
 
 @dataclass(frozen=True)
 class PursuitGains:
-    """Many robots' :class:`PursuitConfig` as one array per field, for :func:`pursuit_commands`."""
+    """Many robots' :class:`PursuitConfig` as one table, a row per robot, for :func:`pursuit_commands`.
 
-    lookahead_s: NDArray[np.float64]
-    min_lookahead: NDArray[np.float64]
-    gain: NDArray[np.float64]
-    max_speed: NDArray[np.float64]
-    min_turning_radius: NDArray[np.float64]
-    turn_in_place: NDArray[np.float64]
-    heading_gain: NDArray[np.float64]
-    stop_radius: NDArray[np.float64]
-    turns_in_place: NDArray[np.bool_] = field(init=False)
-    max_curvature: NDArray[np.float64] = field(init=False)
+    Attributes:
+        table: ``(k, 8)`` the fields of each robot's config, in :class:`PursuitConfig`'s order
+            (the columns :mod:`agents.pursuit_kernels` names).
+    """
+
+    table: NDArray[np.float64]
 
     def __post_init__(self) -> None:
-        # Derived once: which rows turn in place, and the curvature each may reach.
-        object.__setattr__(self, "turns_in_place", self.min_turning_radius == 0.0)
-        with np.errstate(divide="ignore"):
-            object.__setattr__(self, "max_curvature", 1.0 / self.min_turning_radius)
+        # numba, loaded when the first robot's gains are stacked (before any clock), not with the brains
+        from agents import pursuit_kernels
+
+        columns = pursuit_kernels.COLUMNS
+        if self.table.ndim != 2 or self.table.shape[1] != columns:
+            raise ValueError(f"the gains table must be (k, {columns}), got {self.table.shape}")
 
     @classmethod
     def stack(cls, configs: Sequence[PursuitConfig]) -> PursuitGains:
         """One row per config, in order."""
-        return cls(
-            **{
-                f.name: np.array([getattr(c, f.name) for c in configs], dtype=np.float64)
-                for f in fields(PursuitConfig)
-            }
-        )
+        rows = [[float(getattr(c, f.name)) for f in fields(PursuitConfig)] for c in configs]
+        return cls(np.array(rows, dtype=np.float64).reshape(len(rows), len(fields(PursuitConfig))))
 
 
 def pursuit_commands(
@@ -115,41 +105,11 @@ def pursuit_commands(
     The controller of the module docstring, row by row: ``pose`` is ``(k, 3)``,
     ``slot`` and ``slot_velocity`` ``(k, 2)``, ``gains`` has ``k`` rows.
     """
-    x, y, theta = pose[:, 0], pose[:, 1], pose[:, 2]
-    cos, sin = np.cos(theta), np.sin(theta)
-    ex, ey = slot[:, 0] - x, slot[:, 1] - y
-    vx, vy = slot_velocity[:, 0], slot_velocity[:, 1]
-    parked = (np.hypot(vx, vy) < 1e-3) & (np.hypot(ex, ey) < gains.stop_radius)
-    gx, gy = ex + vx * gains.lookahead_s, ey + vy * gains.lookahead_s
-    distance = np.maximum(np.hypot(gx, gy), gains.min_lookahead)
-    alpha = np.arctan2(gy, gx) - theta
-    alpha = np.arctan2(np.sin(alpha), np.cos(alpha))
-    speed = np.minimum(
-        np.maximum((vx * cos + vy * sin) + gains.gain * (ex * cos + ey * sin), 0.0), gains.max_speed
-    )
-    behind = np.abs(alpha) > np.pi / 2
-    spin = gains.turns_in_place & (np.abs(alpha) > gains.turn_in_place)
-    # Beyond ±90° pure pursuit's 2 sin α / L falls back towards zero; keep turning hard instead.
-    curvature = 2.0 * np.where(behind, np.sign(alpha), np.sin(alpha)) / distance
-    limit = gains.max_curvature
-    curvature = np.minimum(np.maximum(curvature, -limit), limit)
-    car_behind = behind & ~gains.turns_in_place  # behind a car: loop round to it at full lock
-    if car_behind.any():
-        curvature = np.where(car_behind, np.copysign(limit, alpha), curvature)
-        speed = np.where(car_behind, np.maximum(speed, 0.3 * gains.max_speed), speed)
-    v = np.where(parked | spin, 0.0, speed)
-    omega = np.where(parked, 0.0, np.where(spin, gains.heading_gain * alpha, speed * curvature))
-    # Just past a slot that has stopped (it braked harder than the robot could): back into it,
-    # pure pursuit with the robot's rear as its front, rather than loop or turn round to it.
-    back = behind & ~parked & (np.hypot(vx, vy) < REVERSE_SLOT_SPEED) & (np.hypot(ex, ey) < REVERSE_RADIUS)
-    if back.any():
-        rear = np.arctan2(np.sin(alpha - np.pi), np.cos(alpha - np.pi))
-        reverse = np.maximum(gains.gain * (ex * cos + ey * sin), -gains.max_speed)
-        bend = np.minimum(
-            np.maximum(2.0 * np.sin(rear) / np.maximum(np.hypot(ex, ey), gains.min_lookahead), -limit), limit
-        )
-        v = np.where(back, reverse, v)
-        omega = np.where(back, -reverse * bend, omega)
+    from agents.pursuit_kernels import pursuit  # loaded with the gains: only a lookup here
+
+    k = len(pose)
+    v, omega = np.empty(k), np.empty(k)
+    pursuit(pose, slot, slot_velocity, gains.table, v, omega)
     return v, omega
 
 
