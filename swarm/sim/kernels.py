@@ -542,3 +542,36 @@ def body_velocities(pose: np.ndarray, velocity: np.ndarray, out: np.ndarray) -> 
         vx, vy = velocity[i, 0], velocity[i, 1]
         out[i, 0] = c * vx + s * vy
         out[i, 1] = -s * vx + c * vy
+
+
+@njit(float64(float64, float64, float64, float64, float64[:, :], F, F), cache=True)
+def route_closest(
+    x: float, y: float, since: float, window: float, points: np.ndarray, start: np.ndarray, length: np.ndarray
+) -> float:
+    """Arc length of the point of a polyline route nearest ``(x, y)``, at or ahead of ``since``.
+
+    The route is ``points`` ``(m, 2)``; segment ``k`` runs from ``points[k]`` to ``points[k + 1]``,
+    starts ``start[k]`` along the route and is ``length[k]`` long. Searched are the segments that
+    reach ``since`` and start by ``window`` (a run of consecutive ones); in the first, only the
+    part at or after ``since``. Of equally near points the earliest wins.
+
+    >>> square = np.array([[0.0, 0.0], [2.0, 0.0], [2.0, 2.0]])
+    >>> starts, lengths = np.array([0.0, 2.0]), np.array([2.0, 2.0])
+    >>> route_closest(1.5, 0.5, 0.0, 3.0, square, starts, lengths)  # on the first leg
+    1.5
+    >>> route_closest(0.5, 0.5, 1.0, 3.0, square, starts, lengths)  # not behind where it got to
+    1.0
+    """
+    first = max(np.searchsorted(start, since, side="right") - 1, 0)
+    last = np.searchsorted(start, window, side="right")
+    best, best_u, best_distance = first, 0.0, math.inf
+    for k in range(first, last):
+        dx, dy = points[k + 1, 0] - points[k, 0], points[k + 1, 1] - points[k, 1]
+        rx, ry = x - points[k, 0], y - points[k, 1]
+        u = min(max((rx * dx + ry * dy) / (length[k] * length[k]), 0.0), 1.0)
+        if k == first:  # only the first segment can hold ``since`` inside it: none behind it counts
+            u = max(u, min(max((since - start[first]) / length[first], 0.0), 1.0))
+        distance = math.hypot(u * dx - rx, u * dy - ry)
+        if distance < best_distance:
+            best, best_u, best_distance = k, u, distance
+    return start[best] + best_u * length[best]

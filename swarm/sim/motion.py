@@ -121,10 +121,9 @@ class RouteFollower:
         self._len = np.hypot(self._seg[:, 0], self._seg[:, 1])
         self._start = np.concatenate([[0.0], np.cumsum(self._len)[:-1]])
         self.length = float(self._start[-1] + self._len[-1])
-        # The columns _closest reads every tick, contiguous (a column slice of (m, 2) is not).
-        self._ax, self._ay = pts[:-1, 0].copy(), pts[:-1, 1].copy()
-        self._dx, self._dy = self._seg[:, 0].copy(), self._seg[:, 1].copy()
-        self._len2 = self._len * self._len
+        from swarm.sim.kernels import route_closest  # numba, loaded with the plant's first route
+
+        self._route_closest = route_closest
         self._end = (float(pts[-1, 0]), float(pts[-1, 1]))
         # Python floats for the scalar work of each tick (bisect on a list: np.searchsorted of a scalar
         # costs 10 µs, and arithmetic on numpy scalars several times Python's).
@@ -204,19 +203,10 @@ class RouteFollower:
         return self._v, self._v * kappa
 
     def _closest(self, x: float, y: float, since: float) -> float:
-        """Arc length of the point of the route nearest ``(x, y)``, at or ahead of ``since``."""
+        """Arc length of the point of the route nearest ``(x, y)``, at or ahead of ``since``, among the
+        segments starting within ``max(2·lookahead, 1)`` of it (:func:`~swarm.sim.kernels.route_closest`)."""
         window = since + max(2.0 * self.lookahead, 1.0)
-        # The segments that reach ``since`` and start by ``window``: a run of consecutive ones.
-        first = max(bisect.bisect_right(self._starts, since) - 1, 0)
-        last = bisect.bisect_right(self._starts, window)
-        dx, dy = self._dx[first:last], self._dy[first:last]
-        rx, ry = x - self._ax[first:last], y - self._ay[first:last]
-        u = (rx * dx + ry * dy) / self._len2[first:last]
-        u = np.clip(u, 0.0, 1.0)
-        # Only the first segment can hold ``since`` inside it: none of the route behind that counts.
-        u[0] = max(float(u[0]), min(max((since - self._starts[first]) / self._lens[first], 0.0), 1.0))
-        best = int(np.hypot(u * dx - rx, u * dy - ry).argmin())
-        return self._starts[first + best] + float(u[best]) * self._lens[first + best]
+        return self._route_closest(x, y, since, window, self.waypoints, self._start, self._len)
 
     def _segment_at(self, s: float) -> int:
         return min(max(bisect.bisect_right(self._starts, s) - 1, 0), len(self._starts) - 1)
