@@ -18,9 +18,8 @@ from agents.pursuit_kernels import COLUMNS, REVERSE_RADIUS, REVERSE_SLOT_SPEED
 
 def reference_commands(pose, slot, slot_velocity, table):
     """``pursuit_commands`` as numpy computed it, from the gains' columns."""
-    lookahead_s, min_lookahead, gain, max_speed, min_turning_radius, turn_in_place, heading_gain, stop_radius = (
-        table.T
-    )
+    lookahead_s, min_lookahead, gain, max_speed, min_turning_radius, turn_in_place, heading_gain = table.T[:7]
+    stop_radius = table[:, 7]
     turns_in_place = min_turning_radius == 0.0
     with np.errstate(divide="ignore"):
         max_curvature = 1.0 / min_turning_radius

@@ -298,11 +298,14 @@ class Run:
         self.flock = self._flock(hosted) if hosted else None
         self._gains = PursuitGains.stack([c.pursuit for c in self.configs])
         self._hosted = np.array(hosted, dtype=np.intp)
+        # Their rows of the run's arrays, to index by: a slice when consecutive (they usually are), so
+        # a view, not a gather.
+        self._hosted_rows = as_rows(self._hosted)
         # The hosted flock as follower_brains() lists it: one brain, all its rows, for the whole run.
         self._hosted_brain = (
             None
             if self.flock is None
-            else FollowerView(self.flock, slice(0, len(hosted)), as_rows(self._hosted), True)
+            else FollowerView(self.flock, slice(0, len(hosted)), self._hosted_rows, True)
         )
         self._has_brain = np.isin(np.arange(self.n), hosted, invert=True)
         self._row_of = np.full(self.n, -1, dtype=np.intp)  # a hosted robot's row in the flock and the bank
@@ -461,7 +464,7 @@ class Run:
             for robot, agent in self.agents.items():
                 agent.on_odometry(world.t, pose[robot], body[robot])
             if self._own is not None:
-                self._own.on_odometry(world.t, pose[self._hosted], body[self._hosted, 0])
+                self._own.on_odometry(world.t, pose[self._hosted_rows], body[self._hosted_rows, 0])
         t_move = world.t - self.scenario.leader.warmup
         if lead is not None and t_move >= 0 and not self.motion.done:
             # Where the leader's brain says its slot is (a front handover moves it).
@@ -619,7 +622,7 @@ class Run:
         for _, robots, _ in seated:
             tracks[robots] = True
         if hosted:
-            tracks[self._hosted] = self._own is None or not self._own.calibrating
+            tracks[self._hosted_rows] = self._own is None or not self._own.calibrating
         if driven is not None:
             tracks &= ~driven
         if not np.count_nonzero(tracks):  # not .any(): a third of its cost on small arrays
@@ -637,8 +640,8 @@ class Run:
         for flock_of, robots, rows in [*seats.values(), *seated]:
             slot[robots], slot_velocity[robots] = flock_of.slot[rows], flock_of.slot_velocity[rows]
         if hosted:
-            slot[self._hosted], slot_velocity[self._hosted] = flock.slot, flock.slot_velocity
-        v, w = pursuit_commands(self.own_poses(), slot, slot_velocity, self._gains)
+            slot[self._hosted_rows], slot_velocity[self._hosted_rows] = flock.slot, flock.slot_velocity
+        v, w = pursuit_commands(self._own_poses(tracks), slot, slot_velocity, self._gains)
         np.copyto(cmd_v, v, where=tracks)
         np.copyto(cmd_w, w, where=tracks)
 
@@ -674,17 +677,23 @@ class Run:
         What a follower tracks its slot from, and so what an observation of "what the robot
         knows of itself" should show (the odometry alone is what it reads, not what it uses).
         """
+        return self._own_poses(self._everyone)
+
+    def _own_poses(self, asked: NDArray[np.bool_]) -> NDArray[np.float64]:
+        """:meth:`own_poses`, asking the robots' own brains only for the rows ``asked`` (the others are
+        their odometry's): a brain's estimate costs microseconds, and the pursuit needs only the
+        trackers' (a leader's is not one). The hosted robots' bank gives all its rows at once."""
         poses = self.odometry.poses()
         if self.scenario.estimator.mode != "odometry":
             return poses
         poses = poses.copy()
         for robot, agent in self.agents.items():
-            own = agent.pose
+            own = agent.pose if asked[robot] else None
             if own is not None:
                 poses[robot] = own
         hosted = None if self._own is None else self._own.poses()
         if hosted is not None:
-            poses[self._hosted] = hosted
+            poses[self._hosted_rows] = hosted
         return poses
 
     def metrics(self, status: str) -> dict:

@@ -316,7 +316,7 @@ class WheelOdometry:
         given = steer is not None
         steer = _array(steer, (self.n,), "steer", finite=False) if given else self._true_steer
         z = self._rng.standard_normal((self.n, 2))
-        speed, yaw_rate, d_forward, d_theta, measured_steer = (np.empty(self.n) for _ in range(5))
+        speed, yaw_rate, d_forward, d_theta, measured_steer = np.empty((5, self.n))  # rows: one allocation
         self._step(
             float(dt),
             STEER_HOLD_SPEED,
@@ -398,7 +398,8 @@ class OdometryReadout:
     def step(self) -> None:
         """After a physics step: the model takes the wheels' twist (the truth needs nothing)."""
         if self.model is not None:
-            self._reading = self.model.step(*self.world.drive_twist.T, self.world.dt)
+            twist = self.world.drive_twist
+            self._reading = self.model.step(twist[:, 0], twist[:, 1], self.world.dt)
 
     def poses(self) -> FloatArray:
         """``(n, 3)`` every robot's pose as its odometry says (the world's own array when perfect)."""
@@ -408,9 +409,11 @@ class OdometryReadout:
 
     def body_velocity(self) -> FloatArray:
         """``(n, 2)`` every robot's velocity in its body frame, ``(forward, left)``, as its odometry says."""
-        if self.model is not None:
-            speed = np.zeros(self.model.n) if self._reading is None else self._reading.speed
-            return np.column_stack([speed, np.zeros(len(speed))])
+        if self.model is not None:  # the odometry's speed forward, nothing sideways
+            out = np.zeros((self.model.n, 2))
+            if self._reading is not None:
+                out[:, 0] = self._reading.speed
+            return out
         out = np.empty((self.world.n, 2))
         self._body_velocities(self.world.pose, self.world.velocity, out)
         return out
