@@ -732,6 +732,8 @@ class Run:
         events = []
         term = self.leadership.term if self.leadership is not None else 0
         for robot, counts in now.items():
+            if not counts:  # nothing dropped yet (most robots), so nothing new: no subtraction to pay
+                continue
             new = counts - self._reported_drops.get(robot, Counter())
             if new:
                 events.append({"t": t, "kind": "dropped", "term": term, "robot": robot, "reasons": dict(new)})
