@@ -13,8 +13,10 @@ Followers that hear the same frames (no faulty links) are hosted together,
 one connection and one decoded stream: all of them in one
 :class:`agents.flock.FollowerFlock` when leadership is off, each group that
 starts following a leader together in one when it is on
-(:mod:`agents.hosting`). Either way one pursuit call per tick gives every
-follower its command. The world, the leader's motion and the
+(:mod:`agents.hosting`). The pursuit (a compiled loop over the robots,
+:mod:`agents.pursuit_kernels`) is one call a tick on the rows of the flock hosted
+without leadership, and one for every other follower (the seats of the flocks
+hosted with it, the brains of their own). The world, the leader's motion and the
 IMUs are the scenario's :class:`swarm.sim.plant.Plant`.
 
 All randomness comes from one generator seeded by the scenario (or
@@ -595,11 +597,14 @@ class Run:
         driven: NDArray[np.bool_] | None,
         moving: bool,
     ) -> None:
-        """Every follower reads the bus; one pursuit call commands those that track a slot, in place.
+        """Every follower reads the bus; the pursuit commands those that track a slot, in place.
 
-        A robot with no slot yet stands still, and so does everyone during the
-        warm-up (``moving`` false: the IMUs calibrate at rest). A robot the
-        policy drives (``driven``) still receives but gets no pursuit.
+        The hosted flock's robots in one call on their rows, from their own poses
+        (:meth:`agents.flock.FollowerFlock.commands`), once their bank has calibrated; every
+        other follower (a brain's, a seat of the host's flocks) in one call on the rows of all
+        the robots. A robot with no slot yet stands still, and so does everyone during the
+        warm-up (``moving`` false: the IMUs calibrate at rest). A robot the policy drives
+        (``driven``) still receives; its command is the policy's (:meth:`step` replaces it).
         """
         if self.host is not None:  # every follower is a seat of its flocks: asked flock by flock
             followers, seated = [], self._tracking_seats(alive, lead)
@@ -613,16 +618,18 @@ class Run:
         flock = self.flock
         if flock is not None:
             flock.receive()
-        hosted = flock is not None and bool(flock.slots)
         if not moving:
+            return
+        if flock is not None and flock.slots and (self._own is None or not self._own.calibrating):
+            rows = self._hosted_rows
+            cmd_v[rows], cmd_w[rows] = flock.commands(self._hosted_poses(self.odometry.poses()))
+        if not followers and not seated:
             return
         tracks = np.zeros(self.n, dtype=bool)
         if followers:
             tracks[[robot for robot, _ in followers]] = True
         for _, robots, _ in seated:
             tracks[robots] = True
-        if hosted:
-            tracks[self._hosted_rows] = self._own is None or not self._own.calibrating
         if driven is not None:
             tracks &= ~driven
         if not np.count_nonzero(tracks):  # not .any(): a third of its cost on small arrays
@@ -639,8 +646,6 @@ class Run:
             rows.append(follower.row)
         for flock_of, robots, rows in [*seats.values(), *seated]:
             slot[robots], slot_velocity[robots] = flock_of.slot[rows], flock_of.slot_velocity[rows]
-        if hosted:
-            slot[self._hosted_rows], slot_velocity[self._hosted_rows] = flock.slot, flock.slot_velocity
         v, w = pursuit_commands(self._own_poses(tracks), slot, slot_velocity, self._gains)
         np.copyto(cmd_v, v, where=tracks)
         np.copyto(cmd_w, w, where=tracks)
@@ -683,18 +688,24 @@ class Run:
         """:meth:`own_poses`, asking the robots' own brains only for the rows ``asked`` (the others are
         their odometry's): a brain's estimate costs microseconds, and the pursuit needs only the
         trackers' (a leader's is not one). The hosted robots' bank gives all its rows at once."""
-        poses = self.odometry.poses()
+        odometry = self.odometry.poses()
         if self.scenario.estimator.mode != "odometry":
-            return poses
-        poses = poses.copy()
+            return odometry
+        poses = odometry.copy()
         for robot, agent in self.agents.items():
             own = agent.pose if asked[robot] else None
             if own is not None:
                 poses[robot] = own
-        hosted = None if self._own is None else self._own.poses()
-        if hosted is not None:
-            poses[self._hosted_rows] = hosted
+        if self._own is not None:
+            poses[self._hosted_rows] = self._hosted_poses(odometry)
         return poses
+
+    def _hosted_poses(self, odometry: NDArray[np.float64]) -> NDArray[np.float64]:
+        """The hosted robots' rows of :meth:`own_poses`: their filter bank's (those that fuse their
+        odometry with their gyro), else (no bank, or none before their first odometry) their rows of
+        ``odometry``, every robot's."""
+        own = None if self._own is None else self._own.poses()
+        return odometry[self._hosted_rows] if own is None else own
 
     def metrics(self, status: str) -> dict:
         """Every error of the run so far, as written to ``metrics.json``."""
