@@ -80,7 +80,7 @@ class PursuitGains:
     table: NDArray[np.float64]
 
     def __post_init__(self) -> None:
-        # numba, loaded when the first robot's gains are stacked (before any clock), not with the brains
+        # numba, loaded when the first gains are stacked (a run's, a follower's), not with the brains
         from agents import pursuit_kernels
 
         columns = pursuit_kernels.COLUMNS

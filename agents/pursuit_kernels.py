@@ -3,9 +3,10 @@ at a time, on a table of the robots' gains.
 
 Kept apart from the controller's interface so that importing the brains (a scenario, a command's
 parser) does not load numba: :class:`agents.pursuit.PursuitGains` imports this module when it is
-first built, so a robot has it before its clock starts. The arithmetic is that of
-:mod:`agents.pursuit`'s docstring for one robot, written as on paper, each expression in the order
-of operations of the numpy code it replaced (whose copy the tests keep as the reference); no
+first built (a run builds its gains with itself; a brain when its robot first follows). The
+arithmetic is that of :mod:`agents.pursuit`'s docstring for one robot, written as on paper, each
+expression in the order of operations of the numpy code it replaced (whose copy the tests keep
+as the reference); no
 ``fastmath`` (no reassociation, no fused multiply-add). ``sin``, ``cos``, ``atan2`` and ``hypot``
 come from the C library, as numpy's own do on CPUs without AVX-512 (on one with it numpy has
 vectorised ``arctan2`` of its own, which may differ in the last bit).
