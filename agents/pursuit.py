@@ -68,6 +68,13 @@ class PursuitConfig:
             raise ValueError(f"min_turning_radius must be >= 0, got {self.min_turning_radius}")
 
 
+def load_kernels() -> None:
+    """Load the controller's compiled loop now (on a fresh install, compile it: about a second),
+    not when the robot first follows: a process paced by the wall clock (``swarm agent``) calls it
+    before its clock starts, since with leadership its robot may first follow mid-run."""
+    from agents import pursuit_kernels  # noqa: F401  (numba: imported here, not with the brains)
+
+
 @dataclass(frozen=True)
 class PursuitGains:
     """Many robots' :class:`PursuitConfig` as one table, a row per robot, for :func:`pursuit_commands`.

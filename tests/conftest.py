@@ -59,12 +59,12 @@ for name in hide:
 sys.exit(importlib.import_module(entry).main(args))
 """
 
-KERNELS = ("swarm.sim.sight_kernels", "swarm.sim.kernels", "agents.fusion_kernels")
+KERNELS = ("swarm.sim.sight_kernels", "swarm.sim.kernels", "agents.fusion_kernels", "agents.pursuit_kernels")
 """The numba modules: each compiles its kernels when first imported after a fresh clone or an edit
-(about 4, 4 and 3 s of CPU on a quiet machine), then loads them from numba's cache beside it
-(under a second). In this order two workers split the compiling as evenly as three sets allow
-(:func:`pytest_configure`): one compiles the sensor's, the other the simulator's and then the
-filters'."""
+(about 4, 4, 3 and 1 s of CPU on a quiet machine), then loads them from numba's cache beside it
+(under a second). In this order two workers split the compiling about evenly
+(:func:`pytest_configure`): one starts with the sensor's, the other with the simulator's, and
+each goes on in turn, loading what the other compiled."""
 
 
 @contextlib.contextmanager
@@ -85,8 +85,8 @@ def pytest_configure(config: pytest.Config) -> None:
     """In each pytest-xdist worker, before it collects (which imports every numba module, through
     the doctests if nothing else): import them in turns. Without it, every worker of a fresh clone
     compiles every set of kernels at once; with it, worker 0 starts with the sensor's while
-    worker 1 starts with the simulator's (then the filters'), each loading from the cache what
-    another compiled. Nothing else changes: every worker imports every module anyway."""
+    worker 1 starts with the simulator's (then the filters' and the pursuit's), each loading from
+    the cache what another compiled. Nothing else changes: every worker imports every module anyway."""
     worker = getattr(config, "workerinput", None)
     if worker is None:  # the controller, or a run without xdist: one process, nothing to share
         return

@@ -47,6 +47,7 @@ import numpy as np
 import zenoh
 
 from agents.odometry_fusion import load_kernels
+from agents.pursuit import load_kernels as load_pursuit_kernels
 from agents.robot import RobotAgent
 from comms import keys
 from comms.bus import Bus
@@ -103,8 +104,10 @@ class AgentProcess:
         fleet = Fleet([robot_limits(r) for r in sc.expanded_robots()])
         poses0, offsets = start_poses(sc)
         self.config = agent_configs(sc, fleet, poses0, offsets)[robot]
+        # Before the world's clock starts: on a fresh install compiling takes seconds.
         if self.config.estimator.mode == "odometry":
-            load_kernels()  # before the world's clock starts: compiling takes seconds on a fresh install
+            load_kernels()
+        load_pursuit_kernels()  # every robot may follow, with leadership mid-run
         self.secret = sc.comms.key.encode() or None
         self.epoch = secrets.randbits(32)  # this agent's stream: the world echoes it (the handshake)
         self.key: RunKey | None = None  # the run's, once the handshake has told which run is live
