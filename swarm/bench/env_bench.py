@@ -83,111 +83,20 @@ def simple_spread_module() -> Any:
 
 
 class _Timed:
-    """One env stepped through a fixed cycle of pre-sampled action dicts, with the time it took."""
+    """An env stepped through a fixed cycle of pre-drawn ``actions``, with the time it took.
 
-    def __init__(self, env: Any, pool: int, seed: int) -> None:
-        self.env = env
-        env.reset(seed=seed)
-        for k, agent in enumerate(env.possible_agents):
-            env.action_space(agent).seed(seed + k)
-        self.actions = [{a: env.action_space(a).sample() for a in env.agents} for _ in range(pool)]
-        self.steps = 0
-        self.ns = 0
-
-    def turn(self, seconds: float) -> None:
-        """Step for about ``seconds``."""
-        end = time.perf_counter_ns() + int(seconds * 1e9)
-        while True:
-            began = time.perf_counter_ns()
-            self.env.step(self.actions[self.steps % len(self.actions)])
-            now = time.perf_counter_ns()
-            self.ns += now - began
-            self.steps += 1
-            if now >= end:
-                return
-
-    @property
-    def rate(self) -> float:
-        return self.steps / (self.ns * 1e-9)
-
-
-def vmas_module() -> Any | None:
-    """VMAS if it is installed (the ``vmas`` extra), else ``None``: the bench then leaves it out."""
-    try:
-        import vmas
-    except ImportError:
-        return None
-    return vmas
-
-
-class _TimedVmas:
-    """VMAS's ``simple_spread``, ``envs`` copies stepped together through pre-drawn random actions.
-
-    Its ``steps`` count env-steps (a batch step is ``envs`` of them), so that
-    :attr:`rate` compares with one env of ours or MPE's stepped alone.
+    Its ``steps`` count env-steps: ``copies`` of them a call of ``step`` (a batch of VMAS's or of
+    SuperSuit's is that many envs stepped together), so that :attr:`rate` compares with one env
+    of ours or MPE's stepped alone.
     """
 
-    def __init__(self, vmas: Any, n: int, envs: int, pool: int, seed: int) -> None:
-        import torch
-
-        torch.set_num_threads(1)  # as ours and MPE's: one core
-        self.env = vmas.make_env(
-            "simple_spread", num_envs=envs, device="cpu", continuous_actions=True, n_agents=n, seed=seed
-        )
-        self.env.reset()
-        self.envs = envs
-        self.dt = float(self.env.world.dt)
-        self.actions = [[self.env.get_random_action(a) for a in self.env.agents] for _ in range(pool)]
+    def __init__(self, env: Any, actions: list[Any], copies: int = 1) -> None:
+        self.env, self.actions, self.copies = env, actions, copies
         self.steps = 0
         self.ns = 0
 
     def turn(self, seconds: float) -> None:
-        """Step for about ``seconds`` (at least one batch)."""
-        end = time.perf_counter_ns() + int(seconds * 1e9)
-        k = 0
-        while True:
-            began = time.perf_counter_ns()
-            self.env.step(self.actions[k % len(self.actions)])
-            now = time.perf_counter_ns()
-            self.ns += now - began
-            self.steps += self.envs
-            k += 1
-            if now >= end:
-                return
-
-    @property
-    def rate(self) -> float:
-        return self.steps / (self.ns * 1e-9)
-
-
-class _TimedBatch:
-    """``copies`` of ours stepped together in SuperSuit's vector env, over ``workers`` processes.
-
-    The way RL libraries batch a PettingZoo env (``pettingzoo_env_to_vec_env_v1`` then
-    ``concat_vec_envs_v1``: every agent of every copy one row, the copies split between worker
-    processes), so that both cores step copies as VMAS's batch does. Its ``steps`` count env-steps
-    (a batch step is ``copies`` of them), as :class:`_TimedVmas`'s do.
-    """
-
-    def __init__(
-        self, scenario: str, n: int, ticks: int, physics: str, copies: int, workers: int, pool: int, seed: int
-    ) -> None:
-        try:
-            import supersuit
-        except ImportError:
-            raise SystemExit("swarm bench env --batch needs SuperSuit: pip install '.[bench]'") from None
-        one = supersuit.pettingzoo_env_to_vec_env_v1(_ours(scenario, n, ticks, physics))
-        self.env = supersuit.concat_vec_envs_v1(one, copies, num_cpus=workers, base_class="gymnasium")
-        self.env.reset(seed=seed)
-        rng = np.random.default_rng(seed)
-        rows = self.env.num_envs  # agents × copies
-        self.actions = [rng.uniform(-1.0, 1.0, (rows, 2)).astype(np.float32) for _ in range(pool)]
-        self.copies, self.workers = copies, workers
-        self.steps = 0
-        self.ns = 0
-
-    def turn(self, seconds: float) -> None:
-        """Step for about ``seconds`` (at least one batch)."""
+        """Step for about ``seconds`` (at least once)."""
         end = time.perf_counter_ns() + int(seconds * 1e9)
         k = 0
         while True:
@@ -206,6 +115,66 @@ class _TimedBatch:
 
     def close(self) -> None:
         self.env.close()
+
+
+def _timed_parallel(env: Any, pool: int, seed: int) -> _Timed:
+    """A PettingZoo parallel env (ours or MPE's), reset and seeded, with ``pool`` action dicts
+    sampled from its own action spaces."""
+    env.reset(seed=seed)
+    for k, agent in enumerate(env.possible_agents):
+        env.action_space(agent).seed(seed + k)
+    return _Timed(env, [{a: env.action_space(a).sample() for a in env.agents} for _ in range(pool)])
+
+
+def vmas_module() -> Any | None:
+    """VMAS if it is installed (the ``vmas`` extra), else ``None``: the bench then leaves it out."""
+    try:
+        import vmas
+    except ImportError:
+        return None
+    return vmas
+
+
+class _TimedVmas(_Timed):
+    """VMAS's ``simple_spread``, ``envs`` copies stepped together through pre-drawn random actions."""
+
+    def __init__(self, vmas: Any, n: int, envs: int, pool: int, seed: int) -> None:
+        import torch
+
+        torch.set_num_threads(1)  # as ours and MPE's: one core
+        env = vmas.make_env(
+            "simple_spread", num_envs=envs, device="cpu", continuous_actions=True, n_agents=n, seed=seed
+        )
+        env.reset()
+        super().__init__(env, [[env.get_random_action(a) for a in env.agents] for _ in range(pool)], envs)
+        self.envs = envs
+        self.dt = float(env.world.dt)
+
+
+class _TimedBatch(_Timed):
+    """``copies`` of ours stepped together in SuperSuit's vector env, over ``workers`` processes.
+
+    The way RL libraries batch a PettingZoo env (``pettingzoo_env_to_vec_env_v1`` then
+    ``concat_vec_envs_v1``: every agent of every copy one row, the copies split between worker
+    processes), so that both cores step copies as VMAS's batch does.
+    """
+
+    def __init__(
+        self, scenario: str, n: int, ticks: int, physics: str, copies: int, workers: int, pool: int, seed: int
+    ) -> None:
+        try:
+            import supersuit
+        except ImportError:
+            raise SystemExit("swarm bench env --batch needs SuperSuit: pip install '.[bench]'") from None
+        one = supersuit.pettingzoo_env_to_vec_env_v1(_ours(scenario, n, ticks, physics))
+        env = supersuit.concat_vec_envs_v1(one, copies, num_cpus=workers, base_class="gymnasium")
+        env.reset(seed=seed)
+        rng = np.random.default_rng(seed)
+        rows = env.num_envs  # agents × copies
+        super().__init__(
+            env, [rng.uniform(-1.0, 1.0, (rows, 2)).astype(np.float32) for _ in range(pool)], copies
+        )
+        self.workers = workers
 
 
 def _ours(scenario: str, n: int, ticks: int, physics: str = "scenario") -> Any:
@@ -254,9 +223,9 @@ def bench_size(
     ours_batches: list[_TimedBatch] = []
     try:
         ours, per_tick, mpe = (
-            _Timed(ours_env, 16, seed),
-            _Timed(tick_env, 16, seed),
-            _Timed(mpe_env, 16, seed),
+            _timed_parallel(ours_env, 16, seed),
+            _timed_parallel(tick_env, 16, seed),
+            _timed_parallel(mpe_env, 16, seed),
         )
         batches = [] if vmas is None else [_TimedVmas(vmas, n, envs, 16, seed) for envs in vmas_envs]
         workers = os.cpu_count() or 1
