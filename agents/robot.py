@@ -406,7 +406,9 @@ class RobotAgent:
                 if self.front.moving(t):  # a planned handover waits while the formation re-forms
                     role.defer(ordered)
                     return events
-            return events + role.plan(t, battery, ordered, self._goal_distances(t), self._turns_if_led(t))
+            curvature = self._follow_own_arc()
+            turns = None if curvature is None else (lambda: self._turns_if_led(t, curvature))
+            return events + role.plan(t, battery, ordered, self._goal_distances(t), turns)
         if self.front is not None:
             plan = self.front.follow(self.following, self.term)
             if plan is not None and self.follower is not None:
@@ -424,19 +426,21 @@ class RobotAgent:
             self.follow(leader, elector.term)
         return events
 
-    def _turns_if_led(self, t: float) -> dict[int, float] | None:
-        """As leader: rad, for each present robot, how far the formation's frame would turn if it
-        took the lead now (:func:`agents.leadership_score.heading_offset` of its slot from this
-        one's, on the arc this robot's own odometry draws: :class:`agents.path_heading.PathHeading`,
-        as a follower reads its leader's stream); ``None`` until that arc is read."""
-        path = self._own_path
-        if path is None or self._odometry is None:
+    def _follow_own_arc(self) -> float | None:
+        """As leader, every cycle: 1/m, the curvature of the arc its own odometry draws
+        (:class:`agents.path_heading.PathHeading`, as a follower reads its leader's stream);
+        ``None`` until it has travelled enough to read one."""
+        if self._own_path is None or self._odometry is None:
             return None
         pose, speed = self.pose, float(self._odometry[2][0])
-        path.update(pose[:2], speed, float(pose[2]))
-        curvature = path.curvature
-        if curvature is None:
-            return None
+        self._own_path.update(pose[:2], speed, float(pose[2]))
+        return self._own_path.curvature
+
+    def _turns_if_led(self, t: float, curvature: float) -> dict[int, float]:
+        """As leader on an arc of ``curvature``: rad, for each present robot, how far the formation's
+        frame would turn if it took the lead now (:func:`agents.leadership_score.heading_offset` of
+        its slot from this one's). Asked only when a handover is due (a thousand robots' worth
+        would cost every cycle)."""
         slots = self.slots(t)
         ox, oy = (float(v) for v in slots[self.robot])
         return {

@@ -214,7 +214,7 @@ class Role:
         battery: float,
         ordered: list[int],
         goal_distances: dict[int, float] | None,
-        turns: dict[int, float] | None = None,
+        turns: Callable[[], dict[int, float]] | None = None,
     ) -> list[ElectionEvent]:
         """As leader: hand over if a trigger says so (see the module docstring); what the elector did.
 
@@ -223,8 +223,9 @@ class Role:
                 until the leader may hand over).
             goal_distances: each present robot's distance to the goal as the
                 formation places it (``None`` without a goal).
-            turns: rad, for each other robot, how far the formation's frame would turn if it
-                led now (``RobotAgent``'s, from its own arc); ``None``: not known.
+            turns: gives, when a successor is chosen, rad for each other robot: how far the
+                formation's frame would turn if it led now (``RobotAgent``'s, from its own arc);
+                ``None``: not known.
         """
         p = self.policy
         self._orders += ordered
@@ -262,14 +263,15 @@ class Role:
         """As leader: no handover now (its formation is re-forming), but keep the operators' orders."""
         self._orders += ordered
 
-    def _next(self, t: float, others: list[int], turns: dict[int, float] | None = None) -> int:
+    def _next(self, t: float, others: list[int], turns: Callable[[], dict[int, float]] | None = None) -> int:
         """The next present robot after this one, in id order (round robin), settled ones first,
         and of those, in a bend, one whose lead would not turn the formation's frame (``turns``
         within :data:`agents.leadership_score.TURN_FREE`: a robot of this one's rank) if any."""
         settled = [i for i in others if t - self._back_at.get(i, -math.inf) >= self.policy.settle_s]
         candidates = settled or others
         if turns is not None:
-            candidates = [i for i in candidates if abs(turns.get(i, math.inf)) <= TURN_FREE] or candidates
+            turn = turns()
+            candidates = [i for i in candidates if abs(turn.get(i, math.inf)) <= TURN_FREE] or candidates
         return min(candidates, key=lambda i: (i - self.robot) % (max(self.roster) + 1))
 
     def _nearer_goal(self, distances: dict[int, float]) -> int | None:
