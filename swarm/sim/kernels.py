@@ -136,7 +136,7 @@ def ackermann_yaw_rate(speed: float, steer: float, wheelbase: float) -> float:
 
 
 @njit(
-    void(float64, float64, F, F, boolean[:], F, F, F, F, F, F, F, F, F, float64[:, :], F, F, F, F, F),
+    void(float64, float64, F, F, boolean[:], F, F, F, F, F, F, F, F, F, float64[:, :], F, F, F, float64[:, :]),
     cache=True,
 )
 def drive_step(
@@ -158,10 +158,10 @@ def drive_step(
     speed: np.ndarray,
     steer: np.ndarray,
     steer_target: np.ndarray,
-    out_v: np.ndarray,
-    out_omega: np.ndarray,
+    out: np.ndarray,
 ) -> None:
-    """Advance every robot's actuators by ``dt`` toward its commanded twist; write the twists delivered.
+    """Advance every robot's actuators by ``dt`` toward its commanded twist; write the twists delivered
+    (row ``i`` of ``out``: ``v, omega``, the table the world and the odometry read).
 
     A diff drive moves its wheels (row ``i`` of ``wheels``: left, right) by
     :func:`limit_wheels`. A car steers toward :func:`ackermann_steer` (its target held
@@ -181,8 +181,8 @@ def drive_step(
                 steer_target[i] = clip(ackermann_steer(v, omega, wheelbase[i]), -max_steer[i], max_steer[i])
             steer[i] = toward(steer[i], steer_target[i], max_steer_rate[i] * dt)
             speed[i] = toward(speed[i], clip(v, min_speed[i], max_speed[i]), max_accel[i] * dt)
-            out_v[i] = speed[i]
-            out_omega[i] = ackermann_yaw_rate(speed[i], steer[i], wheelbase[i])
+            out[i, 0] = speed[i]
+            out[i, 1] = ackermann_yaw_rate(speed[i], steer[i], wheelbase[i])
         else:
             target_left, target_right = diff_drive_wheels(v, omega, track_width[i])
             max_delta = max_wheel_accel[i] * dt
@@ -190,7 +190,7 @@ def drive_step(
                 wheels[i, 0], wheels[i, 1], target_left, target_right, max_wheel_speed[i], max_delta
             )
             wheels[i, 0], wheels[i, 1] = left, right
-            out_v[i], out_omega[i] = diff_drive_twist(left, right, track_width[i])
+            out[i, 0], out[i, 1] = diff_drive_twist(left, right, track_width[i])
 
 
 @njit(cache=True)

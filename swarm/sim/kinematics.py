@@ -298,7 +298,7 @@ class Fleet:
 
         Returns:
             ``(v, omega)``, each ``(n,)``: the body twist the actuators deliver at the
-            end of the step. A diff drive moves its wheels by
+            end of the step (the two columns of :meth:`drive`'s table). A diff drive moves its wheels by
             :func:`swarm.sim.kernels.limit_wheels`. A car steers toward ``atan(L·ω/v)``
             (held when ``|v| ≤`` :data:`STEER_HOLD_SPEED`), clipped to ``±max_steer`` and
             rate-limited, changes speed within ``max_accel`` inside ``[min_speed,
@@ -308,13 +308,23 @@ class Fleet:
         Raises:
             ValueError: on a bad shape, a non-finite command or ``dt ≤ 0``.
         """
+        twist = self.drive(cmd_v, cmd_omega, dt)
+        return twist[:, 0], twist[:, 1]
+
+    def drive(self, cmd_v: ArrayLike, cmd_omega: ArrayLike, dt: float) -> FloatArray:
+        """:meth:`step`, the achieved twists as one new ``(n, 2)`` table of ``v, omega`` rows.
+
+        The world keeps it as its :attr:`swarm.sim.world.World.drive_twist` and the wheel
+        odometry reads it every step: one table written by the kernel, not two arrays
+        stacked into one each step (a few µs a tick, whatever the robots).
+        """
         if not (math.isfinite(dt) and dt > 0):
             raise ValueError(f"dt must be positive and finite, got {dt}")
         if self._drive_step is None:  # a fleet built for its limits alone never loads numba (_elementwise)
             from swarm.sim.kernels import drive_step
 
             self._drive_step = drive_step
-        v, omega = np.empty(self.n), np.empty(self.n)
+        twist = np.empty((self.n, 2))
         self._drive_step(
             dt,
             STEER_HOLD_SPEED,
@@ -334,10 +344,9 @@ class Fleet:
             self._speed,
             self._steer,
             self._steer_target,
-            v,
-            omega,
+            twist,
         )
-        return v, omega
+        return twist
 
     def _command(self, name: str, value: ArrayLike) -> FloatArray:
         arr = np.asarray(value, dtype=np.float64)

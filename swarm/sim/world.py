@@ -239,7 +239,7 @@ class World:
         self._state = np.zeros((len(order), 6))  # every body's x, y, angle, vx, vy, omega, as last read
         self.pose = np.zeros((n, 3))
         self.velocity = np.zeros((n, 3))
-        self._drive = (np.zeros(n), np.zeros(n))  # v, omega the drives delivered in the last step
+        self._twist = np.zeros((n, 2))  # v, omega the drives delivered in the last step
         self._read()
 
     @property
@@ -250,8 +250,9 @@ class World:
     @property
     def drive_twist(self) -> NDArray[np.float64]:
         """``(n, 2)`` ``v, omega`` the drives delivered in the last step: what the wheels did,
-        whether or not the robot moved (made when asked: nothing reads it every step)."""
-        return np.column_stack(self._drive)
+        whether or not the robot moved (:meth:`Fleet.drive`'s table, a new one every step:
+        the wheel odometry reads it every step, and it never changes once made)."""
+        return self._twist
 
     @property
     def t(self) -> float:
@@ -276,9 +277,8 @@ class World:
             cmd_v: desired forward speed per robot, m/s, ``(n,)`` or a scalar.
             cmd_omega: desired yaw rate per robot, rad/s, ``(n,)`` or a scalar.
         """
-        v, omega = self.fleet.step(cmd_v, cmd_omega, self.dt)
-        self._drive = (v, omega)
-        self.advance(v, omega)
+        self._twist = self.fleet.drive(cmd_v, cmd_omega, self.dt)
+        self.advance(self._twist[:, 0], self._twist[:, 1])
 
     def advance(self, v: NDArray[np.float64], omega: NDArray[np.float64]) -> None:
         """The physics of :meth:`step` alone: the control bodies at twists ``(v, omega)`` for ``dt``.
