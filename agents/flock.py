@@ -261,7 +261,7 @@ class FollowerFlock:
         if self._awaiting and not self.slots:  # joined: a slot to track now, moving as the leader moves
             self._record(keyframe.t, np.asarray(keyframe.position, dtype=np.float64))
             velocity = np.broadcast_to(np.asarray(keyframe.velocity, dtype=np.float64), self.slot.shape)
-            self.slot_velocity = _rotate(velocity, *self._into_own)
+            self.slot_velocity = _rotate(velocity, self._into_own)
         self._lost = self._awaiting = False
         self.reanchors += 1
 
@@ -275,8 +275,9 @@ class FollowerFlock:
     def _frames(self) -> None:
         """What the start layout fixes: each slot relative to the leader's, and R(θ_start) per robot."""
         self._relative = self.offset - self.leader_slot  # o_i − o_L
+        self._start_xy = self.start[:, :2]
         turn = self.start[:, 2]
-        self._into_own = (np.cos(turn), np.sin(turn))
+        self._into_own = _rotation(np.cos(turn), np.sin(turn))
 
     def _add_sample(self, t: float, accel: tuple[float, float]) -> None:
         last = self._stream.t
@@ -305,12 +306,12 @@ class FollowerFlock:
             # The stream's path as this robot sees it is turned by its turn (:meth:`_fit_turn`): so is
             # each step along it, which the correction would otherwise chase over its time constant.
             step = _rotate(
-                np.broadcast_to(position - self.leader_path[-1], self.correction.shape), *self._into_own
+                np.broadcast_to(position - self.leader_path[-1], self.correction.shape), self._into_own
             )
-            self.correction += _rotate(step, np.cos(self.turn), np.sin(self.turn)) - step
+            self.correction += _rotate(step, _rotation(np.cos(self.turn), np.sin(self.turn))) - step
         heading = self._heading + self.turn
-        turned = _rotate(relative, np.cos(heading), np.sin(heading)) - self.offset
-        slot = self.start[:, :2] + _rotate(position + turned, *self._into_own) + self.correction
+        turned = _rotate(relative, _rotation(np.cos(heading), np.sin(heading))) - self.offset
+        slot = self._start_xy + _rotate(position + turned, self._into_own) + self.correction
         if self.slots:
             self.slot_velocity = (slot - self.slot) / (t - self.times[-1])
         self.slot = slot
@@ -367,7 +368,8 @@ class FollowerFlock:
                 return
         relative = _turn(slots - self.leader_slot, self._heading + self.turn[row])
         q = ahead + relative - self.offset[row]
-        expected = self.start[row, :2] + _rotate(q, self._into_own[0][row], self._into_own[1][row])
+        cos, sin = self._into_own
+        expected = self.start[row, :2] + _rotate(q, (cos[row], sin[row]))
         errors = seen - expected
         near = leader | (np.hypot(*(errors - self.correction[row]).T) < SEEN_GATE_M)
         if not near.any():
@@ -444,17 +446,34 @@ def ahead_sightings(
     return np.vstack([seen, [x, y]]), np.vstack([table[2:][keep], OWN])
 
 
+_SIGNS = np.array([-1.0, 1.0])
+"""What turns ``(y, x)`` times a sine into the sine's terms of a rotation, ``(−s·y, s·x)``."""
+
+Rotation = tuple[NDArray[np.float64], NDArray[np.float64]]
+"""A rotation (one angle or one a row) as :func:`_rotate` takes it, made by :func:`_rotation`."""
+
+
 def _turn(v: NDArray[np.float64], angle: float) -> NDArray[np.float64]:
     """Rows of ``v`` (``(k, 2)``) turned by ``angle`` (``math``'s cosine and sine: one angle, no arrays)."""
-    return _rotate(v, math.cos(angle), math.sin(angle))
+    return _rotate(v, _rotation(math.cos(angle), math.sin(angle)))
 
 
-def _rotate(v: NDArray[np.float64], c: ArrayLike, s: ArrayLike) -> NDArray[np.float64]:
-    """Rows of ``v`` (``(k, 2)``) turned by the angle whose cosine and sine are ``c`` and ``s``."""
-    out = np.empty(v.shape)
-    out[..., 0] = c * v[..., 0] - s * v[..., 1]
-    out[..., 1] = s * v[..., 0] + c * v[..., 1]
-    return out
+def _rotation(c: ArrayLike, s: ArrayLike) -> Rotation:
+    """The rotation by the angle (or the angles, ``(k,)``, one a row) whose cosines are ``c`` and sines
+    ``s``: ``(c, (−s, s))`` shaped to multiply rows of two, made once where the angles are fixed."""
+    c, s = np.asarray(c, dtype=np.float64), np.asarray(s, dtype=np.float64)
+    return c[..., None], s[..., None] * _SIGNS
+
+
+def _rotate(v: NDArray[np.float64], rotation: Rotation) -> NDArray[np.float64]:
+    """Rows of ``v`` (``(k, 2)``) turned by ``rotation`` (:func:`_rotation`): ``(c·x − s·y, s·x + c·y)``.
+
+    Written ``c·(x, y) + (−s, s)·(y, x)``: two products and a sum on whole rows, the same numbers
+    bit for bit (negating is exact, and a sum does not depend on the order of its two terms),
+    in a third of the calls of the column by column form.
+    """
+    c, s = rotation
+    return c * v + s * v[..., ::-1]
 
 
 class FlockSeat:

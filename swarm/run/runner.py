@@ -512,10 +512,14 @@ class Run:
 
     def _hosted_imu(self, samples: ImuSamples, alive: NDArray[np.bool_]) -> None:
         """The hosted followers' IMU samples, into their own poses' bank (those at one moment at once)."""
-        hosted = np.flatnonzero(~self._has_brain[samples.robot] & alive[samples.robot])
-        for t in np.unique(samples.t[hosted]).tolist():
-            k = hosted[samples.t[hosted] == t]
-            self._own.on_imu(t, self._row_of[samples.robot[k]], samples.accel[k], samples.gyro[k])
+        robots = samples.robot
+        hosted = np.flatnonzero(~self._has_brain[robots] & alive[robots])
+        times = samples.t[hosted]
+        # In time order, as np.unique gives them; a set of Python floats costs a tenth of it (one
+        # time an update, as the IMUs sample).
+        for t in sorted(set(times.tolist())):
+            k = hosted[times == t]
+            self._own.on_imu(t, self._row_of[robots[k]], samples.accel[k], samples.gyro[k])
 
     def _leadership(self, t: float) -> list[dict]:
         """The world's events, then every robot's own decision (:meth:`RobotAgent.decide`), as events.
