@@ -188,7 +188,13 @@ class VerletStream:
 
     def state(self) -> tuple[float | None, NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
         """``(t, position, velocity, accel)`` after the last sample: all it needs to go on."""
-        return self._t, np.array(self._p), np.array(self._v), np.array(self._a)
+        t, p, v, a = self.pairs()
+        return t, np.array(p), np.array(v), np.array(a)
+
+    def pairs(self) -> tuple[float | None, Pair, Pair, Pair]:
+        """:meth:`state` as the stream keeps it, ``(x, y)`` pairs of Python floats: for one who does
+        arithmetic on one sample, where numpy's per-call cost would be most of the work."""
+        return self._t, self._p, self._v, self._a
 
     def restore(self, t: float, position: ArrayLike, velocity: ArrayLike, accel: ArrayLike) -> None:
         """Take over a state from :meth:`state` (another stream's, e.g. from a keyframe)."""
@@ -196,7 +202,11 @@ class VerletStream:
         self._p, self._v, self._a = _pair(position), _pair(velocity), _pair(accel)
 
 
-def _pair(x: ArrayLike) -> tuple[float, float]:
+Pair = tuple[float, float]
+"""Two components, ``(x, y)``, as Python floats."""
+
+
+def _pair(x: ArrayLike) -> Pair:
     """Two numbers as Python floats (raises ``ValueError`` unless there are exactly two)."""
     a, b = np.asarray(x, dtype=np.float64).reshape(2).tolist()
     return a, b

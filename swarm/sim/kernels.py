@@ -385,12 +385,22 @@ def encoder(
     return error, reading
 
 
+TRACK, TRACK_RATIO, BASE, BASE_RATIO, GAIN_LEFT, GAIN_RIGHT, SLIP, TICK, STEER_LSB, STEER_NOISE, STEER_BIAS = range(11)
+"""The columns of :func:`odometry_step`'s ``model``, a row per robot: its true track width and wheelbase,
+the ratios of what it believes to them, its encoders' gains (a car's rear axle in the left's), slip
+variance and tick, and its steering sensor's resolution, noise and bias (what does not apply to its
+kind is unused)."""
+
+SPEED, YAW_RATE, D_FORWARD, D_THETA, STEER = range(5)
+"""The rows of :func:`odometry_step`'s ``readings``, a column per robot."""
+
+
 @njit(
     void(
         *(float64, float64, F, F, float64[:, :], boolean, F),  # dt, hold speed, twists, z, true steering
-        *(boolean[:], F, F, F, F, float64[:, :], F, F, F, F, F),  # the geometry and the errors
+        *(boolean[:], float64[:, :]),  # the kinds, the geometry and the errors
         *(float64[:, :], F, float64[:, :]),  # state: encoder travel, the cars' steering, pose
-        *(F, F, F, F, F),  # readings
+        float64[:, :],  # readings
     ),
     cache=True,
 )
@@ -403,36 +413,26 @@ def odometry_step(
     steer_given: bool,
     given_steer: np.ndarray,
     is_car: np.ndarray,
-    track: np.ndarray,
-    track_ratio: np.ndarray,
-    wheelbase: np.ndarray,
-    wheelbase_ratio: np.ndarray,
-    gain: np.ndarray,
-    slip: np.ndarray,
-    tick: np.ndarray,
-    steer_lsb: np.ndarray,
-    steer_noise: np.ndarray,
-    steer_bias: np.ndarray,
+    model: np.ndarray,
     travel: np.ndarray,
     true_steer: np.ndarray,
     pose: np.ndarray,
-    speed: np.ndarray,
-    yaw_rate: np.ndarray,
-    d_forward: np.ndarray,
-    d_theta: np.ndarray,
-    steer: np.ndarray,
+    readings: np.ndarray,
 ) -> None:
     """Advance every robot's odometry by one step of its wheels' true twist ``(v, omega)`` held for ``dt``.
 
     Each measured increment is the true one plus an error that is an exact zero when
     the robot's configuration has none, so a perfect odometer's pose is :func:`unicycle`
     of the true twists, bit for bit. A diff drive reads both wheels (:func:`encoder`;
-    row ``i`` of ``gain``, ``travel`` and ``z``: left, right) and turns by their
-    difference over the track it believes, ``track / track_ratio``. A car reads its
-    rear axle (column 0) and its steering sensor (bias, white noise ``z[i, 1]``,
-    resolution ``steer_lsb``), and turns by ``d·tan(steer)`` over the wheelbase it
-    believes; its true steering is ``given_steer`` if given, else
-    :func:`ackermann_steer` of the twist, held while ``|v| ≤ hold_speed``.
+    row ``i`` of ``travel`` and ``z``: left, right) and turns by their difference over
+    the track it believes, ``track / track_ratio``. A car reads its rear axle (column 0;
+    the left gain) and its steering sensor (bias, white noise ``z[i, 1]``, resolution
+    ``steer_lsb``), and turns by ``d·tan(steer)`` over the wheelbase it believes; its
+    true steering is ``given_steer`` if given, else :func:`ackermann_steer` of the twist,
+    held while ``|v| ≤ hold_speed``. ``model`` holds each robot's geometry and errors
+    (columns :data:`TRACK` … :data:`STEER_BIAS`), ``readings`` what it reads (rows
+    :data:`SPEED` … :data:`STEER`): two tables, not sixteen arrays, since every array
+    a compiled function is handed costs its call a little.
     """
     n = v.size
     for i in range(n):
@@ -443,42 +443,46 @@ def odometry_step(
     for i in range(n):
         distance = v[i] * dt
         turn = omega[i] * dt
+        slip, tick = model[i, SLIP], model[i, TICK]
         if is_car[i]:
+            wheelbase = model[i, BASE]
             if steer_given:
                 true_steer[i] = given_steer[i]
             elif abs(v[i]) > hold_speed:
-                true_steer[i] = ackermann_steer(v[i], omega[i], wheelbase[i])
-            err_d, reading = encoder(distance, z[i, 0], gain[i, 0], slip[i], tick[i], travel[i, 0])
+                true_steer[i] = ackermann_steer(v[i], omega[i], wheelbase)
+            err_d, reading = encoder(distance, z[i, 0], model[i, GAIN_LEFT], slip, tick, travel[i, 0])
             travel[i, 0] += reading
-            sensed = true_steer[i] + steer_bias[i] + steer_noise[i] * z[i, 1]
-            if steer_lsb[i] > 0.0:
-                sensed = np.rint(sensed / steer_lsb[i]) * steer_lsb[i]
-            believed = wheelbase[i] / wheelbase_ratio[i]
+            sensed = true_steer[i] + model[i, STEER_BIAS] + model[i, STEER_NOISE] * z[i, 1]
+            lsb = model[i, STEER_LSB]
+            if lsb > 0.0:
+                sensed = np.rint(sensed / lsb) * lsb
+            believed = wheelbase / model[i, BASE_RATIO]
             # the heading change the sensors imply, less the true one
             implied = (distance + err_d) * math.tan(sensed) / believed
-            err_turn = implied - distance * math.tan(true_steer[i]) / wheelbase[i]
-            steer[i] = sensed
+            err_turn = implied - distance * math.tan(true_steer[i]) / wheelbase
+            readings[STEER, i] = sensed
         else:
-            lever = 0.5 * track[i]
+            track, ratio = model[i, TRACK], model[i, TRACK_RATIO]
+            lever = 0.5 * track
             err_left, read_left = encoder(
-                distance + turn * -lever, z[i, 0], gain[i, 0], slip[i], tick[i], travel[i, 0]
+                distance + turn * -lever, z[i, 0], model[i, GAIN_LEFT], slip, tick, travel[i, 0]
             )
             err_right, read_right = encoder(
-                distance + turn * lever, z[i, 1], gain[i, 1], slip[i], tick[i], travel[i, 1]
+                distance + turn * lever, z[i, 1], model[i, GAIN_RIGHT], slip, tick, travel[i, 1]
             )
             travel[i, 0] += read_left
             travel[i, 1] += read_right
             err_d = 0.5 * (err_left + err_right)
-            believed = track[i] / track_ratio[i]
-            err_turn = turn * (track_ratio[i] - 1.0) + (err_right - err_left) / believed
-            steer[i] = np.nan
-        d_forward[i] = distance + err_d
-        d_theta[i] = turn + err_turn
-        speed[i] = v[i] + err_d / dt
-        yaw_rate[i] = omega[i] + err_turn / dt
-        pose[i, 0], pose[i, 1], pose[i, 2] = unicycle(
-            pose[i, 0], pose[i, 1], pose[i, 2], d_forward[i], d_theta[i], 1.0
-        )
+            believed = track / ratio
+            err_turn = turn * (ratio - 1.0) + (err_right - err_left) / believed
+            readings[STEER, i] = np.nan
+        d_forward = distance + err_d
+        d_theta = turn + err_turn
+        readings[D_FORWARD, i] = d_forward
+        readings[D_THETA, i] = d_theta
+        readings[SPEED, i] = v[i] + err_d / dt
+        readings[YAW_RATE, i] = omega[i] + err_turn / dt
+        pose[i, 0], pose[i, 1], pose[i, 2] = unicycle(pose[i, 0], pose[i, 1], pose[i, 2], d_forward, d_theta, 1.0)
 
 
 @njit(void(float64, float64, F, F, float64[:, :], float64[:, :]), cache=True)

@@ -241,20 +241,30 @@ class WheelOdometry:
         def column(attr: str) -> FloatArray:
             return np.array([float(getattr(config, attr)) for config in configs], dtype=np.float64)
 
-        # Each robot's true geometry and errors, a row each (what does not apply to its kind is unused).
-        self._track, self._track_ratio = track, column("track_ratio")
-        self._base, self._base_ratio = base, column("wheelbase_ratio")
         # From ground travel to what a nominal wheel reads, r_nominal / r_actual: a diff drive's
-        # left and right wheels; a car's rear axle in column 0.
+        # left and right wheels; a car's rear axle in the left's.
         e_d, e_s = column("diameter_ratio"), column("scale")
-        self._gain = np.where(
+        gain = np.where(
             car[:, None],
             np.column_stack([1.0 / e_s, np.full(n, np.nan)]),
             np.column_stack([(e_d + 1.0) / (2.0 * e_s), (e_d + 1.0) / (2.0 * e_s * e_d)]),
         )
-        self._slip, self._tick = column("slip_variance"), column("tick")
-        self._steer_lsb, self._steer_noise = column("steer_lsb"), column("steer_noise")
-        self._steer_bias = column("steer_bias")
+        # Each robot's true geometry and errors, a row each, in the kernel's columns (kernels.TRACK …
+        # STEER_BIAS; what does not apply to its kind is unused).
+        self._model = np.column_stack(
+            [
+                track,
+                column("track_ratio"),
+                base,
+                column("wheelbase_ratio"),
+                gain,
+                column("slip_variance"),
+                column("tick"),
+                column("steer_lsb"),
+                column("steer_noise"),
+                column("steer_bias"),
+            ]
+        )
         self._travel = np.zeros((n, 2))  # what each encoder has turned, in nominal metres
         self._true_steer = np.zeros(n)  # held while a car is too slow to infer its steering
         self.reset(start_poses)
@@ -316,7 +326,7 @@ class WheelOdometry:
         given = steer is not None
         steer = _array(steer, (self.n,), "steer", finite=False) if given else self._true_steer
         z = self._rng.standard_normal((self.n, 2))
-        speed, yaw_rate, d_forward, d_theta, measured_steer = np.empty((5, self.n))  # rows: one allocation
+        readings = np.empty((5, self.n))  # rows: kernels.SPEED … STEER, one allocation
         self._step(
             float(dt),
             STEER_HOLD_SPEED,
@@ -326,25 +336,13 @@ class WheelOdometry:
             given,
             steer,
             self.is_ackermann,
-            self._track,
-            self._track_ratio,
-            self._base,
-            self._base_ratio,
-            self._gain,
-            self._slip,
-            self._tick,
-            self._steer_lsb,
-            self._steer_noise,
-            self._steer_bias,
+            self._model,
             self._travel,
             self._true_steer,
             self._pose,
-            speed,
-            yaw_rate,
-            d_forward,
-            d_theta,
-            measured_steer,
+            readings,
         )
+        speed, yaw_rate, d_forward, d_theta, measured_steer = readings
         return OdometryReading(
             pose=self._pose.copy(),
             speed=speed,
