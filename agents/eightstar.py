@@ -288,8 +288,11 @@ class StarCodec:
         # Checked on the list: np.any on the array would cost more than all the rest.
         if directions and max(directions) >= self.directions:
             raise ValueError(f"direction index out of range for {self.directions} directions")
-        level = np.array([w & self.levels for w in words], dtype=np.int64)
-        return Symbols(np.array(directions, dtype=np.int64), level * self.step, level)
+        levels, step = self.levels, self.step
+        level = [w & levels for w in words]
+        # Each magnitude level·step in Python, as numpy would (an int below 2**53 is exact as a float).
+        magnitude = np.array([lv * step for lv in level], dtype=np.float64)
+        return Symbols(np.array(directions, dtype=np.int64), magnitude, np.array(level, dtype=np.int64))
 
     def _widths(self) -> tuple[int, int]:
         dbits = (self.directions - 1).bit_length()  # ceil(log2(directions)), in integers

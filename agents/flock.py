@@ -282,11 +282,11 @@ class FollowerFlock:
     def _add_sample(self, t: float, accel: tuple[float, float]) -> None:
         last = self._stream.t
         position = self._stream.push(t, accel)
-        velocity = self._stream.velocity
-        speed = math.hypot(*velocity)
+        _, _, (vx, vy), _ = self._stream.pairs()
+        speed = math.hypot(vx, vy)
         if self.turn_with_leader and speed > MOVING:
             previous = self._heading
-            turn = math.atan2(velocity[1], velocity[0]) - self._heading
+            turn = math.atan2(vy, vx) - self._heading
             turn = (turn + math.pi) % (2.0 * math.pi) - math.pi
             travel = speed * (t - last) if last is not None else HEADING_TRAVEL
             self._heading += turn * min(travel / HEADING_TRAVEL, 1.0)
@@ -302,7 +302,7 @@ class FollowerFlock:
             slots = self._plan.offsets(t)
             self.leader_slot = slots[self._plan_leader]  # where the sightings expect the leader too
             relative = slots[list(self.robots)] - self.leader_slot
-        if self.leader_path and self.turn.any():
+        if self.leader_path and np.count_nonzero(self.turn):  # not .any(): a third of its cost
             # The stream's path as this robot sees it is turned by its turn (:meth:`_fit_turn`): so is
             # each step along it, which the correction would otherwise chase over its time constant.
             step = _rotate(

@@ -77,6 +77,11 @@ class Kind(IntEnum):
     FORMATION = 12
 
 
+_KINDS = {int(kind): kind for kind in Kind}
+"""Each kind by its number: what a frame's header byte names (a dictionary look-up, not a call of
+the enum, which costs a received frame several microseconds)."""
+
+
 class WireError(ValueError):
     """A frame to drop; ``reason``: ``malformed``, ``unauthenticated``, ``forged`` or ``replayed``."""
 
@@ -237,10 +242,10 @@ def decode(data: bytes, key: Key = None) -> Frame:
         body = data[:-TAG_SIZE]
         if not hmac.compare_digest(_tag(secret, body), data[-TAG_SIZE:]):
             raise WireError("forged", "its tag does not match its content")
-    try:
-        kind = Kind(kind)
-    except ValueError:
-        raise WireError("malformed", f"unknown kind {kind}") from None
+    known = _KINDS.get(kind)
+    if known is None:
+        raise WireError("malformed", f"unknown kind {kind}")
+    kind = known
     if not math.isfinite(stamp):
         raise WireError("malformed", "non-finite stamp")
     if own_run is not None and run != own_run:
