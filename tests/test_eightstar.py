@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from agents.eightstar import STANDARD_GRAVITY, StarCodec, StarEncoder, star_basis
+from agents.eightstar import STANDARD_GRAVITY, StarCodec, StarEncoder, Symbols, star_basis
 
 G = STANDARD_GRAVITY
 finite = st.floats(-4 * G, 4 * G, allow_nan=False, allow_infinity=False)
@@ -181,3 +181,24 @@ def test_without_feedback_a_steady_input_drifts_and_with_it_does_not():
     drift = np.hypot(*(plain.sum(0) - a.sum(0)))
     assert drift > 800  # 1000 samples × |a|·sin 17° ≈ 880: grows without bound
     assert np.hypot(*(shaped.sum(0) - a.sum(0))) <= 1.5 * shaped_codec.feedback_bound(3.0)
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    st.lists(st.tuples(st.integers(0, 7), st.integers(0, 255)), min_size=0, max_size=12),
+    st.sampled_from([4, 8, 16]),
+)
+def test_unpacked_magnitudes_are_numpys_level_times_step_bit_for_bit(symbols, directions):
+    """from_bytes makes each magnitude ``level·step`` in Python floats: numpy's product, the same bits."""
+    codec = StarCodec(directions=directions)
+    direction = np.array([d % directions for d, _ in symbols], dtype=np.int64)
+    level = np.array([lv for _, lv in symbols], dtype=np.int64)
+    back = codec.from_bytes(codec.to_bytes(Symbols(direction, level * codec.step, level)), len(symbols))
+    assert back.magnitude.dtype == np.float64 and back.level.dtype == np.int64
+    assert back.magnitude.tobytes() == (level * codec.step).tobytes()
+    assert np.array_equal(back.direction, direction) and np.array_equal(back.level, level)
+    decoded = codec.decode(back)
+    pairs = [
+        codec.decode_one(d, m) for d, m in zip(back.direction.tolist(), back.magnitude.tolist(), strict=True)
+    ]
+    assert np.array(pairs, dtype=np.float64).reshape(-1, 2).tobytes() == decoded.reshape(-1, 2).tobytes()

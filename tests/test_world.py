@@ -194,3 +194,28 @@ def test_the_control_bodies_get_the_numpy_reference_velocities_bit_for_bit():
         for i, control in enumerate(controls):
             want = (speed[i] * np.cos(heading[i]), speed[i] * np.sin(heading[i]), omega[i])
             assert (*control.velocity, control.angular_velocity) == want
+
+
+def test_a_step_refuses_a_space_changed_while_it_ran():
+    """A substep is the C call of Space.step alone (World's _BulkIO.step): what Space.step would have
+    run after it, deferred work or a post-step callback, is refused, not silently skipped."""
+    world = make([[1.0, 1.0, 0.0]])
+    world.step([0.5], [0.0])  # a step of the world as built is fine
+    world.space.add_post_step_callback(lambda space: None, "later")
+    with pytest.raises(RuntimeError, match="changed during a step"):
+        world.step([0.5], [0.0])
+
+
+def test_the_drive_twist_is_the_fleets_table_and_a_new_one_every_step():
+    world = make([[1.0, 1.0, 0.0], [3.0, 2.0, 0.0]])
+    world.step([0.5, 0.2], [0.0, 1.0])
+    first = world.drive_twist
+    world.step([0.5, 0.2], [0.0, 1.0])
+    assert world.drive_twist is not first  # kept by a caller, it does not change under it
+    assert first.shape == world.drive_twist.shape == (2, 2)
+    fleet = Fleet([DiffDriveLimits(), AckermannLimits()])
+    twin = Fleet([DiffDriveLimits(), AckermannLimits()])
+    for _ in range(20):
+        v, omega = fleet.step([0.5, 0.4], [1.0, 0.5], 0.01)
+        table = twin.drive([0.5, 0.4], [1.0, 0.5], 0.01)
+        assert np.array_equal(np.stack([v, omega], axis=1), table)

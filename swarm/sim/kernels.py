@@ -136,7 +136,10 @@ def ackermann_yaw_rate(speed: float, steer: float, wheelbase: float) -> float:
 
 
 @njit(
-    void(float64, float64, F, F, boolean[:], F, F, F, F, F, F, F, F, F, float64[:, :], F, F, F, float64[:, :]),
+    void(
+        *(float64, float64, F, F, boolean[:], F, F, F, F, F, F, F, F, F),  # dt, hold speed, commands, limits
+        *(float64[:, :], F, F, F, float64[:, :]),  # state: wheels, speed, steer, steer target; the twists
+    ),
     cache=True,
 )
 def drive_step(
@@ -385,7 +388,8 @@ def encoder(
     return error, reading
 
 
-TRACK, TRACK_RATIO, BASE, BASE_RATIO, GAIN_LEFT, GAIN_RIGHT, SLIP, TICK, STEER_LSB, STEER_NOISE, STEER_BIAS = range(11)
+(TRACK, TRACK_RATIO, BASE, BASE_RATIO, GAIN_LEFT, GAIN_RIGHT) = range(6)
+(SLIP, TICK, STEER_LSB, STEER_NOISE, STEER_BIAS) = range(6, 11)
 """The columns of :func:`odometry_step`'s ``model``, a row per robot: its true track width and wheelbase,
 the ratios of what it believes to them, its encoders' gains (a car's rear axle in the left's), slip
 variance and tick, and its steering sensor's resolution, noise and bias (what does not apply to its
@@ -482,7 +486,8 @@ def odometry_step(
         readings[D_THETA, i] = d_theta
         readings[SPEED, i] = v[i] + err_d / dt
         readings[YAW_RATE, i] = omega[i] + err_turn / dt
-        pose[i, 0], pose[i, 1], pose[i, 2] = unicycle(pose[i, 0], pose[i, 1], pose[i, 2], d_forward, d_theta, 1.0)
+        x, y, theta = pose[i, 0], pose[i, 1], pose[i, 2]
+        pose[i, 0], pose[i, 1], pose[i, 2] = unicycle(x, y, theta, d_forward, d_theta, 1.0)
 
 
 @njit(void(float64, float64, F, F, float64[:, :], float64[:, :]), cache=True)

@@ -293,7 +293,7 @@ class World:
         self._bulk.write()
         for k in range(self.substeps):
             self._event_time = (self._steps + (k + 1) / self.substeps) * self.dt
-            self.space.step(h)
+            self._bulk.step(h)
         self._steps += 1
         self._read()
 
@@ -397,16 +397,19 @@ class World:
 
 
 class _BulkIO:
-    """One bulk write of every body's velocity and one bulk read of every body's state, as pymunk.batch.
+    """One bulk write of every body's velocity, the physics substeps, and one bulk read of every
+    body's state, as pymunk.batch and pymunk's Space.step do them.
 
     ``pymunk.batch.set_space_bodies`` and ``get_space_bodies`` build a request and
     look up pymunk's C iterator on every call, 3–4 µs each in Python: four times
     what the C loop over ten bodies costs, and then the read's buffer is wrapped
     again. Here the two requests are built once, from the same fields and buffers,
-    and each step calls the same C function pymunk.batch calls. That reaches into
-    pymunk 7's cffi layer (``pymunk._chipmunk_cffi``, ``Space._space``, a
-    ``Buffer``'s arrays), all in this class: a pymunk that changes them fails the
-    world's tests at once.
+    and each step calls the same C function pymunk.batch calls. Likewise a substep
+    is the C call ``Space.step`` makes (:meth:`step`), without its Python around it
+    (0.7 µs a call, as much as chipmunk's own substep of ten free bodies). That
+    reaches into pymunk 7's cffi layer (``pymunk._chipmunk_cffi``, ``Space._space``, a
+    ``Buffer``'s arrays, the space's lock and deferred work), all in this class: a
+    pymunk that changes them fails the world's tests at once.
 
     Args:
         space: the world's space; its bodies must not change from now on.
@@ -418,6 +421,7 @@ class _BulkIO:
     def __init__(
         self, space: pymunk.Space, records: int, stride: int, velocities: NDArray[np.float64]
     ) -> None:
+        self._pymunk_space = space
         self._space = space._space
         self._write_buffer = batch.Buffer()
         self._write_buffer.set_float_buf(velocities)  # a view: the caller fills it in place
@@ -447,6 +451,26 @@ class _BulkIO:
         floats.num = 0  # the C iterator reads from the start
         lib.cpSpaceEachBody(self._space, self._set, self._write_request)
         floats.num = self._write_floats
+
+    def step(self, h: float) -> None:
+        """One physics substep of ``h`` seconds: pymunk's ``Space.step``, its C call alone.
+
+        ``Space.step`` locks the space around ``cpSpaceStep`` (a shape added or removed in a
+        collision callback waits), then does what waited and runs the post-step callbacks, and
+        first asserts that bodies added since its last call have a mass and a moment. The
+        world adds nothing after it is built, nothing of it schedules work, and its robots'
+        masses and moments are positive (:class:`RobotBody`): so the lock is kept, and
+        anything found waiting after the substep is refused, as the bulk read refuses bodies
+        added or removed.
+        """
+        space = self._pymunk_space
+        space._locked = True
+        try:
+            lib.cpSpaceStep(self._space, h)
+        finally:
+            space._locked = False
+        if space._add_later or space._remove_later or space._post_step_callbacks:
+            raise RuntimeError("World.space was changed during a step; the world's substeps do not allow it")
 
     def read(self) -> NDArray[np.float64]:
         """Every body's state, one record after another (pymunk.batch.get_space_bodies); pymunk's memory."""

@@ -1,0 +1,57 @@
+"""The flock's rotations, written on whole rows, against the column-by-column form they replaced."""
+
+import math
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
+
+from agents.flock import _rotate, _rotation, _turn
+from agents.reconstruct import VerletStream
+
+FINITE = st.floats(-1e6, 1e6, allow_nan=False, width=64)
+
+
+def reference(v: np.ndarray, c, s) -> np.ndarray:
+    """Rows of ``v`` turned by ``(c, s)``, column by column: ``(c·x − s·y, s·x + c·y)``."""
+    out = np.empty(v.shape)
+    out[..., 0] = c * v[..., 0] - s * v[..., 1]
+    out[..., 1] = s * v[..., 0] + c * v[..., 1]
+    return out
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    st.integers(1, 12).flatmap(
+        lambda k: st.tuples(
+            arrays(np.float64, (k, 2), elements=FINITE), arrays(np.float64, (k,), elements=FINITE)
+        )
+    )
+)
+def test_a_rotation_per_row_is_the_column_form_bit_for_bit(case):
+    v, angle = case
+    c, s = np.cos(angle), np.sin(angle)
+    assert _rotate(v, _rotation(c, s)).tobytes() == reference(v, c, s).tobytes()
+    row = len(v) // 2  # one row's rotation applied to many rows, as FollowerFlock.see does
+    cos, sin = _rotation(c, s)
+    assert _rotate(v, (cos[row], sin[row])).tobytes() == reference(v, c[row], s[row]).tobytes()
+
+
+@settings(max_examples=300, deadline=None)
+@given(arrays(np.float64, (5, 2), elements=FINITE), FINITE)
+def test_one_angle_turns_every_row_as_the_column_form(v, angle):
+    assert _turn(v, angle).tobytes() == reference(v, math.cos(angle), math.sin(angle)).tobytes()
+    broadcast = np.broadcast_to(v[0], v.shape)  # a keyframe's velocity, the same for every robot
+    assert _rotate(broadcast, _rotation(math.cos(angle), math.sin(angle))).tobytes() == (
+        reference(broadcast, math.cos(angle), math.sin(angle)).tobytes()
+    )
+
+
+def test_a_streams_pairs_are_its_state():
+    stream = VerletStream()
+    for k, sample in enumerate([(0.5, 0.0), (0.25, -0.5), (0.0, 1.0)]):
+        stream.push(0.1 * (k + 1), sample)
+    t, p, v, a = stream.state()
+    pt, pp, pv, pa = stream.pairs()
+    assert pt == t and pp == tuple(p.tolist()) and pv == tuple(v.tolist()) and pa == tuple(a.tolist())
