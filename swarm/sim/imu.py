@@ -259,9 +259,9 @@ class ImuArray:
             raise ValueError(f"need one ImuConfig per robot: {n} robots, {len(configs)} configs")
         if not all(isinstance(c, ImuConfig) for c in configs):
             raise TypeError("configs must be ImuConfig instances")
-        from swarm.sim.kernels import imu_sample  # numba only where sensors are simulated (kinematics)
+        from swarm.sim import kernels as k  # numba only where sensors are simulated (kinematics)
 
-        self._sample = imu_sample
+        self._sample = k.imu_sample
         self.configs = tuple(configs)
         self.n = n
         self.t0 = float(t0)
@@ -270,25 +270,38 @@ class ImuArray:
         def column(attr: str) -> NDArray:
             return np.array([getattr(c, attr) for c in configs])
 
-        self._period = column("period")
-        self._accel_range = column("accel_range")
-        self._accel_bits = column("accel_bits").astype(np.float64)
-        self._gyro_range = column("gyro_range")
-        self._gyro_bits = column("gyro_bits").astype(np.float64)
-        self._accel_sigma, self._gyro_sigma = column("accel_noise_sigma"), column("gyro_noise_sigma")
-        self._accel_walk, self._gyro_walk = column("accel_bias_walk"), column("gyro_bias_walk")
-        self._gyro_on, self._quantise = column("gyro_enabled"), column("quantise")
+        # Each robot's configuration and state, a row each, in the kernel's columns (kernels.PERIOD …
+        # GYRO_BITS and kernels.T_REF … DUE_TIME); the views below name their columns.
+        self._config = np.empty((n, 11))
+        for col, attr in (
+            (k.PERIOD, "period"),
+            (k.ACCEL_SIGMA, "accel_noise_sigma"),
+            (k.GYRO_SIGMA, "gyro_noise_sigma"),
+            (k.ACCEL_WALK, "accel_bias_walk"),
+            (k.GYRO_WALK, "gyro_bias_walk"),
+            (k.GYRO_ON, "gyro_enabled"),
+            (k.QUANTISE, "quantise"),
+            (k.ACCEL_RANGE, "accel_range"),
+            (k.ACCEL_BITS, "accel_bits"),
+            (k.GYRO_RANGE, "gyro_range"),
+            (k.GYRO_BITS, "gyro_bits"),
+        ):
+            self._config[:, col] = column(attr)
+        self._period = self._config[:, k.PERIOD]
+        self._state = state = np.zeros((n, 10))
+        self._t_ref = state[:, k.T_REF]  # per robot: time of the last sample
+        self._v_ref = state[:, k.VX_REF : k.VY_REF + 1]
+        self._h_ref, self._w_ref = state[:, k.H_REF], state[:, k.W_REF]
+        self._accel_bias = state[:, k.ACCEL_BIAS_X : k.ACCEL_BIAS_Y + 1]
+        self._gyro_bias = state[:, k.GYRO_BIAS]
+        self._next_time, self._due_time = state[:, k.NEXT_TIME], state[:, k.DUE_TIME]
         z = rng.standard_normal((n, 3))
-        self._accel_bias = z[:, :2] * column("accel_bias_sigma")[:, None]
-        self._gyro_bias = z[:, 2] * column("gyro_bias_sigma")
+        self._accel_bias[:] = z[:, :2] * column("accel_bias_sigma")[:, None]
+        self._gyro_bias[:] = z[:, 2] * column("gyro_bias_sigma")
         self._next = np.ones(n, dtype=np.int64)  # index k of each robot's next sample time t0 + kT
-        self._next_time = self.t0 + self._next * self._period  # kept with _next
-        self._due_time = self._next_time - _EPS  # from when each counts as due
+        self._next_time[:] = self.t0 + self._next * self._period  # kept with _next
+        self._due_time[:] = self._next_time - _EPS  # from when each counts as due
         self._soonest = math.inf
-        self._t_ref = np.zeros(n)  # per robot: time of the last sample
-        self._v_ref = np.zeros((n, 2))
-        self._h_ref = np.zeros(n)
-        self._w_ref = np.zeros(n)
         self._started = False
         self._t_last = -math.inf
 
@@ -343,9 +356,9 @@ class ImuArray:
             self._t_ref[:] = t
             self._v_ref[:], self._h_ref[:], self._w_ref[:] = v, h, w
             after = np.floor((t - self.t0 + _EPS) / self._period).astype(np.int64) + 1
-            self._next = np.maximum(after, 1)
-            self._next_time = self.t0 + self._next * self._period
-            self._due_time = self._next_time - _EPS
+            self._next[:] = np.maximum(after, 1)
+            self._next_time[:] = self.t0 + self._next * self._period
+            self._due_time[:] = self._next_time - _EPS
             self._soonest = float(np.min(self._next_time))
             return None
         due = np.flatnonzero(t >= self._due_time)
@@ -363,26 +376,9 @@ class ImuArray:
             h,
             w,
             z,
-            self._period,
-            self._accel_sigma,
-            self._gyro_sigma,
-            self._accel_walk,
-            self._gyro_walk,
-            self._gyro_on,
-            self._quantise,
-            self._accel_range,
-            self._accel_bits,
-            self._gyro_range,
-            self._gyro_bits,
-            self._t_ref,
-            self._v_ref,
-            self._h_ref,
-            self._w_ref,
-            self._accel_bias,
-            self._gyro_bias,
+            self._config,
+            self._state,
             self._next,
-            self._next_time,
-            self._due_time,
             accel,
             gyro,
             true_accel,

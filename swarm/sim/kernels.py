@@ -253,11 +253,22 @@ def digitise(x: float, full_scale: float, bits: float, quantise: bool) -> float:
 TWO_PI = 2.0 * math.pi
 
 
+(PERIOD, ACCEL_SIGMA, GYRO_SIGMA, ACCEL_WALK, GYRO_WALK, GYRO_ON) = range(6)
+(QUANTISE, ACCEL_RANGE, ACCEL_BITS, GYRO_RANGE, GYRO_BITS) = range(6, 11)
+"""The columns of :func:`imu_sample`'s ``config``, a row per robot: its sample period, its white
+noises' and bias walks' sigmas, whether it has a gyro and quantises (1 or 0), and its ranges and
+bits."""
+
+(T_REF, VX_REF, VY_REF, H_REF, W_REF) = range(5)
+(ACCEL_BIAS_X, ACCEL_BIAS_Y, GYRO_BIAS, NEXT_TIME, DUE_TIME) = range(5, 10)
+"""The columns of :func:`imu_sample`'s ``state``, a row per robot: when it last sampled and its
+velocity, heading and yaw rate then, its biases now, and when it samples next and counts as due."""
+
+
 @njit(
     float64(
         *(float64, float64, float64, int64[:], float64[:, :], F, F, float64[:, :]),  # t, t0, slack, due, …
-        *(F, F, F, F, F, boolean[:], boolean[:], F, F, F, F),  # configuration
-        *(F, float64[:, :], F, F, float64[:, :], F, int64[:], F, F),  # state
+        *(float64[:, :], float64[:, :], int64[:]),  # configuration, state, next sample indices
         *(float64[:, :], F, float64[:, :], F),  # readings
     ),
     cache=True,
@@ -271,26 +282,9 @@ def imu_sample(
     heading: np.ndarray,
     omega: np.ndarray,
     z: np.ndarray,
-    period: np.ndarray,
-    accel_sigma: np.ndarray,
-    gyro_sigma: np.ndarray,
-    accel_walk: np.ndarray,
-    gyro_walk: np.ndarray,
-    gyro_on: np.ndarray,
-    quantise: np.ndarray,
-    accel_range: np.ndarray,
-    accel_bits: np.ndarray,
-    gyro_range: np.ndarray,
-    gyro_bits: np.ndarray,
-    t_ref: np.ndarray,
-    v_ref: np.ndarray,
-    h_ref: np.ndarray,
-    w_ref: np.ndarray,
-    accel_bias: np.ndarray,
-    gyro_bias: np.ndarray,
+    config: np.ndarray,
+    state: np.ndarray,
     next_index: np.ndarray,
-    next_time: np.ndarray,
-    due_time: np.ndarray,
     accel: np.ndarray,
     gyro: np.ndarray,
     true_accel: np.ndarray,
@@ -307,7 +301,10 @@ def imu_sample(
     Each bias walks by ``walk·√(t − t_ref)``; white noise is added, and the reading
     saturated and digitised (:func:`digitise`). The robots' references and next sample
     times ``t0 + k·period`` are updated in place; a robot is due from ``slack`` seconds
-    before its sample time (sums of time steps round).
+    before its sample time (sums of time steps round). ``config`` (columns
+    :data:`PERIOD` … :data:`GYRO_BITS`) and ``state`` (:data:`T_REF` … :data:`DUE_TIME`)
+    are two tables, not nineteen arrays, since every array a compiled function is handed
+    costs its call a little.
     """
     for i in range(heading.size):
         finite = math.isfinite(velocity[i, 0]) and math.isfinite(velocity[i, 1])
@@ -315,36 +312,43 @@ def imu_sample(
             raise ValueError("velocity_world, heading and omega must be finite")
     for k in range(due.size):
         i = due[k]
-        dt = t - t_ref[i]
-        ax = (velocity[i, 0] - v_ref[i, 0]) / dt  # world frame
-        ay = (velocity[i, 1] - v_ref[i, 1]) / dt
+        dt = t - state[i, T_REF]
+        ax = (velocity[i, 0] - state[i, VX_REF]) / dt  # world frame
+        ay = (velocity[i, 1] - state[i, VY_REF]) / dt
         c, s = math.cos(heading[i]), math.sin(heading[i])
         true_accel[k, 0] = c * ax + s * ay  # rotated by −heading
         true_accel[k, 1] = c * ay - s * ax
-        turned = heading[i] - h_ref[i]
-        integral = 0.5 * (omega[i] + w_ref[i]) * dt
+        turned = heading[i] - state[i, H_REF]
+        integral = 0.5 * (omega[i] + state[i, W_REF]) * dt
         turned -= TWO_PI * np.rint((turned - integral) / TWO_PI)
         true_gyro[k] = turned / dt
 
         root = math.sqrt(dt)
-        accel_bias[i, 0] += z[k, 3] * (accel_walk[i] * root)
-        accel_bias[i, 1] += z[k, 4] * (accel_walk[i] * root)
-        gyro_bias[i] += z[k, 5] * gyro_walk[i] * root
+        walk = config[i, ACCEL_WALK]
+        state[i, ACCEL_BIAS_X] += z[k, 3] * (walk * root)
+        state[i, ACCEL_BIAS_Y] += z[k, 4] * (walk * root)
+        state[i, GYRO_BIAS] += z[k, 5] * config[i, GYRO_WALK] * root
+        quantise = config[i, QUANTISE] != 0.0
         for axis in range(2):
-            measured = true_accel[k, axis] + accel_bias[i, axis] + z[k, axis] * accel_sigma[i]
-            accel[k, axis] = digitise(measured, accel_range[i], accel_bits[i], quantise[i])
-        measured = true_gyro[k] + gyro_bias[i] + z[k, 2] * gyro_sigma[i]
-        gyro[k] = digitise(measured, gyro_range[i], gyro_bits[i], quantise[i]) if gyro_on[i] else np.nan
+            bias = state[i, ACCEL_BIAS_X + axis]
+            measured = true_accel[k, axis] + bias + z[k, axis] * config[i, ACCEL_SIGMA]
+            accel[k, axis] = digitise(measured, config[i, ACCEL_RANGE], config[i, ACCEL_BITS], quantise)
+        measured = true_gyro[k] + state[i, GYRO_BIAS] + z[k, 2] * config[i, GYRO_SIGMA]
+        if config[i, GYRO_ON] != 0.0:
+            gyro[k] = digitise(measured, config[i, GYRO_RANGE], config[i, GYRO_BITS], quantise)
+        else:
+            gyro[k] = np.nan
 
-        t_ref[i] = t
-        v_ref[i, 0], v_ref[i, 1] = velocity[i, 0], velocity[i, 1]
-        h_ref[i], w_ref[i] = heading[i], omega[i]
-        next_index[i] = math.floor((t - t0 + slack) / period[i]) + 1
-        next_time[i] = t0 + next_index[i] * period[i]
-        due_time[i] = next_time[i] - slack
+        state[i, T_REF] = t
+        state[i, VX_REF], state[i, VY_REF] = velocity[i, 0], velocity[i, 1]
+        state[i, H_REF], state[i, W_REF] = heading[i], omega[i]
+        period = config[i, PERIOD]
+        next_index[i] = math.floor((t - t0 + slack) / period) + 1
+        state[i, NEXT_TIME] = t0 + next_index[i] * period
+        state[i, DUE_TIME] = state[i, NEXT_TIME] - slack
     soonest = math.inf
-    for i in range(next_time.size):
-        soonest = min(soonest, next_time[i])
+    for i in range(state.shape[0]):
+        soonest = min(soonest, state[i, NEXT_TIME])
     return soonest
 
 
