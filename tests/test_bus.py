@@ -171,6 +171,22 @@ def test_every_operation_refuses_bad_keys(network, buses, bad):
         network.settle(timeout=0)
 
 
+def test_a_key_routed_once_is_still_checked_before_it_is_routed_again(network, buses):
+    """The in-process network checks a key when it first routes it; a route dropped (a new
+    subscription) is rebuilt and a bad key is refused, whatever was published before."""
+    bus = buses[0]
+    sub = buses[1].subscribe("a/*")
+    for payload in (b"1", b"2"):
+        bus.publish("a/b", payload)  # the second time on its route
+    buses[1].subscribe("c")  # every route is dropped
+    bus.publish("a/b", b"3")
+    for bad in ("a//b", "", 7):
+        with pytest.raises(ValueError, match="invalid key"):
+            bus.publish(bad, b"x")
+    network.settle()
+    assert [m.payload for m in sub.drain()] == [b"1", b"2", b"3"]
+
+
 def test_settle_with_nothing_sent_and_closing_twice(network, buses):
     network.settle()
     network.close()
