@@ -469,7 +469,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--vmas-envs",
-        type=sizes_type(1, "1,256"),
+        type=sizes_type(1, "1,256", "copy"),
         default=DEFAULT_VMAS_ENVS,
         metavar="B,B,...",
         help="if VMAS is installed, time it in batches of these many copies (default 1,256)",
@@ -482,7 +482,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--batch",
-        type=sizes_type(1, "16"),
+        type=sizes_type(1, "16", "copy"),
         default=(),
         metavar="B,B,...",
         help="also time ours as B copies in SuperSuit's vector env over every core (default: not)",

@@ -58,8 +58,14 @@ def write_json(path: str | Path, data: dict) -> Path:
     return path
 
 
-def sizes_type(smallest: int, example: str) -> Callable[[str], tuple[int, ...]]:
-    """An argparse type for ``--sizes N,N,...``: swarm sizes, each at least ``smallest`` robots."""
+def sizes_type(smallest: int, example: str, unit: str = "robot") -> Callable[[str], tuple[int, ...]]:
+    """An argparse type for ``--sizes N,N,...``: sizes (of swarms, or ``unit``: of batches of
+    copies), each at least ``smallest``.
+
+    >>> sizes_type(1, "16", "copy")("0")
+    Traceback (most recent call last):
+    argparse.ArgumentTypeError: every size must be at least 1 copy, got '0'
+    """
 
     def parse(text: str) -> tuple[int, ...]:
         try:
@@ -67,8 +73,8 @@ def sizes_type(smallest: int, example: str) -> Callable[[str], tuple[int, ...]]:
         except ValueError:
             raise argparse.ArgumentTypeError(f"expected sizes like {example}, got {text!r}") from None
         if not sizes or min(sizes) < smallest:
-            unit = "robot" if smallest == 1 else "robots"
-            raise argparse.ArgumentTypeError(f"every size must be at least {smallest} {unit}, got {text!r}")
+            units = unit if smallest == 1 else {"copy": "copies"}.get(unit, f"{unit}s")
+            raise argparse.ArgumentTypeError(f"every size must be at least {smallest} {units}, got {text!r}")
         return sizes
 
     return parse
