@@ -139,23 +139,17 @@ class LeaderBrain:
         damper on the mirror's position and velocity errors (:data:`TRACK_GAINS`);
         the symbols stay the eight-star ones.
         """
-        nav = self.estimator.push(t, accel_body, gyro_z).tolist()
-        # One sample of two components: in Python floats, each operation as numpy would do it.
-        m_t, (px, py), (vx, vy), (ax, ay) = self._mirror.pairs()
+        nav = self.estimator.push(t, accel_body, gyro_z)
+        m_t, m_p, m_v, m_a = self._mirror.state()
         if m_t is not None and t > m_t:
             h = t - m_t
-            half = 0.5 * h
-            (epx, epy), (evx, evy) = (e.tolist() for e in self.estimator.target())
+            e_p, e_v = self.estimator.target()
             kp, kd = TRACK_GAINS
-            nx, ny = nav
-            predicted_px, predicted_py = px + h * (vx + half * ax), py + h * (vy + half * ay)
-            predicted_vx, predicted_vy = vx + half * (ax + nx), vy + half * (ay + ny)
-            nav = [
-                nx + kp * (epx - predicted_px) + kd * (evx - predicted_vx),
-                ny + kp * (epy - predicted_py) + kd * (evy - predicted_vy),
-            ]
+            predicted_p = m_p + h * (m_v + 0.5 * h * m_a)
+            predicted_v = m_v + 0.5 * h * (m_a + nav)
+            nav = nav + kp * (e_p - predicted_p) + kd * (e_v - predicted_v)
         direction, magnitude, level = self._encoder.push(nav)
-        self._mirror.push(t, self.codec.decode_one(direction, magnitude))
+        self._mirror.push(t, magnitude * self.codec.basis[direction])
         self._samples += 1
         self._pending.append((t, direction, magnitude, level))
 
