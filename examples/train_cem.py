@@ -64,14 +64,21 @@ FAST_START = {"leader.warmup": 0.5, "estimator.calibrate_s": 0.4}
 """A shorter calibration at rest than the scenario's 2 s: the episodes are short and many."""
 
 
-def env_options(ticks: int) -> dict[str, Any]:
-    """What the policy learns under and a saved one is driven under: followers controlled, the fast start."""
-    return {"controlled": "followers", "ticks": ticks, "distance": DISTANCE, "set": FAST_START}
+def env_options(ticks: int, physics: str = "scenario") -> dict[str, Any]:
+    """What the policy learns under and a saved one is driven under: followers controlled, the fast
+    start, and the env's ``physics`` (``"fast"``: 0.1 s ticks, about three times the steps a second)."""
+    return {
+        "controlled": "followers",
+        "ticks": ticks,
+        "distance": DISTANCE,
+        "set": FAST_START,
+        "physics": physics,
+    }
 
 
-def make_env(scenario: str, steps: int, ticks: int) -> SwarmEnv:
+def make_env(scenario: str, steps: int, ticks: int, physics: str = "scenario") -> SwarmEnv:
     """The training environment: followers controlled, ``steps`` steps of ``ticks`` ticks, no noise."""
-    return parallel_env(scenario, max_cycles=steps, **env_options(ticks))
+    return parallel_env(scenario, max_cycles=steps, **env_options(ticks, physics))
 
 
 FEATURES = ("v_forward", "v_left", "yaw_rate", "slot_x", "slot_y", "slot_vx", "slot_vy")
@@ -94,7 +101,7 @@ def linear(theta: NDArray[np.float64], env: SwarmEnv, scenario: str) -> LinearPo
     It records ``env``'s observation layout and the options a saved copy must be driven under.
     """
     fields = observation_fields(env.options.window, env.options.neighbours)
-    options = {"scenario": scenario, **env_options(env.options.ticks)}
+    options = {"scenario": scenario, **env_options(env.options.ticks, env.options.physics)}
     return LinearPolicy.from_vector(theta, FEATURES, fields, REACH, options)
 
 
@@ -166,6 +173,7 @@ def main(
     eval_seeds: tuple[int, ...] = (101, 102),
     save: str | Path | None = None,
     progress: bool = True,
+    physics: str = "scenario",
 ) -> dict:
     """Search, save the best policy found, then evaluate it against the zero and random policies.
 
@@ -173,20 +181,21 @@ def main(
         iterations: rounds of sampling and refitting (the budget, with ``population``).
         population: parameter vectors tried per round.
         elite: how many of the best the Gaussian is refitted to.
-        steps: steps per episode (``steps · ticks · 10 ms`` of simulated time).
+        steps: steps per episode (``steps · ticks`` ticks of simulated time).
         ticks: simulator ticks per step (each action is held that long).
         scenario: the shipped scenario trained on.
         seed: seeds the search and the training episodes.
         eval_seeds: the episodes the three policies are compared on.
         save: where to write the policy found (:meth:`LinearPolicy.save`); ``None``: nowhere.
         progress: print a line per round.
+        physics: the env's option: the scenario's 10 ms ticks, or ``"fast"`` (0.1 s ticks).
 
     Returns:
         ``{"zero", "random", "cem"}``: mean returns on ``eval_seeds``; ``"history"``:
         the best return of each round on the training seed; ``"policy"``: the file
         written (or ``None``).
     """
-    env = make_env(scenario, steps, ticks)
+    env = make_env(scenario, steps, ticks, physics)
     try:
         policy, history = search(env, scenario, iterations, population, elite, seed, progress)
         written = str(policy.save(save)) if save is not None else None
@@ -226,6 +235,9 @@ def _arguments() -> argparse.Namespace:
     parser.add_argument("--ticks", type=int, default=5)
     parser.add_argument("--scenario", default="wedge")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--physics", choices=("scenario", "fast"), default="scenario", help="fast: 0.1 s ticks"
+    )
     parser.add_argument("--save", type=Path, default=Path("cem_policy.npz"), help="where the policy goes")
     parser.add_argument("--play", type=Path, metavar="FILE", help="no search: drive with a saved policy")
     parser.add_argument("--render", action="store_true", help="with --play: watch it in a window")

@@ -76,20 +76,28 @@ def test_the_search_reports_each_generation_and_its_saved_policy_acts_as_the_tra
     assert loaded.options == {"scenario": "experiment1", **train.env_options(5)}
 
 
-def test_a_saved_policy_replays_the_evaluation_it_was_saved_after(tmp_path):
-    """``--save`` then ``--play``: the file alone rebuilds the environment and earns the same return."""
+@pytest.mark.parametrize("physics", ["scenario", "fast"])
+def test_a_saved_policy_replays_the_evaluation_it_was_saved_after(tmp_path, physics):
+    """``--save`` then ``--play``: the file alone rebuilds the environment (its physics too) and earns
+    the same return."""
     train = load_example()
     result = train.main(
         iterations=1,
         population=2,
         elite=1,
         steps=10,
+        ticks=5 if physics == "scenario" else 1,
         scenario="experiment1",
         eval_seeds=(101,),
         save=tmp_path / "policy.npz",
         progress=False,
+        physics=physics,
     )
     assert result["policy"] == str(tmp_path / "policy.npz")
+    loaded = LinearPolicy.load(result["policy"])
+    assert loaded.options["physics"] == physics and loaded.make_env().step_s == pytest.approx(
+        0.05 if physics == "scenario" else 0.1
+    )
     assert train.play(result["policy"], (101,), steps=10) == {"101": result["cem"]}
 
 
