@@ -224,16 +224,11 @@ class StarCodec:
     def decode_pairs(self, symbols: Symbols) -> list[tuple[float, float]]:
         """:meth:`decode` as ``(ax, ay)`` pairs of Python floats, the same bits: for a stream that
         takes one sample at a time, where numpy's per-call cost would be most of the work."""
+        bx, by = _columns(self.directions)
         return [
-            self.decode_one(d, m)
+            (m * bx[d], m * by[d])
             for d, m in zip(symbols.direction.tolist(), symbols.magnitude.tolist(), strict=True)
         ]
-
-    def decode_one(self, direction: int, magnitude: float) -> tuple[float, float]:
-        """One symbol decoded, ``magnitude·e_direction``, as a pair of Python floats (:meth:`decode_pairs`:
-        a leader mirrors each symbol it sends, one at a time)."""
-        bx, by = _columns(self.directions)
-        return magnitude * bx[direction], magnitude * by[direction]
 
     def encode(self, samples: ArrayLike) -> Symbols:
         """Encode an ``(m, 2)`` array of samples; equal to streaming them one by one."""

@@ -99,6 +99,13 @@ ORDER = struct.Struct(">H")
 """A hand-over order's payload: the successor's id (the sender: the wire's ``RESERVED_SENDER``)."""
 
 
+def _heading_step(curvature: float, slots: ArrayLike, successor: int, leader: int) -> float:
+    """rad: how far the formation's frame turns if ``successor`` takes the lead from ``leader`` on an
+    arc of ``curvature``: :func:`agents.leadership_score.heading_offset` of their two slots."""
+    (sx, sy), (lx, ly) = (tuple(float(v) for v in slots[r]) for r in (successor, leader))
+    return heading_offset(curvature, sx - lx, sy - ly)
+
+
 def order_frame(successor: int, seq: int, t: float, key: Key = None, epoch: int = 0) -> bytes:
     """An operator's order to the leader: hand the lead to ``successor`` (``epoch``: the operator's)."""
     frame = Frame(Kind.COMMAND, 0, RESERVED_SENDER, seq, t, ORDER.pack(successor), epoch=epoch)
@@ -271,9 +278,7 @@ class RobotAgent:
         curvature = follower.flock.curvature
         if curvature is None:
             return 0.0
-        slots = self.slots(self._odometry[0])
-        own, theirs = slots[self.robot], slots[leader]
-        return heading_offset(curvature, float(own[0] - theirs[0]), float(own[1] - theirs[1]))
+        return _heading_step(curvature, self.slots(self._odometry[0]), self.robot, leader)
 
     def follow(self, leader: int, term: int, await_keyframe: bool = True) -> None:
         """Follow ``leader`` (serving ``term``) in this robot's own slot; frames of an older term are dropped.
@@ -442,9 +447,8 @@ class RobotAgent:
         its slot from this one's). Asked only when a handover is due (a thousand robots' worth
         would cost every cycle)."""
         slots = self.slots(t)
-        ox, oy = (float(v) for v in slots[self.robot])
         return {
-            robot: heading_offset(curvature, float(slots[robot][0]) - ox, float(slots[robot][1]) - oy)
+            robot: _heading_step(curvature, slots, robot, self.robot)
             for robot in self.role.members
             if robot != self.robot
         }

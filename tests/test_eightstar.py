@@ -198,7 +198,5 @@ def test_unpacked_magnitudes_are_numpys_level_times_step_bit_for_bit(symbols, di
     assert back.magnitude.tobytes() == (level * codec.step).tobytes()
     assert np.array_equal(back.direction, direction) and np.array_equal(back.level, level)
     decoded = codec.decode(back)
-    pairs = [
-        codec.decode_one(d, m) for d, m in zip(back.direction.tolist(), back.magnitude.tolist(), strict=True)
-    ]
+    pairs = codec.decode_pairs(back)
     assert np.array(pairs, dtype=np.float64).reshape(-1, 2).tobytes() == decoded.reshape(-1, 2).tobytes()
