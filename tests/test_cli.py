@@ -132,6 +132,15 @@ def test_a_run_no_longer_than_the_warmup_is_refused_on_one_line(tmp_path, capsys
     assert not out.exists()  # refused before anything ran: no metrics.json of zeros
 
 
+def test_a_pace_without_a_live_view_is_refused_on_one_line(tmp_path, capsys):
+    out = tmp_path / "paced"
+    assert main(["run", "experiment1", "--speed", "2", "--transport", "local", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("swarm run: error: --speed paces a run watched with --live")
+    assert err.count("\n") == 1
+    assert not out.exists()
+
+
 def test_a_run_says_what_it_wrote_and_counts_its_followers(tmp_path, capsys):
     out = tmp_path / "run"
     quiet = ["--set", "output.log=false", "--transport", "local", "--quiet"]

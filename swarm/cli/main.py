@@ -156,6 +156,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         checks.positive("--duration", args.duration)
     if args.robots is not None and not 1 <= args.robots <= MAX_ROBOTS:
         raise ValueError(f"--robots must be 1 .. {MAX_ROBOTS:,} (MAX_ROBOTS), got {args.robots:,}")
+    if args.speed is not None and args.live is None:  # else taken for a pace the run ignores
+        raise ValueError("--speed paces a run watched with --live; without it a run goes as fast as it can")
     sc = scenario.load(args.scenario, overrides)
     scenario.check_tracking(sc, args.duration)
     if args.robots is not None:
@@ -175,8 +177,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.live is not None:
         from swarm.log.live import LiveView
 
-        checks.positive("--speed", args.speed)
-        live = LiveView(port=args.live, speed=args.speed)
+        speed = 1.0 if args.speed is None else checks.positive("--speed", args.speed)
+        live = LiveView(port=args.live, speed=speed)
         print(f"live view: open {live.url} in Foxglove (layout: docs/foxglove-layout.json)", file=sys.stderr)
     with interrupt_on_sigterm():  # a SIGTERM keeps the partial metrics, plot and log, as Ctrl-C does
         try:
@@ -351,8 +353,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--speed",
         type=float,
-        default=1.0,
-        help="with --live: simulated seconds per wall second while watched",
+        help="with --live: simulated seconds per wall second while watched (default 1)",
     )
     p.set_defaults(func=cmd_run)
 
