@@ -16,10 +16,11 @@ This module adds what a live link needs around that idea:
   the running (trapezoidal) sum of decoded samples, which is the velocity the
   follower integrates, stays within one quantum of the same sum of the inputs
   instead of drifting (:meth:`StarCodec.feedback_bound`);
-* a batch API (arrays of samples) and a streaming API (one sample at a time)
-  that give bit-identical results.
+* a batch API (arrays of samples) and a streaming API (one sample at a time),
+  both the same compiled loop (:mod:`agents.stream_kernels`), so they give
+  bit-identical results.
 
-Everything is numpy only: this is leader-side code that could run on a robot.
+Everything is numpy and one numba loop: this is leader-side code that could run on a robot.
 
 Example:
     >>> import numpy as np
@@ -34,7 +35,6 @@ Example:
 from __future__ import annotations
 
 import functools
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -181,67 +181,54 @@ class StarCodec:
         peak = min(float(peak), self.shaping_radius)
         return (peak * s + self.step / 2.0) / (1.0 - s)
 
-    def quantise(self, u: NDArray[np.float64]) -> Symbols:
+    def quantise(self, u: ArrayLike) -> Symbols:
         """Encode samples with no memory: projections, ``r = argmax``, ``mx = max``.
 
-        Projections are written as two scaled columns added, not a matrix
-        product, so a batch of one and a batch of many round identically.
+        Raises:
+            ValueError: if ``u`` is not an ``(m, 2)`` array of finite samples.
         """
-        basis = self.basis
-        proj = u[..., 0, None] * basis[:, 0] + u[..., 1, None] * basis[:, 1]
-        direction = proj.argmax(axis=-1)
-        mx = proj.max(axis=-1)  # the projection argmax picks (cheaper than gathering it)
-        levels = self.levels
-        if levels is None:
-            return Symbols(direction.astype(np.int64), mx)
-        step = self.step
-        level = np.minimum(np.maximum(np.rint(mx / step), 0), levels).astype(np.int64)
-        return Symbols(direction.astype(np.int64), level * step, level)
-
-    def quantise_one(self, ax: float, ay: float) -> tuple[int, float, int | None]:
-        """:meth:`quantise` of one sample ``(ax, ay)`` in Python floats: ``(direction, magnitude, level)``.
-
-        A live leader encodes one sample at a time, and numpy's per-call cost is
-        nearly all of a batch of one. These are the same operations in the same
-        order (two products added, the first largest, rounding half to even), so
-        the bits are the same; a property test holds the two together.
-        """
-        bx, by = _columns(self.directions)
-        proj = [ax * x + ay * y for x, y in zip(bx, by, strict=True)]
-        mx = max(proj)
-        direction = proj.index(mx)
-        levels = self.levels
-        if levels is None:
-            return direction, mx, None
-        step = self.step
-        level = min(max(round(mx / step), 0), levels)
-        return direction, level * step, level
+        return self._encode(u, feedback=False)
 
     def decode(self, symbols: Symbols) -> NDArray[np.float64]:
-        """Return the decoded samples ``mx·e_r`` as an ``(m, 2)`` array."""
+        """Return the decoded samples ``mx·e_r`` as an ``(m, 2)`` array.
+
+        A stream that takes the samples one at a time reads ``decode(symbols).tolist()``:
+        ``[ax, ay]`` pairs of Python floats, the same bits.
+        """
         return symbols.magnitude[:, None] * self.basis[symbols.direction]
 
-    def decode_pairs(self, symbols: Symbols) -> list[tuple[float, float]]:
-        """:meth:`decode` as ``(ax, ay)`` pairs of Python floats, the same bits: for a stream that
-        takes one sample at a time, where numpy's per-call cost would be most of the work."""
-        bx, by = _columns(self.directions)
-        return [
-            (m * bx[d], m * by[d])
-            for d, m in zip(symbols.direction.tolist(), symbols.magnitude.tolist(), strict=True)
-        ]
-
     def encode(self, samples: ArrayLike) -> Symbols:
-        """Encode an ``(m, 2)`` array of samples; equal to streaming them one by one."""
-        a = _as_samples(samples)
-        if not self.feedback:
-            return self.quantise(a)
-        encoder = StarEncoder(self)
-        out = [encoder.push(sample) for sample in a]
-        return Symbols(
-            np.array([d for d, _, _ in out], dtype=np.int64),
-            np.array([m for _, m, _ in out], dtype=np.float64),
-            None if self.levels is None else np.array([lv for _, _, lv in out], dtype=np.int64),
+        """Encode an ``(m, 2)`` array of samples; equal to streaming them one by one through a
+        :class:`StarEncoder` (the same compiled loop, here over every row at once).
+
+        Raises:
+            ValueError: if ``samples`` is not an ``(m, 2)`` array of finite samples.
+        """
+        return self._encode(samples, self.feedback)
+
+    def _encode(self, samples: ArrayLike, feedback: bool) -> Symbols:
+        from agents import stream_kernels  # numba: imported when the codec first encodes, not with it
+
+        a = np.asarray(samples, dtype=np.float64)
+        if a.ndim != 2 or a.shape[1] != 2:
+            raise ValueError(f"samples must have shape (m, 2), got {a.shape}")
+        m = len(a)
+        direction, magnitude, level = np.empty(m, dtype=np.int64), np.empty(m), np.empty(m, dtype=np.int64)
+        bad = stream_kernels.encode(
+            a,
+            self.basis,
+            self.step,
+            self.levels or 0,
+            feedback,
+            self.shaping_radius,
+            stream_kernels.feedback_state(),
+            direction,
+            magnitude,
+            level,
         )
+        if bad >= 0:
+            raise ValueError(f"samples must be finite, got {a[bad].tolist()} in row {bad}")
+        return Symbols(direction, magnitude, None if self.levels is None else level)
 
     def to_bytes(self, symbols: Symbols) -> bytes:
         """Pack quantised symbols into ``log2(n) + bits`` bits each, big-endian, zero-padded.
@@ -306,47 +293,34 @@ class StarEncoder:
     """
 
     def __init__(self, codec: StarCodec) -> None:
+        from agents import stream_kernels  # numba: imported when a leader first encodes, not with the brains
+
         self.codec = codec
-        self.residual = (0.0, 0.0)  # what the last symbol failed to express, carried into the next sample
-        self._carry = 0.5  # the first residual at half weight; see StarCodec.feedback_bound
-        self._radius = codec.shaping_radius
+        self._encode = stream_kernels.encode
+        self._args = (codec.basis, codec.step, codec.levels or 0, codec.feedback, codec.shaping_radius)
+        self._state = stream_kernels.feedback_state()
+        # One row in, one symbol out: preallocated, so that a sample costs one call of the kernel.
+        self._sample = np.empty((1, 2))
+        self._direction, self._magnitude = np.empty(1, dtype=np.int64), np.empty(1)
+        self._level = np.empty(1, dtype=np.int64)
+        self._quantised = codec.levels is not None
+
+    @property
+    def residual(self) -> tuple[float, float]:
+        """What the last symbol failed to express, carried into the next sample (error feedback)."""
+        x, y, _ = self._state.tolist()
+        return x, y
 
     def push(self, sample: ArrayLike) -> tuple[int, float, int | None]:
         """Encode one ``(ax, ay)`` sample; return ``(direction, magnitude, level)``.
 
         Raises:
-            ValueError: if the sample is not two finite numbers.
+            ValueError: if the sample is not finite (the state is then as it was), or numpy cannot
+                put it in one ``(x, y)`` row.
         """
-        ax, ay = np.asarray(sample, dtype=np.float64).reshape(2).tolist()
-        if not (math.isfinite(ax) and math.isfinite(ay)):
-            raise ValueError(f"sample must be finite, got {(ax, ay)}")
-        codec = self.codec
-        if not codec.feedback:
-            return codec.quantise_one(ax, ay)
-        norm = float(np.hypot(ax, ay))
-        if norm > self._radius:  # clipped to the shaping radius, where feedback never overloads
-            shrink = self._radius / norm
-            ax, ay = ax * shrink, ay * shrink
-        ax, ay = ax + self.residual[0], ay + self.residual[1]
-        direction, magnitude, level = codec.quantise_one(ax, ay)
-        bx, by = _columns(codec.directions)
-        carry = self._carry
-        self.residual = ((ax - magnitude * bx[direction]) * carry, (ay - magnitude * by[direction]) * carry)
-        self._carry = 1.0
-        return direction, magnitude, level
-
-
-@functools.cache
-def _columns(directions: int) -> tuple[tuple[float, ...], tuple[float, ...]]:
-    """The star's basis as two tuples of Python floats, its x and its y components."""
-    basis = star_basis(directions)
-    return tuple(basis[:, 0].tolist()), tuple(basis[:, 1].tolist())
-
-
-def _as_samples(samples: ArrayLike) -> NDArray[np.float64]:
-    a = np.asarray(samples, dtype=np.float64)
-    if a.ndim != 2 or a.shape[1] != 2:
-        raise ValueError(f"samples must have shape (m, 2), got {a.shape}")
-    if not np.all(np.isfinite(a)):
-        raise ValueError("samples must be finite")
-    return a
+        row = self._sample
+        row[0] = sample
+        if self._encode(row, *self._args, self._state, self._direction, self._magnitude, self._level) >= 0:
+            raise ValueError(f"sample must be finite, got {tuple(row[0].tolist())}")
+        level = self._level.item() if self._quantised else None
+        return self._direction.item(), self._magnitude.item(), level

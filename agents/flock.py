@@ -240,7 +240,7 @@ class FollowerFlock:
             if self._awaiting:
                 continue
             last = self._stream.t
-            for t, accel in zip(decoded.times, self.codec.decode_pairs(decoded.symbols), strict=True):
+            for t, accel in zip(decoded.times, self.codec.decode(decoded.symbols).tolist(), strict=True):
                 if last is not None and t <= last:
                     continue  # already covered by a keyframe taken over
                 self._add_sample(t, accel)
@@ -279,10 +279,10 @@ class FollowerFlock:
         turn = self.start[:, 2]
         self._into_own = _rotation(np.cos(turn), np.sin(turn))
 
-    def _add_sample(self, t: float, accel: tuple[float, float]) -> None:
+    def _add_sample(self, t: float, accel: list[float]) -> None:
         last = self._stream.t
         position = self._stream.push(t, accel)
-        _, _, (vx, vy), _ = self._stream.pairs()
+        vx, vy = self._stream.velocity.tolist()
         speed = math.hypot(vx, vy)
         if self.turn_with_leader and speed > MOVING:
             previous = self._heading

@@ -26,6 +26,8 @@ Example:
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -98,21 +100,18 @@ def integrate(
     Returns:
         ``(positions, velocities)``, each ``(m, 2)``.
     """
+    from agents import stream_kernels  # numba: imported when first integrating, not with the brains
+
     t = np.asarray(t, dtype=np.float64)
     a = np.asarray(accel, dtype=np.float64)
     m = len(t)
-    if a.shape != (m, 2):
-        raise ValueError(f"accel must have shape ({m}, 2), got {a.shape}")
-    half = (np.diff(t) * 0.5)[:, None]
-    kicks = np.empty((2 * m - 1, 2))
-    kicks[0] = v0
-    kicks[1::2] = a[:-1] * half
-    kicks[2::2] = a[1:] * half
-    v = np.cumsum(kicks, axis=0)
-    drifts = np.empty((m, 2))
-    drifts[0] = p0
-    drifts[1:] = v[1::2] * np.diff(t)[:, None]
-    return np.cumsum(drifts, axis=0), v[0::2]
+    if t.shape != (m,) or a.shape != (m, 2):
+        raise ValueError(f"t must have shape (m,) and accel (m, 2), got {t.shape} and {a.shape}")
+    positions, velocities = np.empty((m, 2)), np.empty((m, 2))
+    bad = stream_kernels.verlet(stream_kernels.fresh_stream(v0, p0), t, a, positions, velocities)
+    if bad >= 0:
+        raise ValueError(f"sample times must increase: {t[bad]} after {t[bad - 1]}")
+    return positions, velocities
 
 
 class PaperStream:
@@ -141,72 +140,64 @@ class PaperStream:
 class VerletStream:
     """Velocity Verlet one sample at a time; matches :func:`integrate` bit for bit.
 
-    The state is kept in Python floats: a stream takes one two-component sample
-    at a time (10 Hz), where numpy's per-call cost would be nearly all of the work.
-    The arithmetic is :func:`integrate`'s, operation for operation.
+    Both are the same compiled loop (:func:`agents.stream_kernels.verlet`): :func:`integrate` runs
+    it over every sample at once, :meth:`push` over one preallocated row, since a stream takes one
+    two-component sample at a time (10 to 100 Hz), where numpy's per-call cost would be most of the
+    work. The state is the loop's: one array, ``(t, position, velocity, accel)``.
     """
 
     def __init__(self, v0: ArrayLike = (0.0, 0.0), p0: ArrayLike = (0.0, 0.0)) -> None:
-        self._p = _pair(p0)
-        self._v = _pair(v0)
-        self._t: float | None = None
-        self._a = (0.0, 0.0)
+        from agents import stream_kernels  # numba: imported when a stream is first built, not with the brains
+
+        self._kernels = stream_kernels
+        self._state = stream_kernels.fresh_stream(v0, p0)
+        # One sample in: preallocated, so that a sample costs one call of the loop. The loop also
+        # writes the velocity at each sample out; the state holds it, so that row is scratch.
+        self._time, self._accel, self._scratch = np.empty(1), np.empty((1, 2)), np.empty((1, 2))
 
     @property
     def t(self) -> float | None:
         """When the last sample was taken (``None`` before the first)."""
-        return self._t
+        t = self._state[self._kernels.T]
+        return None if math.isnan(t) else float(t)
 
     @property
     def position(self) -> NDArray[np.float64]:
         """The position at the last sample, ``(2,)``; a copy."""
-        return np.array(self._p)
+        return self._state[self._kernels.POSITION].copy()
 
     @property
     def velocity(self) -> NDArray[np.float64]:
         """The velocity at the last sample, ``(2,)``; a copy."""
-        return np.array(self._v)
+        return self._state[self._kernels.VELOCITY].copy()
 
     def push(self, t: float, decoded: ArrayLike) -> NDArray[np.float64]:
         """Add the sample taken at ``t``; return the position at ``t``.
 
         Raises:
-            ValueError: if ``t`` does not increase.
+            ValueError: if ``t`` does not increase (the state is then as it was), or numpy cannot
+                put ``decoded`` in one ``(x, y)`` row.
         """
-        ax, ay = _pair(decoded)
-        if self._t is not None:
-            h = t - self._t
-            if not h > 0:
-                raise ValueError(f"sample times must increase: {t} after {self._t}")
-            half = h * 0.5
-            (px, py), (vx, vy), (bx, by) = self._p, self._v, self._a
-            vx, vy = vx + bx * half, vy + by * half  # the half kick
-            self._p = (px + vx * h, py + vy * h)
-            self._v = (vx + ax * half, vy + ay * half)
-        self._t, self._a = float(t), (ax, ay)
-        return np.array(self._p)
+        self._time[0] = t
+        self._accel[0] = decoded
+        position = np.empty((1, 2))  # the caller's to keep
+        if self._kernels.verlet(self._state, self._time, self._accel, position, self._scratch) >= 0:
+            raise ValueError(f"sample times must increase: {t} after {self.t}")
+        return position[0]
 
     def state(self) -> tuple[float | None, NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
-        """``(t, position, velocity, accel)`` after the last sample: all it needs to go on."""
-        t, p, v, a = self.pairs()
-        return t, np.array(p), np.array(v), np.array(a)
-
-    def pairs(self) -> tuple[float | None, Pair, Pair, Pair]:
-        """:meth:`state` as the stream keeps it, ``(x, y)`` pairs of Python floats: for one who does
-        arithmetic on one sample, where numpy's per-call cost would be most of the work."""
-        return self._t, self._p, self._v, self._a
+        """``(t, position, velocity, accel)`` after the last sample, arrays ``(2,)`` of the stream's
+        own (copies): all it needs to go on (:meth:`restore`)."""
+        position, velocity, accel = self._state[self._kernels.PX :].reshape(3, 2).copy()
+        return self.t, position, velocity, accel
 
     def restore(self, t: float, position: ArrayLike, velocity: ArrayLike, accel: ArrayLike) -> None:
-        """Take over a state from :meth:`state` (another stream's, e.g. from a keyframe)."""
-        self._t = float(t)
-        self._p, self._v, self._a = _pair(position), _pair(velocity), _pair(accel)
+        """Take over a state from :meth:`state` (another stream's, e.g. from a keyframe).
 
-
-Pair = tuple[float, float]
-"""Two components, ``(x, y)``, as Python floats."""
-
-
-def _pair(x: ArrayLike) -> Pair:
-    """Two numbers as Python floats (raises ``ValueError`` unless there are exactly two)."""
-    a, b = np.asarray(x, dtype=np.float64).reshape(2).tolist()
-    return a, b
+        Raises:
+            ValueError: unless ``position``, ``velocity`` and ``accel`` are two numbers each.
+        """
+        rows = [np.reshape(np.asarray(x, dtype=np.float64), 2) for x in (position, velocity, accel)]
+        k = self._kernels
+        self._state[k.T] = float(t)
+        self._state[k.POSITION], self._state[k.VELOCITY], self._state[k.ACCEL] = rows

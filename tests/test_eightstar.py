@@ -8,6 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
+from agents import stream_kernels
 from agents.eightstar import STANDARD_GRAVITY, StarCodec, StarEncoder, Symbols, star_basis
 
 G = STANDARD_GRAVITY
@@ -55,11 +56,24 @@ def test_streaming_equals_batch(codec, a):
         assert [lv for _, _, lv in stream] == batch.level.tolist()
 
 
-@given(codecs, samples)
-def test_streaming_encoder_has_numpys_bits(codec, a):
-    """The encoder's Python floats against the same steps in numpy: clip, carry, quantise, residual."""
-    encoder = StarEncoder(codec)
+def reference_quantise(codec, u):
+    """The memoryless quantiser in numpy, whole-array: the projections as two scaled columns added,
+    the first largest (``argmax``) and the projection it picks, rounded half to even, clipped."""
+    basis = codec.basis
+    proj = u[:, 0, None] * basis[:, 0] + u[:, 1, None] * basis[:, 1]
+    direction = proj.argmax(axis=1)
+    mx = proj[np.arange(len(u)), direction]
+    if codec.levels is None:
+        return direction, mx, None
+    level = np.minimum(np.maximum(np.rint(mx / codec.step), 0), codec.levels).astype(np.int64)
+    return direction, level * codec.step, level
+
+
+def reference_encode(codec, a):
+    """The encoder in numpy, one sample at a time: clip to the shaping radius, add the carried
+    residual, quantise, carry what the symbol missed (the first at half weight)."""
     residual, carry = np.zeros(2), 0.5
+    out = []  # per sample: direction, magnitude, level, the residual after it
     for x in a:
         u = x[None, :]
         if codec.feedback:
@@ -67,18 +81,85 @@ def test_streaming_encoder_has_numpys_bits(codec, a):
             if norm > codec.shaping_radius:
                 u = u * (codec.shaping_radius / norm)
             u = u + residual
-        want = codec.quantise(u)
-        direction, magnitude, level = encoder.push(x)
-        assert direction == want.direction[0] and magnitude == want.magnitude[0]
-        assert level == (None if want.level is None else want.level[0])
+        direction, magnitude, level = reference_quantise(codec, u)
         if codec.feedback:
-            residual, carry = (u - codec.decode(want))[0] * carry, 1.0
-            assert encoder.residual == tuple(residual.tolist())
+            residual, carry = (u[0] - magnitude[0] * codec.basis[direction[0]]) * carry, 1.0
+        out.append((int(direction[0]), magnitude[0], None if level is None else int(level[0]), residual))
+    return out
 
 
-def test_streaming_encoder_refuses_a_non_finite_sample():
-    with pytest.raises(ValueError, match="finite"):
-        StarEncoder(StarCodec(feedback=True)).push([np.nan, 0.0])
+def bits(x) -> bytes:
+    return np.asarray(x, dtype=np.float64).tobytes()
+
+
+@given(codecs, samples)
+def test_the_compiled_encoder_has_numpys_bits(codec, a):
+    """The compiled loop, over a batch and one sample at a time, against the same steps in numpy."""
+    want = reference_encode(codec, a)
+    batch = codec.encode(a)
+    assert batch.direction.tolist() == [d for d, _, _, _ in want]
+    assert batch.magnitude.tobytes() == bits([m for _, m, _, _ in want])
+    assert batch.level is None if codec.bits is None else batch.level.tolist() == [lv for _, _, lv, _ in want]
+    encoder = StarEncoder(codec)
+    for x, (d, m, lv, residual) in zip(a, want, strict=True):
+        direction, magnitude, level = encoder.push(x)
+        assert type(direction) is int and type(magnitude) is float
+        assert (direction, bits(magnitude), level) == (d, bits(m), lv)
+        assert bits(encoder.residual) == bits(residual)
+
+
+@given(codecs, samples)
+def test_quantise_is_the_memoryless_encoder(codec, a):
+    direction, magnitude, level = reference_quantise(codec, a)
+    got = codec.quantise(a)
+    assert got.direction.tolist() == direction.tolist() and got.magnitude.tobytes() == bits(magnitude)
+    assert got.level is None if level is None else got.level.tolist() == level.tolist()
+
+
+@given(codecs, samples, st.integers(0, 60))
+def test_the_kernel_does_not_depend_on_how_many_rows_a_call_covers(codec, a, cut):
+    """Two calls over the halves of a batch, with one feedback state, equal one call over it all."""
+
+    def run(*parts):
+        state = stream_kernels.feedback_state()
+        out = [np.empty(len(a), dtype=np.int64), np.empty(len(a)), np.empty(len(a), dtype=np.int64)]
+        start = 0
+        for part in parts:
+            rows = slice(start, start + len(part))
+            args = (codec.basis, codec.step, codec.levels or 0, codec.feedback, codec.shaping_radius, state)
+            assert stream_kernels.encode(part, *args, *(o[rows] for o in out)) == -1
+            start += len(part)
+        return [o.tobytes() for o in out] + [state.tobytes()]
+
+    assert run(a[:cut], a[cut:]) == run(a)
+
+
+def test_streaming_encoder_refuses_a_non_finite_sample_and_keeps_its_state():
+    encoder, reference = StarEncoder(StarCodec(feedback=True)), StarEncoder(StarCodec(feedback=True))
+    encoder.push([0.3, 0.1])
+    reference.push([0.3, 0.1])
+    for bad in ([np.nan, 0.0], [0.0, np.inf]):
+        with pytest.raises(ValueError, match="finite"):
+            encoder.push(bad)
+        assert encoder.residual == reference.residual
+    assert encoder.push([0.2, -0.4]) == reference.push([0.2, -0.4])
+
+
+def test_batches_refuse_non_finite_samples_and_wrong_shapes():
+    for codec in (StarCodec(), StarCodec(feedback=True), StarCodec(bits=None)):
+        with pytest.raises(ValueError, match=r"finite.*row 1"):
+            codec.encode([[0.0, 1.0], [np.nan, 0.0]])
+        with pytest.raises(ValueError, match="finite"):
+            codec.quantise(np.array([[np.inf, 0.0]]))
+        with pytest.raises(ValueError, match="shape"):
+            codec.encode(np.zeros((3, 3)))
+
+
+def test_a_read_only_batch_is_encoded_as_it_is():
+    codec = StarCodec(feedback=True)
+    a = np.broadcast_to(np.array([1.0, 2.0]), (4, 2))  # read only, zero strides
+    assert codec.encode(a).magnitude.tobytes() == codec.encode(a.copy()).magnitude.tobytes()
+    assert len(codec.quantise(np.empty((0, 2)))) == 0
 
 
 @given(samples)
@@ -106,12 +187,6 @@ def test_wire_roundtrip(directions, bits, a):
     assert back.direction.tolist() == sym.direction.tolist()
     assert back.level.tolist() == sym.level.tolist()
     assert np.array_equal(codec.decode(back), codec.decode(sym))
-
-
-@given(codecs, samples)
-def test_decoded_pairs_are_the_decoded_array(codec, a):
-    sym = codec.encode(a)
-    assert codec.decode_pairs(sym) == [tuple(row) for row in codec.decode(sym).tolist()]
 
 
 def test_wire_rejects_wrong_length_and_bad_direction():
@@ -197,6 +272,3 @@ def test_unpacked_magnitudes_are_numpys_level_times_step_bit_for_bit(symbols, di
     assert back.magnitude.dtype == np.float64 and back.level.dtype == np.int64
     assert back.magnitude.tobytes() == (level * codec.step).tobytes()
     assert np.array_equal(back.direction, direction) and np.array_equal(back.level, level)
-    decoded = codec.decode(back)
-    pairs = codec.decode_pairs(back)
-    assert np.array(pairs, dtype=np.float64).reshape(-1, 2).tobytes() == decoded.reshape(-1, 2).tobytes()

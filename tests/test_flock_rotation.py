@@ -8,7 +8,6 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from agents.flock import _rotate, _rotation, _turn
-from agents.reconstruct import VerletStream
 
 FINITE = st.floats(-1e6, 1e6, allow_nan=False, width=64)
 
@@ -46,12 +45,3 @@ def test_one_angle_turns_every_row_as_the_column_form(v, angle):
     assert _rotate(broadcast, _rotation(math.cos(angle), math.sin(angle))).tobytes() == (
         reference(broadcast, math.cos(angle), math.sin(angle)).tobytes()
     )
-
-
-def test_a_streams_pairs_are_its_state():
-    stream = VerletStream()
-    for k, sample in enumerate([(0.5, 0.0), (0.25, -0.5), (0.0, 1.0)]):
-        stream.push(0.1 * (k + 1), sample)
-    t, p, v, a = stream.state()
-    pt, pp, pv, pa = stream.pairs()
-    assert pt == t and pp == tuple(p.tolist()) and pv == tuple(v.tolist()) and pa == tuple(a.tolist())

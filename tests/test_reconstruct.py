@@ -3,10 +3,12 @@
 import math
 
 import numpy as np
+import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
+from agents import stream_kernels
 from agents.eightstar import StarCodec
 from agents.methods import METHODS, get_method
 from agents.reconstruct import PaperStream, VerletStream, integrate, normalise_axes, paper, paper_path
@@ -67,15 +69,93 @@ def test_paper_stream_equals_batch(a):
 increasing_times = arrays(np.float64, st.integers(2, 80), elements=st.floats(0.01, 0.5)).map(np.cumsum)
 
 
+def reference_integrate(t, a, v0, p0):
+    """Velocity Verlet in numpy, whole-array: the half kicks and the drifts, each summed in turn."""
+    half = (np.diff(t) * 0.5)[:, None]
+    kicks = np.empty((2 * len(t) - 1, 2))
+    kicks[0] = v0
+    kicks[1::2] = a[:-1] * half
+    kicks[2::2] = a[1:] * half
+    v = np.cumsum(kicks, axis=0)
+    drifts = np.empty((len(t), 2))
+    drifts[0] = p0
+    drifts[1:] = v[1::2] * np.diff(t)[:, None]
+    return np.cumsum(drifts, axis=0), v[0::2]
+
+
 @given(increasing_times, st.data())
-def test_verlet_stream_equals_batch(t, data):
+def test_verlet_batch_and_stream_have_numpys_bits(t, data):
     a = data.draw(arrays(np.float64, (len(t), 2), elements=finite))
-    v0 = data.draw(arrays(np.float64, 2, elements=finite))
-    pos, vel = integrate(t, a, v0=v0)
-    stream = VerletStream(v0=v0)
-    out = [stream.push(tk, ak) for tk, ak in zip(t, a, strict=True)]
-    assert np.array_equal(np.array(out), pos)
-    assert np.array_equal(stream.velocity, vel[-1])
+    v0, p0 = (data.draw(arrays(np.float64, 2, elements=finite)) for _ in range(2))
+    want_pos, want_vel = reference_integrate(t, a, v0, p0)
+    pos, vel = integrate(t, a, v0=v0, p0=p0)
+    assert pos.tobytes() == want_pos.tobytes() and vel.tobytes() == want_vel.tobytes()
+    stream = VerletStream(v0=v0, p0=p0)
+    out = [stream.push(tk, ak) for tk, ak in zip(t, a.tolist(), strict=True)]
+    assert np.array(out).tobytes() == want_pos.tobytes()
+    t_last, position, velocity, accel = stream.state()
+    assert type(t_last) is float and t_last == t[-1]
+    assert position.tobytes() == want_pos[-1].tobytes() and velocity.tobytes() == want_vel[-1].tobytes()
+    assert accel.tobytes() == a[-1].tobytes()
+    assert stream.velocity.tobytes() == velocity.tobytes() and stream.position.tobytes() == position.tobytes()
+
+
+@given(increasing_times, st.data())
+def test_a_restored_stream_goes_on_as_the_one_it_was_taken_from(t, data):
+    a = data.draw(arrays(np.float64, (len(t), 2), elements=finite))
+    cut = data.draw(st.integers(1, len(t) - 1))
+    whole = VerletStream()
+    for tk, ak in zip(t, a, strict=True):
+        whole.push(tk, ak)
+    first, second = VerletStream(), VerletStream()
+    for tk, ak in zip(t[:cut], a[:cut], strict=True):
+        first.push(tk, ak)
+    second.restore(*first.state())
+    for tk, ak in zip(t[cut:], a[cut:], strict=True):
+        second.push(tk, ak)
+    assert [np.asarray(x).tobytes() for x in second.state()] == [
+        np.asarray(x).tobytes() for x in whole.state()
+    ]
+
+
+@given(increasing_times, st.data())
+def test_the_kernel_does_not_depend_on_how_many_samples_a_call_covers(t, data):
+    """Two calls over the halves of a recording, with one state, equal one call over it all."""
+    a = data.draw(arrays(np.float64, (len(t), 2), elements=finite))
+    cut = data.draw(st.integers(0, len(t)))
+
+    def run(*parts):
+        state = stream_kernels.fresh_stream((0.5, -1.0), (2.0, 3.0))
+        position, velocity = np.empty((len(t), 2)), np.empty((len(t), 2))
+        for rows in parts:
+            assert stream_kernels.verlet(state, t[rows], a[rows], position[rows], velocity[rows]) == -1
+        return position.tobytes(), velocity.tobytes(), state.tobytes()
+
+    assert run(slice(0, cut), slice(cut, None)) == run(slice(None))
+
+
+def test_a_stream_before_its_first_sample_and_what_it_hands_out():
+    stream = VerletStream(v0=(1.0, 2.0), p0=(3.0, 4.0))
+    t, position, velocity, accel = stream.state()
+    assert t is None and stream.t is None
+    assert (position.tolist(), velocity.tolist(), accel.tolist()) == ([3.0, 4.0], [1.0, 2.0], [0.0, 0.0])
+    position[:] = velocity[:] = accel[:] = 9.0  # copies: the stream's own state is untouched
+    stream.position[:] = stream.velocity[:] = 9.0
+    assert stream.push(0.5, (0.0, 0.0)).tolist() == [3.0, 4.0]
+    assert stream.t == 0.5 and stream.velocity.tolist() == [1.0, 2.0]
+
+
+def test_sample_times_must_increase():
+    stream = VerletStream()
+    stream.push(1.0, (1.0, 0.0))
+    for t in (1.0, 0.5, math.nan):
+        with pytest.raises(ValueError, match="must increase"):
+            stream.push(t, (1.0, 0.0))
+    assert stream.state()[0] == 1.0 and stream.push(1.5, (1.0, 0.0)).tolist() == [0.125, 0.0]
+    with pytest.raises(ValueError, match="must increase"):
+        integrate([0.0, 0.2, 0.2], np.zeros((3, 2)))
+    with pytest.raises(ValueError, match="shape"):
+        integrate([0.0, 0.2], np.zeros((3, 2)))
 
 
 def test_verlet_is_exact_for_constant_acceleration():
@@ -104,3 +184,11 @@ def test_methods_registry_and_overrides():
     m = get_method("shaped", directions=16, bits=6)
     assert (m.codec.directions, m.codec.bits, m.codec.feedback) == (16, 6, True)
     assert get_method("paper", bits=6).codec.bits is None  # the paper's magnitudes stay floats
+
+
+def test_a_stream_takes_two_numbers_per_pair():
+    for bad in ((1.0, 2.0, 3.0), 1.0):
+        with pytest.raises(ValueError):
+            VerletStream(v0=bad)
+        with pytest.raises(ValueError):
+            VerletStream().restore(0.0, bad, (0.0, 0.0), (0.0, 0.0))
