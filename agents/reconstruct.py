@@ -158,8 +158,8 @@ class VerletStream:
     @property
     def t(self) -> float | None:
         """When the last sample was taken (``None`` before the first)."""
-        t = self._state[self._kernels.T]
-        return None if math.isnan(t) else float(t)
+        t = self._state.item(self._kernels.T)
+        return None if math.isnan(t) else t
 
     @property
     def position(self) -> NDArray[np.float64]:
@@ -188,8 +188,8 @@ class VerletStream:
     def state(self) -> tuple[float | None, NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
         """``(t, position, velocity, accel)`` after the last sample, arrays ``(2,)`` of the stream's
         own (copies): all it needs to go on (:meth:`restore`)."""
-        position, velocity, accel = self._state[self._kernels.PX :].reshape(3, 2).copy()
-        return self.t, position, velocity, accel
+        k, state = self._kernels, self._state.copy()
+        return self.t, state[k.POSITION], state[k.VELOCITY], state[k.ACCEL]
 
     def restore(self, t: float, position: ArrayLike, velocity: ArrayLike, accel: ArrayLike) -> None:
         """Take over a state from :meth:`state` (another stream's, e.g. from a keyframe).

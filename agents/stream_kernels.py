@@ -31,8 +31,7 @@ RESIDUAL_X, RESIDUAL_Y, CARRY = 0, 1, 2
 FEEDBACK = 3
 
 # A Verlet stream's state (VerletStream): the time of the last sample (NaN before the first), the
-# position and velocity then, and that sample's acceleration (the next interval's first half kick);
-# the three pairs in that order after the time, so that they read as one (3, 2) block.
+# position and velocity then, and that sample's acceleration (the next interval's first half kick).
 T, PX, PY, VX, VY, AX, AY = 0, 1, 2, 3, 4, 5, 6
 STATE = 7
 POSITION, VELOCITY, ACCEL = slice(PX, PY + 1), slice(VX, VY + 1), slice(AX, AY + 1)
