@@ -142,8 +142,8 @@ class VerletStream:
 
     Both are the same compiled loop (:func:`agents.stream_kernels.verlet`): :func:`integrate` runs
     it over every sample at once, :meth:`push` over one preallocated row, since a stream takes one
-    two-component sample at a time (10 to 100 Hz), where numpy's per-call cost would be most of the
-    work. The state is the loop's: one array, ``(t, position, velocity, accel)``.
+    two-component sample at a time (at the IMU's rate), where numpy's per-call cost would be most of
+    the work. The state is the loop's: one array, ``(t, position, velocity, accel)``.
     """
 
     def __init__(self, v0: ArrayLike = (0.0, 0.0), p0: ArrayLike = (0.0, 0.0)) -> None:
@@ -186,8 +186,8 @@ class VerletStream:
         return position[0]
 
     def state(self) -> tuple[float | None, NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
-        """``(t, position, velocity, accel)`` after the last sample, arrays ``(2,)`` of the stream's
-        own (copies): all it needs to go on (:meth:`restore`)."""
+        """``(t, position, velocity, accel)`` after the last sample, the arrays ``(2,)`` copies: all
+        it needs to go on (:meth:`restore`)."""
         k, state = self._kernels, self._state.copy()
         return self.t, state[k.POSITION], state[k.VELOCITY], state[k.ACCEL]
 

@@ -3,8 +3,8 @@ the velocity Verlet integrator of :mod:`agents.reconstruct` that rebuilds the st
 
 Each relation has one definition here, a plain loop over samples: a batch (an offline analysis, a
 whole recording) runs it over every row at once, a live robot over one preallocated row per
-sample (a leader encodes and integrates one IMU sample at a time, at 100 Hz, where numpy's cost
-per call would be most of the work). Kept apart from the codec and the integrator so that
+sample (a leader encodes and integrates each IMU sample as it comes, where numpy's cost per call
+would be most of the work). Kept apart from the codec and the integrator so that
 importing the brains (a scenario, a command's parser) does not load numba: the codec imports this
 module when it first encodes, a stream when it is built. Written as on paper, each expression in
 the order of operations of the numpy code it replaced (whose copy the tests keep as the
