@@ -315,12 +315,23 @@ class StarEncoder:
         """Encode one ``(ax, ay)`` sample; return ``(direction, magnitude, level)``.
 
         Raises:
-            ValueError: if the sample is not finite (the state is then as it was), or numpy cannot
-                put it in one ``(x, y)`` row.
+            ValueError: if the sample is not two finite numbers (the state is then as it was).
         """
         row = self._sample
-        row[0] = sample
+        row[0] = _pair(sample)
         if self._encode(row, *self._args, self._state, self._direction, self._magnitude, self._level) >= 0:
             raise ValueError(f"sample must be finite, got {tuple(row[0].tolist())}")
         level = self._level.item() if self._quantised else None
         return self._direction.item(), self._magnitude.item(), level
+
+
+def _pair(sample: ArrayLike) -> NDArray[np.float64]:
+    """``sample`` as two numbers, ``(2,)``: a single number would fill a row by broadcasting.
+
+    Raises:
+        ValueError: unless it is exactly two numbers.
+    """
+    pair = np.asarray(sample, dtype=np.float64)
+    if pair.shape != (2,):
+        raise ValueError(f"a sample is two numbers (x, y), got shape {pair.shape}")
+    return pair

@@ -34,6 +34,14 @@ from numpy.typing import ArrayLike, NDArray
 from agents.eightstar import StarCodec
 
 
+def load_kernels() -> None:
+    """Load the stream's compiled loops now (the codec's and the integrator's,
+    :mod:`agents.stream_kernels`; on a fresh install, compile them: about a second), not at the
+    robot's first sample: a process paced by the wall clock (``swarm agent``) calls it before its
+    clock starts."""
+    from agents import stream_kernels  # noqa: F401  (numba: imported here, not with the brains)
+
+
 def normalise_axes(path: ArrayLike) -> NDArray[np.float64]:
     """Divide each axis by its largest absolute value, as the paper's last step does.
 
@@ -175,11 +183,14 @@ class VerletStream:
         """Add the sample taken at ``t``; return the position at ``t``.
 
         Raises:
-            ValueError: if ``t`` does not increase (the state is then as it was), or numpy cannot
-                put ``decoded`` in one ``(x, y)`` row.
+            ValueError: if ``t`` does not increase (the state is then as it was), or ``decoded`` is
+                not two numbers.
         """
+        accel = np.asarray(decoded, dtype=np.float64)
+        if accel.shape != (2,):  # a single number would fill the row by broadcasting
+            raise ValueError(f"a sample is two numbers (x, y), got shape {accel.shape}")
         self._time[0] = t
-        self._accel[0] = decoded
+        self._accel[0] = accel
         position = np.empty((1, 2))  # the caller's to keep
         if self._kernels.verlet(self._state, self._time, self._accel, position, self._scratch) >= 0:
             raise ValueError(f"sample times must increase: {t} after {self.t}")

@@ -145,6 +145,14 @@ def test_streaming_encoder_refuses_a_non_finite_sample_and_keeps_its_state():
     assert encoder.push([0.2, -0.4]) == reference.push([0.2, -0.4])
 
 
+def test_streaming_encoder_takes_two_numbers_a_sample():
+    encoder, reference = StarEncoder(StarCodec(feedback=True)), StarEncoder(StarCodec(feedback=True))
+    for bad in (0.5, [0.5, 0.1, 0.2], [[0.5, 0.1]]):  # a single number is not broadcast into a row
+        with pytest.raises(ValueError, match="two numbers"):
+            encoder.push(bad)
+    assert encoder.push([0.2, -0.4]) == reference.push([0.2, -0.4])
+
+
 def test_batches_refuse_non_finite_samples_and_wrong_shapes():
     for codec in (StarCodec(), StarCodec(feedback=True), StarCodec(bits=None)):
         with pytest.raises(ValueError, match=r"finite.*row 1"):

@@ -241,10 +241,11 @@ def test_with_the_simulated_sensors_the_fused_heading_follows_odometry_and_learn
 def test_the_compiled_kernels_load_where_they_are_needed_before_any_clock():
     """In one fresh interpreter: the command's parser and the scenarios import no numba; a run of a
     scenario without the range-and-bearing sensor (experiment1) never loads the sensor's kernels;
-    an agent process has its pursuit's kernels before its clock starts (with leadership its robot
-    may first follow mid-run) and, if its robot fuses its odometry, the filters'; a world process
-    of a scenario with the sensor (relay) has the sensor's (on a fresh install compiling them
-    takes seconds, which a real-time robot or a paced world must not spend at its first reading)."""
+    an agent process has its pursuit's and its stream's kernels before its clock starts (with
+    leadership its robot may first follow mid-run) and, if its robot fuses its odometry, the
+    filters'; a world process of a scenario with the sensor (relay) has the sensor's (on a fresh
+    install compiling them takes seconds, which a real-time robot or a paced world must not spend
+    at its first reading)."""
     import subprocess
     import sys
 
@@ -259,6 +260,7 @@ def test_the_compiled_kernels_load_where_they_are_needed_before_any_clock():
         "AgentProcess(spec.load('relay'), 1)\n"
         "assert 'agents.fusion_kernels' in sys.modules, 'the agent left its kernels for later'\n"
         "assert 'agents.pursuit_kernels' in sys.modules, 'the agent left its pursuit for later'\n"
+        "assert 'agents.stream_kernels' in sys.modules, 'the agent left its stream for later'\n"
         "from swarm.run.runner import Run\n"
         "run = Run(spec.load('experiment1', ['comms.transport=local']), Path('unused'))\n"
         "run.step()\n"

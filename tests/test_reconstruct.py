@@ -192,3 +192,7 @@ def test_a_stream_takes_two_numbers_per_pair():
             VerletStream(v0=bad)
         with pytest.raises(ValueError):
             VerletStream().restore(0.0, bad, (0.0, 0.0), (0.0, 0.0))
+        stream = VerletStream()
+        with pytest.raises(ValueError, match="two numbers"):  # not broadcast into a row
+            stream.push(0.1, bad)
+        assert stream.t is None

@@ -48,6 +48,7 @@ import zenoh
 
 from agents.odometry_fusion import load_kernels
 from agents.pursuit import load_kernels as load_pursuit_kernels
+from agents.reconstruct import load_kernels as load_stream_kernels
 from agents.robot import RobotAgent
 from comms import keys
 from comms.bus import Bus
@@ -108,6 +109,7 @@ class AgentProcess:
         if self.config.estimator.mode == "odometry":
             load_kernels()
         load_pursuit_kernels()  # every robot may follow, with leadership mid-run
+        load_stream_kernels()  # every robot's brain encodes or rebuilds a stream from its first sample
         self.secret = sc.comms.key.encode() or None
         self.epoch = secrets.randbits(32)  # this agent's stream: the world echoes it (the handshake)
         self.key: RunKey | None = None  # the run's, once the handshake has told which run is live
