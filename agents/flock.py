@@ -41,7 +41,8 @@ from agents.messages import Keyframe, decode_keyframe, decode_symbols
 from agents.path_heading import PathHeading
 from agents.pursuit import PursuitConfig, PursuitGains, pursuit_command, pursuit_commands
 from agents.reconstruct import VerletStream
-from agents.sighted_turn import SightedTurn
+from agents.sighted_turn import SightedTurns
+from agents.sightings import SightingQueue
 from comms import keys
 from comms.bus import Bus
 from comms.wire import Inbox, Key, Kind
@@ -52,12 +53,6 @@ if TYPE_CHECKING:
 
 MOVING = 0.05
 """m/s: below this the reconstructed leader is taken as standing, its heading kept."""
-
-SEEN_STALE_S = 0.5
-"""s: a follower whose stream has been silent this long takes no sightings (:meth:`FollowerFlock.see`)."""
-
-SEEN_GATE_M = 0.5
-"""m: a robot (but the leader) seen farther than this from where the correction expects it is not drift."""
 
 OWN = np.full((1, 2), np.nan)
 """The slot of the sighting that is the follower itself: where its odometry puts it."""
@@ -70,6 +65,13 @@ which turns a direction read at a low speed by a tenth of a radian; weighted by 
 travelled, slow samples hardly turn it, and a moving leader's heading lags by the curvature times
 this travel (0.01 rad on a 20 m turn): the arc has neither fault.
 """
+
+
+def load_kernels() -> None:
+    """Load the correction's compiled loops now (on a fresh install, compile them: a few seconds),
+    not at a robot's first sightings: a process paced by the wall clock (``swarm agent``) calls it
+    before its clock starts, since with leadership its robot may first follow mid-run."""
+    from agents import sighting_kernels  # noqa: F401  (numba: imported here, not with the brains)
 
 
 class FollowerFlock:
@@ -133,7 +135,6 @@ class FollowerFlock:
         self._sub = bus.subscribe(leader_key)
         self._drained = False
         self._stream = VerletStream()
-        self._seen_at: dict[int, float] = {}  # per row, when it last saw its leader
         self._heading = 0.0
         self._path = (
             PathHeading()
@@ -156,7 +157,11 @@ class FollowerFlock:
         self.turn = np.zeros(k)
         """``(k,)`` how far each robot turns the formation in its own frame beyond the stream's heading:
         the turn between the stream's path and where it sees the robots on it (:meth:`see`)."""
-        self._turns: dict[int, SightedTurn] = {}  # per row, the fit of its turn from its sightings
+        # Per row, when it last saw its leader (NaN: never) and the fit of its turn from its sightings:
+        # made when the first sightings are taken, after the flock has drained (no robot joins then).
+        self._seen_at: NDArray[np.float64] | None = None
+        self._turns: SightedTurns | None = None
+        self._sightings = SightingQueue()  # the readings handed in this cycle, until flushed
         self._plan: SlotPlan | None = None  # a front handover's plan of the slots, and whose it is
         self._plan_leader = 0
 
@@ -335,8 +340,8 @@ class FollowerFlock:
         controller trails a moving slot): some 2.5 cm at 0.5 m/s, more in a
         turn. Taken for this robot's drift it moved the ranks behind back by
         the ranks ahead's lags, added up rank after rank. A row whose slot is
-        :data:`OWN` (NaN) is where this robot itself is (its odometry,
-        :func:`ahead_sightings`): while its slot moves, a neighbour is expected
+        :data:`OWN` (NaN) is where this robot itself is (its odometry, as
+        :meth:`queue_readings` places it): while its slot moves, a neighbour is expected
         as far behind its slot as this robot is behind its own (the robots
         track alike), and while it stands neighbours are left out (each stands
         where it stopped, within its stop radius of its slot, and what stands
@@ -344,48 +349,123 @@ class FollowerFlock:
         neighbours are taken as in their slots.
 
         Also left out, as not drift: everything while the stream has been
-        silent for more than :data:`SEEN_STALE_S` (its leader crashed: carried
-        on at its velocity it runs away from the robot standing there), and a
-        robot other than the leader seen more than :data:`SEEN_GATE_M` from
-        where the correction so far expects it (one rejoining after a reboot,
-        or not yet in its slot, or this robot not yet in its own).
+        silent for more than :data:`agents.sighting_kernels.SEEN_STALE_S` (its
+        leader crashed: carried on at its velocity it runs away from the robot
+        standing there), and a robot other than the leader seen more than
+        :data:`agents.sighting_kernels.SEEN_GATE_M` from where the correction so
+        far expects it (one rejoining after a reboot, or not yet in its slot, or
+        this robot not yet in its own). While the stream moves, the sightings
+        also fit the robot's turn (:mod:`agents.sighted_turn`).
+
+        Taken at once, in the compiled pass :meth:`flush` runs for a whole cycle's readings.
         """
-        t = self._stream.t
         seen = np.asarray(seen, dtype=np.float64).reshape(-1, 2)
-        if t is None or self._awaiting or not len(seen) or now - t > SEEN_STALE_S:
-            return
-        ahead = self._stream.position + self._stream.velocity * max(now - t, 0.0)
         slots = np.asarray(slots, dtype=np.float64).reshape(-1, 2)
-        itself = np.isnan(slots[:, 0])
-        leader = (slots[:, 0] == self.leader_slot[0]) & (slots[:, 1] == self.leader_slot[1])
-        if itself.any():
-            moving = math.hypot(*self.slot_velocity[row]) > MOVING
-            keep = ~itself & (leader | moving)
-            lag = seen[itself][0] - (self.slot[row] + self.slot_velocity[row] * max(now - t, 0.0))
-            seen, slots, leader = seen[keep], slots[keep], leader[keep]
-            seen[~leader] -= lag
-            if not len(seen):
-                return
-        relative = _turn(slots - self.leader_slot, self._heading + self.turn[row])
-        q = ahead + relative - self.offset[row]
-        cos, sin = self._into_own
-        expected = self.start[row, :2] + _rotate(q, (cos[row], sin[row]))
-        errors = seen - expected
-        near = leader | (np.hypot(*(errors - self.correction[row]).T) < SEEN_GATE_M)
-        if not near.any():
+        bounds = np.array([0, len(seen)], dtype=np.int64)
+        rows, now, tau = np.array([row]), np.array([now], dtype=np.float64), np.array([tau], dtype=np.float64)
+        self._take(rows, now, tau, bounds, seen, slots)
+
+    def queue_readings(
+        self,
+        row: int,
+        now: float,
+        pose: ArrayLike,
+        leader: int,
+        slots: ArrayLike,
+        targets: ArrayLike,
+        distances: ArrayLike,
+        bearings: ArrayLike,
+        tau: float,
+    ) -> NDArray[np.float64]:
+        """Robot ``row``'s range-and-bearing sensor read robots ``targets`` at ``distances`` m,
+        ``bearings`` rad at ``now``: queue them, to be taken with the others' at :meth:`flush`.
+
+        ``pose`` is where the robot thinks it is, ``(x, y, θ)`` in its odometry frame, ``leader``
+        the robot it follows, ``slots`` every robot's slot in the formation's frame by id (a
+        mission's tuple or a plan's array: only the leader's, this robot's and the targets' rows
+        are read). It closes its loop (:meth:`see`) on the leader it follows and on the robots
+        whose slots are nearer the leader's than its own, the ranks ahead of it, and measures its
+        own tracking lag by where its pose puts it (:func:`agents.sighting_kernels.place`).
+
+        Returns ``(2,)``: its slot's correction, as it was, until the readings are taken; then
+        as they left it. A row queued again before a flush first has the queue taken.
+        """
+        if row in self._sightings:
+            self.flush()
+        into = self.correction[row].copy()
+        robot = self.robots[row]
+        self._sightings.add(row, robot, now, pose, leader, slots, targets, distances, bearings, tau, into)
+        return into
+
+    def flush(self) -> None:
+        """Take every reading queued since the last flush (:meth:`queue_readings`), all rows in one
+        compiled pass: the same corrections, turns and slots, bit for bit, as taking each row's
+        readings in turn (a row's correction reads and writes only its own row)."""
+        if not len(self._sightings):
             return
-        if math.hypot(*self._stream.velocity) > MOVING:
-            turn = self._turns.setdefault(row, SightedTurn()).fit(
-                ahead, seen[near], expected[near], slots[near]
-            )
-            if turn is not None:
-                self.turn[row] = turn
-        error = errors[near].mean(axis=0)
-        dt = now - self._seen_at.get(row, now - 0.1)
-        self._seen_at[row] = now
-        step = (error - self.correction[row]) * min(max(dt, 0.0) / tau, 1.0)
-        self.correction[row] += step
-        self.slot[row] += step
+        taken = self._sightings.take()
+        self._take(taken.rows, taken.now, taken.tau, taken.bounds, taken.seen, taken.slots)
+        for into, correction in zip(taken.into, self.correction[taken.rows], strict=True):
+            into[:] = correction
+
+    def _take(
+        self,
+        rows: NDArray[np.int64],
+        now: NDArray[np.float64],
+        tau: NDArray[np.float64],
+        bounds: NDArray[np.int64],
+        seen: NDArray[np.float64],
+        slots: NDArray[np.float64],
+    ) -> None:
+        """Entry ``i``: robot ``rows[i]`` sees robots at ``seen`` in ``slots`` (rows
+        ``bounds[i]:bounds[i + 1]``) at ``now[i]`` (:meth:`see`); ``rows`` distinct.
+
+        What the correction reads of ``math.hypot`` (whether a row's slot moves, whether the
+        stream does, how far it went since a row's last fit) is computed here, over the rows:
+        CPython's own algorithm, which the compiled loop (the C library's) would not give to the
+        last bit (:mod:`agents.sighting_kernels`)."""
+        t = self._stream.t
+        if t is None or self._awaiting:
+            return
+        from agents.sighting_kernels import see  # numba: loaded with the first sightings taken
+
+        if self._turns is None:  # the first sightings: the flock has drained, no robot joins now
+            self._seen_at, self._turns = np.full(len(self.robots), np.nan), SightedTurns(len(self.robots))
+        turns = self._turns
+        velocity = self._stream.velocity
+        ahead = self._stream.position + velocity * np.maximum(now - t, 0.0)[:, None]
+        turns.reserve(rows, np.diff(bounds))
+        speeds = self.slot_velocity[rows].tolist()
+        moving = np.array([math.hypot(vx, vy) > MOVING for vx, vy in speeds], dtype=np.bool_)
+        cos, sin = self._into_own
+        see(
+            rows,
+            now,
+            tau,
+            ahead,
+            turns.travel(rows, ahead),
+            moving,
+            bounds,
+            seen,
+            slots,
+            t,
+            math.hypot(*velocity) > MOVING,
+            self._heading,
+            self.leader_slot,
+            self.start,
+            self.offset,
+            cos[:, 0],
+            sin[:, 1],
+            self.slot,
+            self.slot_velocity,
+            self.correction,
+            self.turn,
+            self._seen_at,
+            turns.known,
+            turns.sums,
+            turns.count,
+            turns.at,
+        )
 
     def commands(self, poses: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Every robot's body twist towards its latest slot, ``(v, ω)`` each ``(k,)``.
@@ -405,57 +485,11 @@ class FollowerFlock:
         self._sub.close()
 
 
-def ahead_sightings(
-    pose: ArrayLike,
-    robot: int,
-    leader: int,
-    slots: ArrayLike,
-    targets: ArrayLike,
-    distances: ArrayLike,
-    bearings: ArrayLike,
-) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """The readings a follower closes its loop on, as ``(seen (m, 2), their slots (m, 2))``.
-
-    The leader it follows, and the robots whose slots are nearer the leader's
-    than its own: the ranks ahead of it, which see the leader or ranks ahead of
-    them in turn (a rank behind would feed its own error back). ``pose`` is
-    the follower's odometry ``(x, y, θ)``; a reading at ``distance``, ``bearing``
-    puts its robot at ``(x + distance·cos(θ + bearing), y + distance·sin(θ + bearing))``.
-    ``slots`` is every robot's slot, by id; only the leader's, the follower's and the targets'
-    rows are read (a mission's slots are a tuple of every robot's: made a whole array at each
-    reading they cost more than all the rest at a thousand robots). The last row is
-    the follower itself, where ``pose`` puts it, its slot :data:`OWN`: what
-    :meth:`FollowerFlock.see` measures its own tracking lag by.
-
-    >>> seen, slots = ahead_sightings((0, 0, 0), 1, 0, [[0, 0], [-1, 0]], [0], np.ones(1), np.zeros(1))
-    >>> seen.tolist(), slots.tolist()
-    ([[1.0, 0.0], [0.0, 0.0]], [[0.0, 0.0], [nan, nan]])
-    >>> seen, _ = ahead_sightings((1.0, 0.0, math.pi / 2), 1, 0, [[0, 0], [-1, 0]], [0], [2.0], [0.0])
-    >>> seen.round(9).tolist()  # facing +y, the leader 2 m dead ahead
-    [[1.0, 2.0], [1.0, 0.0]]
-    """
-    targets = np.asarray(targets, dtype=np.int64)
-    table = np.array([slots[k] for k in (leader, robot, *targets.tolist())], dtype=np.float64).reshape(-1, 2)
-    reach = np.hypot(*(table - table[0]).T)  # the leader's row first, then the follower's, then the targets'
-    keep = (targets == leader) | ((targets != robot) & (reach[2:] < reach[1] - 1e-9))
-    x, y, th = (float(v) for v in pose)
-    distance = np.asarray(distances, dtype=np.float64)[keep]
-    angle = th + np.asarray(bearings, dtype=np.float64)[keep]
-    # numpy's cosine and sine of float64 are the C library's, as math's are (swarm/sim/kernels.py)
-    seen = np.column_stack([x + distance * np.cos(angle), y + distance * np.sin(angle)])
-    return np.vstack([seen, [x, y]]), np.vstack([table[2:][keep], OWN])
-
-
 _SIGNS = np.array([-1.0, 1.0])
 """What turns ``(y, x)`` times a sine into the sine's terms of a rotation, ``(−s·y, s·x)``."""
 
 Rotation = tuple[NDArray[np.float64], NDArray[np.float64]]
 """A rotation (one angle or one a row) as :func:`_rotate` takes it, made by :func:`_rotation`."""
-
-
-def _turn(v: NDArray[np.float64], angle: float) -> NDArray[np.float64]:
-    """Rows of ``v`` (``(k, 2)``) turned by ``angle`` (``math``'s cosine and sine: one angle, no arrays)."""
-    return _rotate(v, _rotation(math.cos(angle), math.sin(angle)))
 
 
 def _rotation(c: ArrayLike, s: ArrayLike) -> Rotation:
@@ -515,9 +549,24 @@ class FlockSeat:
         if self.host is not None and not self.flock.active.any():
             self.host.forget(self.flock)
 
-    def see_robots(self, now: float, seen: ArrayLike, slots: ArrayLike, tau: float) -> None:
-        """This robot sees robots in ``slots`` at ``seen`` (see :meth:`FollowerFlock.see`)."""
-        self.flock.see(self.row, now, seen, slots, tau)
+    def see_robots(
+        self,
+        now: float,
+        pose: ArrayLike,
+        leader: int,
+        slots: ArrayLike,
+        targets: ArrayLike,
+        distances: ArrayLike,
+        bearings: ArrayLike,
+        tau: float,
+    ) -> NDArray[np.float64]:
+        """This robot's range-and-bearing readings, queued on its flock
+        (:meth:`FollowerFlock.queue_readings`, which says what the arguments are) and taken with
+        the other seats' when the host flushes (:meth:`agents.hosting.FlockHost.flush`). Returns
+        ``(2,)``, its slot's correction once they are taken."""
+        return self.flock.queue_readings(
+            self.row, now, pose, leader, slots, targets, distances, bearings, tau
+        )
 
     @property
     def correction(self) -> NDArray[np.float64]:

@@ -100,9 +100,23 @@ class FollowerBrain(FollowerFlock):
         """This follower's slot at every sample received, ``(2,)`` each, in its odometry frame."""
         return [slot[0] for slot in self.slots]
 
-    def see_robots(self, now: float, seen: ArrayLike, slots: ArrayLike, tau: float) -> None:
-        """This robot sees robots in ``slots`` at ``seen`` (see :meth:`FollowerFlock.see`)."""
-        self.see(0, now, seen, slots, tau)
+    def see_robots(
+        self,
+        now: float,
+        pose: ArrayLike,
+        leader: int,
+        slots: ArrayLike,
+        targets: ArrayLike,
+        distances: ArrayLike,
+        bearings: ArrayLike,
+        tau: float,
+    ) -> NDArray[np.float64]:
+        """This robot's range-and-bearing readings (:meth:`FollowerFlock.queue_readings` says what
+        the arguments are), taken at once: its own flock of one, in the pass a host runs for many
+        (:meth:`FollowerFlock.flush`). Returns ``(2,)``, its slot's correction as they left it."""
+        correction = self.queue_readings(0, now, pose, leader, slots, targets, distances, bearings, tau)
+        self.flush()
+        return correction
 
     def command(self, pose: ArrayLike) -> tuple[float, float]:
         """The body twist towards the latest slot; stand still until the first symbol."""

@@ -167,6 +167,12 @@ class FlockHost:
             self._drained.add(flock)
             flock.receive()
 
+    def flush(self) -> None:
+        """Have every flock take the readings its seats handed it since the last flush, a flock's in
+        one pass (:meth:`agents.flock.FollowerFlock.flush`): once every robot has had its cycle's."""
+        for flock in self._flocks:
+            flock.flush()
+
     def dropped_by_reason(self) -> Counter[str]:
         """What its flocks' shared connection dropped, by reason, since it started."""
         counts = sum((flock.dropped_by_reason() for flock in self._flocks), Counter(self._dropped))

@@ -30,7 +30,7 @@ from numpy.typing import ArrayLike, NDArray
 from agents.eightstar import StarCodec
 from agents.election import LEADER, ElectionEvent
 from agents.estimator import EstimatorConfig, LeaderEstimator
-from agents.flock import FlockSeat, ahead_sightings
+from agents.flock import FlockSeat
 from agents.follower import FollowerBrain
 from agents.formation import slot_positions
 from agents.front import FrontHandover
@@ -332,23 +332,19 @@ class RobotAgent:
         leader's than its own (the ranks ahead of it, which see the leader or
         ranks ahead of them in turn; a rank behind would feed its own error
         back). Without ``config.correction_tau`` readings are not used.
+
+        A hosted follower (a seat of its host's flock) hands them to its host, which takes a
+        cycle's readings of all its robots together when flushed
+        (:meth:`agents.hosting.FlockHost.flush`); its correction, kept across handovers, is then
+        as they left it.
         """
         tau = self.config.correction_tau
         follower, leader = self.follower, self.following
         if tau is None or follower is None or leader is None or self._odometry is None:
             return
-        seen, slots = ahead_sightings(
-            self.pose,
-            self.robot,
-            leader,
-            self.slots(t),
-            targets,
-            np.asarray(distances),
-            np.asarray(bearings),
+        self._correction = follower.see_robots(
+            t, self.pose, leader, self.slots(t), targets, distances, bearings, tau
         )
-        if len(seen):
-            follower.see_robots(t, seen, slots, tau)
-            self._correction = follower.correction[0].copy()
 
     @property
     def pose(self) -> NDArray[np.float64] | None:

@@ -10,19 +10,15 @@ leader's path as the stream has it, turned into this robot's frame, against
 the same path as this robot sees it differs by exactly the turn between the
 two headings' errors. The fit is the rotation that best takes the one track
 onto the other (Procrustes, each robot's track about its own mean; the
-translation is the correction's), over the last :data:`TURN_TRAVEL` of the
-leader's path.
+translation is the correction's), over the last
+:data:`agents.sighting_kernels.TURN_TRAVEL` of the leader's path.
 
->>> import numpy as np
->>> fit, turn, angle = SightedTurn(), None, 0.02
->>> c, s = np.cos(angle), np.sin(angle)
->>> for k in range(100):  # the leader 4 m ahead, seen turned by 0.02 rad, going round a 10 m bend
-...     a = 0.01 * k
-...     where = np.array([[10 * np.sin(a), 10 - 10 * np.cos(a)]])
-...     seen = where @ np.array([[c, s], [-s, c]]) + [0.3, -0.1]
-...     turn = fit.fit(where[0], seen, where, np.zeros((1, 2)))
->>> round(turn, 6)
-0.02
+Each slot seen keeps weighted sums of its track (its weight, Σ seen, Σ expected, Σ expected·seenᵀ),
+fading as the leader travels on; the fit is one compiled loop
+(:func:`agents.sighting_kernels.fit_turn`), run for every robot of a flock in the pass that
+takes their sightings. The order of its additions is that of the numpy code it replaced, which
+gave the same bits as the sums kept slot by slot in a dict: slots in the order first seen,
+sightings added in their order.
 """
 
 from __future__ import annotations
@@ -32,83 +28,50 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-TURN_TRAVEL = 10.0
-"""m: how far back along the leader's path the sightings fit the turn, older ones fading as the
-leader travels on (a gyro's drift and a turn's scale error change it over metres, not seconds)."""
-
-TURN_SPREAD = 2.0
-"""m²: the sightings fit a turn once their expected places spread this much about their mean
-(mean square): before, over a few metres of a straight path, the turn is left as it was."""
+SUMS = 9
+"""A slot's sums: its weight w, Σa, Σb and Σ b·aᵀ row-major (a seen, b expected)."""
 
 
-class SightedTurn:
-    """One follower's fit of the turn between where it expects the robots it sees and where it sees
-    them (see the module docstring)."""
+class SightedTurns:
+    """The turn fits of a flock's robots, a row each, as the compiled fit updates them.
 
-    def __init__(self) -> None:
-        # Per slot seen, in the order first seen: the slot (formation frame) and its weighted sums
-        # w, Σa, Σb, Σ b·aᵀ (row-major), one row each.
-        self._slots = np.zeros((0, 2))
-        self._sums = np.zeros((0, 9))
-        self._at: NDArray[np.float64] | None = None  # the stream's position at the last fit
+    Args:
+        rows: how many robots.
+        capacity: how many slots each row has room for to start with (:meth:`reserve` grows it).
 
-    def fit(
-        self,
-        ahead: NDArray[np.float64],
-        seen: NDArray[np.float64],
-        expected: NDArray[np.float64],
-        slots: NDArray[np.float64],
-    ) -> float | None:
-        """Take one cycle's sightings: robots in ``slots`` (``(m, 2)``, the formation's frame) seen at
-        ``seen`` and expected at ``expected`` (``(m, 2)`` each, the follower's frame), the stream at
-        ``ahead``; the turn that takes the expected tracks onto the seen ones, rad (``None`` while
-        the tracks spread less than :data:`TURN_SPREAD`).
+    Attributes:
+        known: ``(rows, capacity, 2)`` each row's slots seen, in the order first seen.
+        sums: ``(rows, capacity, 9)`` their sums (:data:`SUMS`).
+        count: ``(rows,)`` how many of them are in use.
+        at: ``(rows, 2)`` where the stream was at each row's last fit (NaN before the first).
+    """
 
-        The sums are whole arrays, a row per slot in the order the slots were first seen (every
-        row's weight at least 1e-3: a row fading below is dropped); the sums over the rows are
-        added up from zero in that order (``np.add.accumulate``, which adds row after row), as the
-        sums were when they were kept slot by slot.
+    def __init__(self, rows: int, capacity: int = 8) -> None:
+        self.known = np.zeros((rows, capacity, 2))
+        self.sums = np.zeros((rows, capacity, SUMS))
+        self.count = np.zeros(rows, dtype=np.int64)
+        self.at = np.full((rows, 2), np.nan)
+
+    def reserve(self, rows: NDArray[np.int64], sightings: NDArray[np.int64]) -> None:
+        """Room for ``sightings`` (``(q,)``) more slots in each of ``rows`` (``(q,)``, distinct): each
+        might be a slot seen for the first time. Grows every row's room (doubling it at least)."""
+        capacity = self.known.shape[1]
+        need = int((self.count[rows] + sightings).max(initial=0))
+        if need <= capacity:
+            return
+        grown = max(need, 2 * capacity)
+        for name in ("known", "sums"):
+            old = getattr(self, name)
+            new = np.zeros((old.shape[0], grown, old.shape[2]))
+            new[:, :capacity] = old
+            setattr(self, name, new)
+
+    def travel(self, rows: NDArray[np.int64], ahead: NDArray[np.float64]) -> NDArray[np.float64]:
+        """``(q,)`` how far the stream has gone from each of ``rows``' last fit to ``ahead`` (``(q, 2)``),
+        m (NaN before a row's first fit): what fades its sums.
+
+        ``math.hypot``, CPython's own, as the fit was written; the C library's (numpy's, numba's)
+        differs from it in the last bit once in some 160 calls, which the fade would carry into
+        the turn.
         """
-        at, self._at = self._at, ahead.copy()
-        if at is not None:
-            self._sums *= math.exp(-math.hypot(*(ahead - at)) / TURN_TRAVEL)
-            kept = self._sums[:, 0] >= 1e-3  # else a robot no longer seen (or a slot a plan has moved on)
-            if not kept.all():
-                self._slots, self._sums = self._slots[kept], self._sums[kept]
-        slots = np.asarray(slots, dtype=np.float64).reshape(-1, 2)
-        rows = self._rows(slots)
-        a, b = np.asarray(seen, dtype=np.float64), np.asarray(expected, dtype=np.float64)
-        terms = np.empty((len(a), 9))  # w, a, b, b·aᵀ row-major
-        terms[:, 0] = 1.0
-        terms[:, 1:3], terms[:, 3:5] = a, b
-        terms[:, 5:] = (b[:, :, None] * a[:, None, :]).reshape(-1, 4)
-        np.add.at(self._sums, rows, terms)  # in the sightings' order, should a slot come twice
-        sums = self._sums
-        # Per track w (b − b̄)(a − ā)ᵀ = Σ b·aᵀ − Σb·Σaᵀ / w, row-major, and w; over the tracks from zero
-        tracks = np.zeros((len(sums) + 1, 5))
-        tracks[1:, :4] = sums[:, 5:] - (sums[:, 3:5, None] * sums[:, None, 1:3]).reshape(-1, 4) / sums[:, :1]
-        tracks[1:, 4] = sums[:, 0]
-        h0, h1, h2, h3, weight = np.add.accumulate(tracks, axis=0)[-1]
-        if weight > 0 and h0 + h3 > TURN_SPREAD * weight:
-            return math.atan2(h1 - h2, h0 + h3)
-        return None
-
-    def _rows(self, slots: NDArray[np.float64]) -> NDArray[np.int64]:
-        """The row of each of ``slots`` (``(m, 2)``), a new zero row added for a slot not seen before
-        (in the order of ``slots``; once, should it come twice)."""
-        if not len(slots):
-            return np.zeros(0, dtype=np.int64)
-        same = self._same(slots)
-        new = np.flatnonzero(~same.any(axis=1))
-        if new.size:  # rare: a robot seen for the first time, or again after a while
-            for k in new.tolist():
-                if not self._same(slots[k : k + 1]).any():
-                    self._slots = np.vstack([self._slots, slots[k]])
-                    self._sums = np.vstack([self._sums, np.zeros(9)])
-            same = self._same(slots)
-        return np.argmax(same, axis=1)
-
-    def _same(self, slots: NDArray[np.float64]) -> NDArray[np.bool_]:
-        """``(m, k)``: whether each of ``slots`` is each slot of the rows (equal as floats: 0.0 is −0.0)."""
-        known = self._slots
-        return (slots[:, None, 0] == known[None, :, 0]) & (slots[:, None, 1] == known[None, :, 1])
+        return np.array([math.hypot(dx, dy) for dx, dy in (ahead - self.at[rows]).tolist()], dtype=np.float64)

@@ -47,7 +47,7 @@ def _drive(lag: float, drift: tuple[float, float]) -> np.ndarray:
         slot = follower.slot[0] - follower.correction[0]  # where the symbols put its slot
         own = follower.slot[0] - np.array([lag, 0.0])
         neighbour = slot + np.array([1.0 - lag, 0.0]) + drift
-        follower.see_robots(t, [neighbour, own], [(-1.0, 0.0), OWN[0]], tau=1.0)
+        follower.see(0, t, [neighbour, own], [(-1.0, 0.0), OWN[0]], tau=1.0)
     return follower.correction[0].copy()
 
 
@@ -68,9 +68,9 @@ def test_standing_a_neighbour_is_no_drift_but_the_leader_is():
         leader.tick()
         follower.receive()
     own = follower.slot[0].copy()
-    follower.see_robots(1.0, [[-0.8, 0.0], own], [(-1.0, 0.0), OWN[0]], tau=0.1)  # 0.2 m on
+    follower.see(0, 1.0, [[-0.8, 0.0], own], [(-1.0, 0.0), OWN[0]], tau=0.1)  # 0.2 m on
     assert follower.correction[0].tolist() == [0.0, 0.0]
-    follower.see_robots(1.1, [[0.2, 0.0], own], [(0.0, 0.0), OWN[0]], tau=0.1)  # the leader 0.2 m on
+    follower.see(0, 1.1, [[0.2, 0.0], own], [(0.0, 0.0), OWN[0]], tau=0.1)  # the leader 0.2 m on
     assert follower.correction[0].tolist() == pytest.approx([0.2, 0.0])
 
 

@@ -7,7 +7,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from agents.flock import _rotate, _rotation, _turn
+from agents.flock import _rotate, _rotation
 
 FINITE = st.floats(-1e6, 1e6, allow_nan=False, width=64)
 
@@ -32,15 +32,14 @@ def test_a_rotation_per_row_is_the_column_form_bit_for_bit(case):
     v, angle = case
     c, s = np.cos(angle), np.sin(angle)
     assert _rotate(v, _rotation(c, s)).tobytes() == reference(v, c, s).tobytes()
-    row = len(v) // 2  # one row's rotation applied to many rows, as FollowerFlock.see does
-    cos, sin = _rotation(c, s)
-    assert _rotate(v, (cos[row], sin[row])).tobytes() == reference(v, c[row], s[row]).tobytes()
 
 
 @settings(max_examples=300, deadline=None)
 @given(arrays(np.float64, (5, 2), elements=FINITE), FINITE)
 def test_one_angle_turns_every_row_as_the_column_form(v, angle):
-    assert _turn(v, angle).tobytes() == reference(v, math.cos(angle), math.sin(angle)).tobytes()
+    assert _rotate(v, _rotation(math.cos(angle), math.sin(angle))).tobytes() == (
+        reference(v, math.cos(angle), math.sin(angle)).tobytes()
+    )
     broadcast = np.broadcast_to(v[0], v.shape)  # a keyframe's velocity, the same for every robot
     assert _rotate(broadcast, _rotation(math.cos(angle), math.sin(angle))).tobytes() == (
         reference(broadcast, math.cos(angle), math.sin(angle)).tobytes()

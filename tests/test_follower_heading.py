@@ -72,5 +72,5 @@ def test_the_sightings_turn_the_formation_by_the_turn_between_the_streams_view_a
         if k > 10:
             where = follower.flock._stream.position - np.array(OFFSET)  # the leader, in the follower's frame
             seen = np.array([[c * where[0] - s * where[1] + 0.2, s * where[0] + c * where[1] - 0.1]])
-            follower.see_robots(t, seen, np.zeros((1, 2)), tau=5.0)
+            follower.see(0, t, seen, np.zeros((1, 2)), tau=5.0)
     assert follower.flock.turn[0] == pytest.approx(drift, abs=0.003)

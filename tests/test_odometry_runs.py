@@ -108,7 +108,7 @@ def test_a_follower_that_sees_its_leader_elsewhere_moves_its_slot_by_the_differe
         leader.on_imu(0.1 * k, [0.0, 0.0], 0.0)
         leader.tick()
         follower.receive()
-        follower.see_robots(0.1 * k, [[0.5, 0.0]], [[0.0, 0.0]], tau=2.0)
+        follower.see(0, 0.1 * k, [[0.5, 0.0]], [[0.0, 0.0]], tau=2.0)
     assert follower.correction[0].tolist() == pytest.approx([0.5, 0.0], abs=0.01)
     assert follower.slot[0].tolist() == pytest.approx([-0.5, 1.0], abs=0.01)
 
@@ -252,11 +252,11 @@ def test_a_silent_stream_and_a_robot_far_from_where_it_is_expected_are_not_drift
         leader.on_imu(0.1 * k, [0.0, 0.0], 0.0)
         leader.tick()
         follower.receive()
-    follower.see_robots(1.0, [[1.0, 0.0]], [[-1.0, 0.0]], tau=0.1)  # a neighbour 2 m off: not drift
+    follower.see(0, 1.0, [[1.0, 0.0]], [[-1.0, 0.0]], tau=0.1)  # a neighbour 2 m off: not drift
     assert follower.correction[0].tolist() == [0.0, 0.0]
-    follower.see_robots(1.1, [[0.2, 0.0]], [[0.0, 0.0]], tau=0.1)  # near: taken
+    follower.see(0, 1.1, [[0.2, 0.0]], [[0.0, 0.0]], tau=0.1)  # near: taken
     assert follower.correction[0].tolist() == pytest.approx([0.2, 0.0])
-    follower.see_robots(1.7, [[0.4, 0.0]], [[0.0, 0.0]], tau=0.1)  # the stream silent 0.7 s
+    follower.see(0, 1.7, [[0.4, 0.0]], [[0.0, 0.0]], tau=0.1)  # the stream silent 0.7 s
     assert follower.correction[0].tolist() == pytest.approx([0.2, 0.0])
 
 

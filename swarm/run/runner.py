@@ -41,7 +41,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from agents.estimator import OwnPoses
-from agents.flock import FlockSeat, FollowerFlock, ahead_sightings
+from agents.flock import FlockSeat, FollowerFlock
 from agents.follower import FollowerBrain
 from agents.hosting import FlockHost
 from agents.leader import symbols_key
@@ -566,7 +566,12 @@ class Run:
             self.agents[robot].on_odometry(t, pose[robot], body[robot])
 
     def _sense(self, r: RangeBearingReadings, alive: NDArray[np.bool_]) -> None:
-        """Every robot's range-and-bearing readings ``r``, each robot's handed to its own brain."""
+        """Every robot's range-and-bearing readings ``r``, each robot's handed to its own brain.
+
+        A hosted follower's brain hands its readings on to the flock it is a row of; once every
+        robot has had its own, each flock takes all of them in one pass (the host's flushes, the
+        hosted flock's): the same as taking them robot by robot, since each row's correction is
+        its own."""
         world = self.world
         self.readings = r
         bounds = np.searchsorted(r.observer, np.arange(self.n + 1))
@@ -581,16 +586,21 @@ class Run:
             elif self.flock is not None:  # a hosted follower of the one leader (leadership off)
                 readings = r.target[lo:hi], r.range[lo:hi], r.bearing[lo:hi]
                 self._hosted_sees(observer, poses[observer], *readings, tau)
+        if self.host is not None:
+            self.host.flush()
+        if self.flock is not None:
+            self.flock.flush()
 
     def _hosted_sees(
         self, robot: int, pose: NDArray[np.float64], targets, distances, bearings, tau: float
     ) -> None:
         """A hosted follower's brain takes its readings (as :meth:`RobotAgent.on_range_bearing`), from
-        ``pose``, where it thinks it is (:meth:`own_poses`)."""
+        ``pose``, where it thinks it is (:meth:`own_poses`): queued on the hosted flock, taken when
+        :meth:`_sense` flushes it."""
         row = int(self._row_of[robot])
-        seen, slots = ahead_sightings(pose, robot, self.lead, self.offsets, targets, distances, bearings)
-        if len(seen):
-            self.flock.see(row, self.world.t, seen, slots, tau)
+        self.flock.queue_readings(
+            row, self.world.t, pose, self.lead, self.offsets, targets, distances, bearings, tau
+        )
 
     def _track(
         self,

@@ -1,0 +1,139 @@
+"""A cycle's range-and-bearing readings of a flock's robots, queued until the flock takes them together.
+
+Each robot's brain decides for itself what it hands on (:meth:`agents.robot.RobotAgent.on_range_bearing`:
+its own pose, whom it follows, its own slots); what it sees is then where it sees it, and the
+correction each row makes is independent of every other row's
+(:meth:`agents.flock.FollowerFlock.see`). So a host that hosts many robots' followers in one
+flock queues their readings as they come and takes them all in one pass
+(:meth:`agents.flock.FollowerFlock.flush`): two compiled calls for the whole flock
+(:mod:`agents.sighting_kernels`) rather than a few dozen small numpy calls per robot.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+
+@dataclass(frozen=True)
+class PlacedSightings:
+    """Queued readings placed in their robots' frames: entry ``i`` is row ``rows[i]`` seeing robots
+    at ``seen`` whose slots are ``slots`` (rows ``bounds[i]:bounds[i + 1]`` of each), at ``now[i]``,
+    closing its loop over ``tau[i]`` s; ``into[i]`` is where its correction goes once taken."""
+
+    rows: NDArray[np.int64]
+    now: NDArray[np.float64]
+    tau: NDArray[np.float64]
+    bounds: NDArray[np.int64]
+    seen: NDArray[np.float64]
+    slots: NDArray[np.float64]
+    into: list[NDArray[np.float64]]
+
+
+class SightingQueue:
+    """One cycle's readings of some of a flock's rows, in the order they were handed in.
+
+    Robot 1 at the origin facing +x, following robot 0, reads it 1 m dead ahead: it closes its
+    loop on it, and on itself where its pose puts it (its slot NaN, :data:`agents.flock.OWN`).
+
+    >>> queue = SightingQueue()
+    >>> queue.add(0, 1, 0.0, (0, 0, 0), 0, [[0, 0], [-1, 0]], [0], [1.0], [0.0], 1.0, np.zeros(2))
+    >>> placed = queue.take()
+    >>> placed.seen.tolist(), placed.slots.tolist()
+    ([[1.0, 0.0], [0.0, 0.0]], [[0.0, 0.0], [nan, nan]])
+    """
+
+    def __init__(self) -> None:
+        self._clear()
+
+    def _clear(self) -> None:
+        self._queued: set[int] = set()
+        self._rows: list[int] = []
+        self._robots: list[int] = []
+        self._leaders: list[int] = []
+        self._now: list[float] = []
+        self._tau: list[float] = []
+        self._poses: list[float] = []  # x, y, θ of each
+        self._table: list[ArrayLike] = []  # of each, its leader's slot, its own, then its targets'
+        self._targets: list[int] = []
+        self._distances: list[NDArray[np.float64]] = []
+        self._bearings: list[NDArray[np.float64]] = []
+        self._counts: list[int] = []
+        self._into: list[NDArray[np.float64]] = []
+
+    def __len__(self) -> int:
+        return len(self._rows)
+
+    def __contains__(self, row: int) -> bool:
+        return row in self._queued
+
+    def add(
+        self,
+        row: int,
+        robot: int,
+        now: float,
+        pose: ArrayLike,
+        leader: int,
+        slots: ArrayLike,
+        targets: ArrayLike,
+        distances: ArrayLike,
+        bearings: ArrayLike,
+        tau: float,
+        into: NDArray[np.float64],
+    ) -> None:
+        """Row ``row`` (robot ``robot``, following ``leader``) read ``targets`` at ``distances`` m,
+        ``bearings`` rad at ``now``, from where it thinks it is, ``pose``; ``slots`` is every robot's
+        slot by id (only the leader's, its own and the targets' are read, now). ``into`` gets its
+        correction once taken."""
+        ids = np.asarray(targets, dtype=np.int64).tolist()
+        self._queued.add(row)
+        self._rows.append(row)
+        self._robots.append(robot)
+        self._leaders.append(leader)
+        self._now.append(now)
+        self._tau.append(tau)
+        self._poses += np.asarray(pose, dtype=np.float64).reshape(3).tolist()
+        self._table += [slots[k] for k in (leader, robot, *ids)]
+        self._targets += ids
+        self._distances.append(np.asarray(distances, dtype=np.float64))
+        self._bearings.append(np.asarray(bearings, dtype=np.float64))
+        self._counts.append(len(ids))
+        self._into.append(into)
+
+    def take(self) -> PlacedSightings:
+        """Every queued reading placed (:func:`agents.sighting_kernels.place`; at least one queued);
+        the queue is emptied."""
+        from agents.sighting_kernels import place  # numba: loaded with the first readings taken
+
+        q = len(self._rows)
+        bounds = np.zeros(q + 1, dtype=np.int64)
+        np.cumsum(self._counts, out=bounds[1:])
+        readings = int(bounds[-1])
+        seen, slots = np.empty((readings + q, 2)), np.empty((readings + q, 2))
+        placed = np.zeros(q + 1, dtype=np.int64)
+        place(
+            np.array(self._poses, dtype=np.float64).reshape(q, 3),
+            np.array(self._robots, dtype=np.int64),
+            np.array(self._leaders, dtype=np.int64),
+            np.array(self._table, dtype=np.float64).reshape(-1, 2),
+            np.array(self._targets, dtype=np.int64),
+            np.concatenate(self._distances),
+            np.concatenate(self._bearings),
+            bounds,
+            seen,
+            slots,
+            placed,
+        )
+        taken = PlacedSightings(
+            np.array(self._rows, dtype=np.int64),
+            np.array(self._now, dtype=np.float64),
+            np.array(self._tau, dtype=np.float64),
+            placed,
+            seen[: placed[-1]],
+            slots[: placed[-1]],
+            self._into,
+        )
+        self._clear()
+        return taken
