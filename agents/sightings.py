@@ -12,6 +12,7 @@ flock queues their readings as they come and takes them all in one pass
 from __future__ import annotations
 
 from dataclasses import dataclass
+from itertools import chain
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -117,7 +118,8 @@ class SightingQueue:
             np.array(self._poses, dtype=np.float64).reshape(q, 3),
             np.array(self._robots, dtype=np.int64),
             np.array(self._leaders, dtype=np.int64),
-            np.array(self._table, dtype=np.float64).reshape(-1, 2),
+            # the slots' pairs read as one run of floats: a third of the time np.array takes on the pairs
+            np.fromiter(chain.from_iterable(self._table), np.float64, 2 * len(self._table)).reshape(-1, 2),
             np.array(self._targets, dtype=np.int64),
             np.concatenate(self._distances),
             np.concatenate(self._bearings),

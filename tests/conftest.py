@@ -68,7 +68,7 @@ KERNELS = (
     "agents.sighting_kernels",
 )
 """The numba modules: each compiles its kernels when first imported after a fresh clone or an edit
-(about 4, 4, 3, 1, 1 and 2 s of CPU on a quiet machine), then loads them from numba's cache beside it
+(about 4, 4, 3, 1, 1 and 6 s of CPU on a quiet machine), then loads them from numba's cache beside it
 (under a second). In this order two workers split the compiling about evenly
 (:func:`pytest_configure`): one starts with the sensor's, the other with the simulator's, and
 each goes on in turn, loading what the other compiled."""
