@@ -69,21 +69,26 @@ KERNELS = (
 )
 """The numba modules: each compiles its kernels when first imported after a fresh clone or an edit
 (about 4, 4, 3, 1, 1 and 6 s of CPU on a quiet machine), then loads them from numba's cache beside it
-(under a second). In this order two workers split the compiling about evenly
-(:func:`pytest_configure`): one starts with the sensor's, the other with the simulator's, and
-each goes on in turn, loading what the other compiled."""
+(under a second). Each worker takes them in its own turn of this order (:func:`pytest_configure`),
+passing over one that another worker is compiling and coming back to it, so that two workers split
+the compiling about evenly, each loading from the cache what the other compiled."""
 
 
 @contextlib.contextmanager
-def _only_one_compiles(module: str):
+def _compiling(module: str, wait: bool):
     """Hold a lock of ``module``'s own (a file in the temporary directory, per source file) while
-    importing it: another process importing it meanwhile waits, then loads what this one cached."""
+    importing it; yield whether this process holds it. Another process importing it meanwhile
+    waits (``wait``), then loads what this one cached, or passes it over for now."""
     origin = importlib.util.find_spec(module).origin
     digest = hashlib.sha256(origin.encode()).hexdigest()[:16]
     with open(Path(tempfile.gettempdir()) / f"swarm-numba-{digest}.lock", "w") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)
         try:
-            yield
+            fcntl.flock(lock, fcntl.LOCK_EX if wait else fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:  # another worker compiles it now
+            yield False
+            return
+        try:
+            yield True
         finally:
             fcntl.flock(lock, fcntl.LOCK_UN)
 
@@ -92,15 +97,23 @@ def pytest_configure(config: pytest.Config) -> None:
     """In each pytest-xdist worker, before it collects (which imports every numba module, through
     the doctests if nothing else): import them in turns. Without it, every worker of a fresh clone
     compiles every set of kernels at once; with it, worker 0 starts with the sensor's while
-    worker 1 starts with the simulator's (then the filters' and the pursuit's), each loading from
-    the cache what another compiled. Nothing else changes: every worker imports every module anyway."""
+    worker 1 starts with the simulator's, each going on with the next that no other worker is
+    compiling, and loading from the cache what another compiled. Nothing else changes: every
+    worker imports every module anyway."""
     worker = getattr(config, "workerinput", None)
     if worker is None:  # the controller, or a run without xdist: one process, nothing to share
         return
     first = int(worker["workerid"].removeprefix("gw")) % len(KERNELS)
-    for module in KERNELS[first:] + KERNELS[:first]:
-        with _only_one_compiles(module):
-            importlib.import_module(module)
+    left = list(KERNELS[first:] + KERNELS[:first])
+    while left:
+        for module in list(left):
+            with _compiling(module, wait=False) as mine:
+                if mine:
+                    importlib.import_module(module)
+                    left.remove(module)
+        if left:  # every one left is another worker's to compile now: wait for the first
+            with _compiling(left[0], wait=True):
+                importlib.import_module(left.pop(0))
 
 
 _server: multiprocessing.context.BaseContext | None = None
