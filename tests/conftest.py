@@ -68,10 +68,11 @@ KERNELS = (
     "agents.sighting_kernels",
 )
 """The numba modules: each compiles its kernels when first imported after a fresh clone or an edit
-(about 4, 4, 3, 1, 1 and 6 s of CPU on a quiet machine), then loads them from numba's cache beside it
-(under a second). Each worker takes them in its own turn of this order (:func:`pytest_configure`),
-passing over one that another worker is compiling and coming back to it, so that two workers split
-the compiling about evenly, each loading from the cache what the other compiled."""
+(about 5, 5, 3–5, 0.5, 0.5 and 6–10 s of CPU on this machine, two compiling at once), then loads
+them from numba's cache beside it (under a second). Each worker takes them in its own turn of this
+order (:func:`pytest_configure`), passing over one that another worker is compiling and coming
+back to it: two workers split the compiling (about 13 s of a fresh clone's run, 2026-12-18), each
+loading from the cache what the other compiled."""
 
 
 @contextlib.contextmanager
@@ -96,9 +97,9 @@ def _compiling(module: str, wait: bool):
 def pytest_configure(config: pytest.Config) -> None:
     """In each pytest-xdist worker, before it collects (which imports every numba module, through
     the doctests if nothing else): import them in turns. Without it, every worker of a fresh clone
-    compiles every set of kernels at once; with it, worker 0 starts with the sensor's while
-    worker 1 starts with the simulator's, each going on with the next that no other worker is
-    compiling, and loading from the cache what another compiled. Nothing else changes: every
+    compiles every set of kernels at once; with it, each worker goes on with the next (in its turn
+    of :data:`KERNELS`) that no other worker is compiling, and loads from the cache what another
+    compiled. Nothing else changes: every
     worker imports every module anyway."""
     worker = getattr(config, "workerinput", None)
     if worker is None:  # the controller, or a run without xdist: one process, nothing to share
