@@ -323,15 +323,16 @@ def see(
             errors[m, 0], errors[m, 1] = sx - ex, sy - ey
             leads[m] = is_leader
             m += 1
-        # The near ones, in order, moved to the front.
+        # The near ones, in order, moved to the front, element by element: copying rows
+        # (``kept[near] = kept[j]``) cost numba about 4 s more to compile.
         near = 0
         for j in range(m):
             gap = math.hypot(errors[j, 0] - correction[r, 0], errors[j, 1] - correction[r, 1])
             if leads[j] or gap < SEEN_GATE_M:
-                kept_seen[near] = kept_seen[j]
-                kept_expected[near] = kept_expected[j]
-                kept_slots[near] = kept_slots[j]
-                errors[near] = errors[j]
+                kept_seen[near, 0], kept_seen[near, 1] = kept_seen[j, 0], kept_seen[j, 1]
+                kept_expected[near, 0], kept_expected[near, 1] = kept_expected[j, 0], kept_expected[j, 1]
+                kept_slots[near, 0], kept_slots[near, 1] = kept_slots[j, 0], kept_slots[j, 1]
+                errors[near, 0], errors[near, 1] = errors[j, 0], errors[j, 1]
                 near += 1
         if near == 0:
             continue
