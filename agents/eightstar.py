@@ -318,15 +318,16 @@ class StarEncoder:
             ValueError: if the sample is not two finite numbers (the state is then as it was).
         """
         row = self._sample
-        row[0] = _pair(sample)
+        row[0] = two_numbers(sample)
         if self._encode(row, *self._args, self._state, self._direction, self._magnitude, self._level) >= 0:
             raise ValueError(f"sample must be finite, got {tuple(row[0].tolist())}")
         level = self._level.item() if self._quantised else None
         return self._direction.item(), self._magnitude.item(), level
 
 
-def _pair(sample: ArrayLike) -> NDArray[np.float64]:
-    """``sample`` as two numbers, ``(2,)``: a single number would fill a row by broadcasting.
+def two_numbers(sample: ArrayLike) -> NDArray[np.float64]:
+    """``sample`` as two numbers, ``(2,)``, for a compiled loop's preallocated row (the encoder's,
+    :class:`agents.reconstruct.VerletStream`'s): a single number would fill the row by broadcasting.
 
     Raises:
         ValueError: unless it is exactly two numbers.

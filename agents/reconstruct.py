@@ -31,7 +31,7 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from agents.eightstar import StarCodec
+from agents.eightstar import StarCodec, two_numbers
 
 
 def load_kernels() -> None:
@@ -186,9 +186,7 @@ class VerletStream:
             ValueError: if ``t`` does not increase (the state is then as it was), or ``decoded`` is
                 not two numbers.
         """
-        accel = np.asarray(decoded, dtype=np.float64)
-        if accel.shape != (2,):  # a single number would fill the row by broadcasting
-            raise ValueError(f"a sample is two numbers (x, y), got shape {accel.shape}")
+        accel = two_numbers(decoded)
         self._time[0] = t
         self._accel[0] = accel
         position = np.empty((1, 2))  # the caller's to keep
