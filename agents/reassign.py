@@ -39,7 +39,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.optimize import linear_sum_assignment
 
 from comms.wire import Frame, Key, Kind, encode
 
@@ -169,11 +168,19 @@ def _around(
     cost += blocked * passes_near(now[:, None, :], places[None, :, :], now[leader], clearance)
     cost[leader, :] = cost[:, place] = blocked
     cost[leader, place] = 0.0
+    from scipy.optimize import linear_sum_assignment  # 0.2–0.6 s to import: only when a plan is made
+
     robots, chosen = linear_sum_assignment(cost)
     to = places[chosen[np.argsort(robots)]]
     if cost[robots, chosen].max() >= blocked or closest_approach(now, to) < clearance:
         return None
     return to
+
+
+def load_solver() -> None:
+    """Import the assignment solver now, not at the first front handover: a process paced by the
+    wall clock (``swarm agent``) calls it before its clock starts."""
+    import scipy.optimize  # noqa: F401
 
 
 def passes_near(

@@ -242,8 +242,9 @@ def test_the_compiled_kernels_load_where_they_are_needed_before_any_clock():
     """In one fresh interpreter: the command's parser and the scenarios import no numba; a run of a
     scenario without the range-and-bearing sensor (experiment1) never loads the sensor's kernels;
     an agent process has its pursuit's and its stream's kernels before its clock starts (with
-    leadership its robot may first follow mid-run) and, if its robot fuses its odometry, the
-    filters'; a world process of a scenario with the sensor (relay) has the sensor's (on a fresh
+    leadership its robot may first follow mid-run), if its robot fuses its odometry, the
+    filters', and with front handovers the assignment solver (scipy.optimize, which nothing
+    else imports: it costs every command a few tenths of a second); a world process of a scenario with the sensor (relay) has the sensor's (on a fresh
     install compiling them takes seconds, which a real-time robot or a paced world must not spend
     at its first reading)."""
     import subprocess
@@ -261,6 +262,9 @@ def test_the_compiled_kernels_load_where_they_are_needed_before_any_clock():
         "assert 'agents.fusion_kernels' in sys.modules, 'the agent left its kernels for later'\n"
         "assert 'agents.pursuit_kernels' in sys.modules, 'the agent left its pursuit for later'\n"
         "assert 'agents.stream_kernels' in sys.modules, 'the agent left its stream for later'\n"
+        "assert 'scipy.optimize' not in sys.modules, 'the solver loaded without front handovers'\n"
+        "AgentProcess(spec.load('relay', ['formation.handover=front']), 1)\n"
+        "assert 'scipy.optimize' in sys.modules, 'the agent left its front plans\\' solver for later'\n"
         "from swarm.run.runner import Run\n"
         "run = Run(spec.load('experiment1', ['comms.transport=local']), Path('unused'))\n"
         "run.step()\n"

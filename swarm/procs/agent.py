@@ -49,6 +49,7 @@ import zenoh
 from agents.flock import load_kernels as load_sighting_kernels
 from agents.odometry_fusion import load_kernels
 from agents.pursuit import load_kernels as load_pursuit_kernels
+from agents.reassign import load_solver
 from agents.reconstruct import load_kernels as load_stream_kernels
 from agents.robot import RobotAgent
 from comms import keys
@@ -113,6 +114,8 @@ class AgentProcess:
         load_stream_kernels()  # every robot's brain encodes or rebuilds a stream from its first sample
         if self.config.correction_tau is not None:
             load_sighting_kernels()  # and then close its loop on what it sees
+        if self.config.front_handover:
+            load_solver()  # a new leader plans where everyone goes
         self.secret = sc.comms.key.encode() or None
         self.epoch = secrets.randbits(32)  # this agent's stream: the world echoes it (the handshake)
         self.key: RunKey | None = None  # the run's, once the handshake has told which run is live
