@@ -135,6 +135,9 @@ class FollowerFlock:
         self._sub = bus.subscribe(leader_key)
         self._drained = False
         self._stream = VerletStream()
+        from agents import stream_kernels  # numba: loaded with the stream, not with the brains
+
+        self._kernels = stream_kernels  # the slots' loop, every sample
         self._heading = 0.0
         self._path = (
             PathHeading()
@@ -265,8 +268,9 @@ class FollowerFlock:
             self._heading = math.atan2(keyframe.velocity[1], keyframe.velocity[0])
         if self._awaiting and not self.slots:  # joined: a slot to track now, moving as the leader moves
             self._record(keyframe.t, np.asarray(keyframe.position, dtype=np.float64))
-            velocity = np.broadcast_to(np.asarray(keyframe.velocity, dtype=np.float64), self.slot.shape)
-            self.slot_velocity = _rotate(velocity, self._into_own)
+            vx, vy = (float(v) for v in keyframe.velocity)  # turned into each robot's frame
+            c, s = self._own_cos, self._own_sin
+            self.slot_velocity = np.column_stack([c * vx - s * vy, c * vy + s * vx])
         self._lost = self._awaiting = False
         self.reanchors += 1
 
@@ -280,9 +284,8 @@ class FollowerFlock:
     def _frames(self) -> None:
         """What the start layout fixes: each slot relative to the leader's, and R(θ_start) per robot."""
         self._relative = self.offset - self.leader_slot  # o_i − o_L
-        self._start_xy = self.start[:, :2]
         turn = self.start[:, 2]
-        self._into_own = _rotation(np.cos(turn), np.sin(turn))
+        self._own_cos, self._own_sin = np.cos(turn), np.sin(turn)
 
     def _add_sample(self, t: float, accel: list[float]) -> None:
         last = self._stream.t
@@ -301,22 +304,32 @@ class FollowerFlock:
         self._record(t, position)
 
     def _record(self, t: float, position: NDArray[np.float64]) -> None:
-        """Every slot, where the leader is at ``position`` (stream coordinates) at ``t``."""
+        """Every slot, where the leader is at ``position`` (stream coordinates) at ``t``
+        (:func:`agents.stream_kernels.slots`)."""
         relative = self._relative
         if self._plan is not None:
             slots = self._plan.offsets(t)
             self.leader_slot = slots[self._plan_leader]  # where the sightings expect the leader too
             relative = slots[list(self.robots)] - self.leader_slot
-        if self.leader_path and np.count_nonzero(self.turn):  # not .any(): a third of its cost
-            # The stream's path as this robot sees it is turned by its turn (:meth:`_fit_turn`): so is
-            # each step along it, which the correction would otherwise chase over its time constant.
-            step = _rotate(
-                np.broadcast_to(position - self.leader_path[-1], self.correction.shape), self._into_own
-            )
-            self.correction += _rotate(step, _rotation(np.cos(self.turn), np.sin(self.turn))) - step
-        heading = self._heading + self.turn
-        turned = _rotate(relative, _rotation(np.cos(heading), np.sin(heading))) - self.offset
-        slot = self._start_xy + _rotate(position + turned, self._into_own) + self.correction
+        px, py = position.tolist()
+        last_x, last_y = self.leader_path[-1].tolist() if self.leader_path else (px, py)
+        slot = np.empty_like(self.slot)
+        self._kernels.slots(
+            px,
+            py,
+            last_x,
+            last_y,
+            bool(self.leader_path),
+            self._heading,
+            self.turn,
+            relative,
+            self.offset,
+            self.start,
+            self._own_cos,
+            self._own_sin,
+            self.correction,
+            slot,
+        )
         if self.slots:
             self.slot_velocity = (slot - self.slot) / (t - self.times[-1])
         self.slot = slot
@@ -437,7 +450,6 @@ class FollowerFlock:
         turns.reserve(rows, np.diff(bounds))
         speeds = self.slot_velocity[rows].tolist()
         moving = np.array([math.hypot(vx, vy) > MOVING for vx, vy in speeds], dtype=np.bool_)
-        cos, sin = self._into_own
         see(
             rows,
             now,
@@ -454,8 +466,8 @@ class FollowerFlock:
             self.leader_slot,
             self.start,
             self.offset,
-            cos[:, 0],
-            sin[:, 1],
+            self._own_cos,
+            self._own_sin,
             self.slot,
             self.slot_velocity,
             self.correction,
@@ -483,31 +495,6 @@ class FollowerFlock:
     def close(self) -> None:
         """Stop listening."""
         self._sub.close()
-
-
-_SIGNS = np.array([-1.0, 1.0])
-"""What turns ``(y, x)`` times a sine into the sine's terms of a rotation, ``(−s·y, s·x)``."""
-
-Rotation = tuple[NDArray[np.float64], NDArray[np.float64]]
-"""A rotation (one angle or one a row) as :func:`_rotate` takes it, made by :func:`_rotation`."""
-
-
-def _rotation(c: ArrayLike, s: ArrayLike) -> Rotation:
-    """The rotation by the angle (or the angles, ``(k,)``, one a row) whose cosines are ``c`` and sines
-    ``s``: ``(c, (−s, s))`` shaped to multiply rows of two, made once where the angles are fixed."""
-    c, s = np.asarray(c, dtype=np.float64), np.asarray(s, dtype=np.float64)
-    return c[..., None], s[..., None] * _SIGNS
-
-
-def _rotate(v: NDArray[np.float64], rotation: Rotation) -> NDArray[np.float64]:
-    """Rows of ``v`` (``(k, 2)``) turned by ``rotation`` (:func:`_rotation`): ``(c·x − s·y, s·x + c·y)``.
-
-    Written ``c·(x, y) + (−s, s)·(y, x)``: two products and a sum on whole rows, the same numbers
-    bit for bit (negating is exact, and a sum does not depend on the order of its two terms),
-    in a third of the calls of the column by column form.
-    """
-    c, s = rotation
-    return c * v + s * v[..., ::-1]
 
 
 class FlockSeat:

@@ -1,5 +1,6 @@
-"""The compiled loops of the leader's stream: the eight-star encoder of :mod:`agents.eightstar` and
-the velocity Verlet integrator of :mod:`agents.reconstruct` that rebuilds the stream.
+"""The compiled loops of the leader's stream: the eight-star encoder of :mod:`agents.eightstar`, the
+velocity Verlet integrator of :mod:`agents.reconstruct` that rebuilds the stream, and the followers'
+slots on it (:func:`slots`, :class:`agents.flock.FollowerFlock`'s every sample).
 
 Each relation has one definition here, a plain loop over samples: a batch (an offline analysis, a
 whole recording) runs it over every row at once, a live robot over one preallocated row per
@@ -18,7 +19,7 @@ import math
 
 import numpy as np
 from numba import njit, types
-from numba.types import boolean, float64, int64
+from numba.types import boolean, float64, int64, void
 from numpy.typing import ArrayLike
 
 IN_ROWS = types.Array(float64, 2, "A", readonly=True)
@@ -129,6 +130,63 @@ def verlet(
         position[k, 0], position[k, 1] = state[PX], state[PY]
         velocity[k, 0], velocity[k, 1] = state[VX], state[VY]
     return -1
+
+
+@njit(
+    void(
+        *(float64, float64, float64, float64, boolean, float64),  # the stream now and before, heading
+        *(float64[:], IN_ROWS, float64[:, :], float64[:, :], float64[:], float64[:]),  # the rows' frames
+        *(float64[:, :], float64[:, :]),  # the corrections (updated), the slots (written)
+    ),
+    cache=True,
+)
+def slots(
+    px: float,
+    py: float,
+    last_x: float,
+    last_y: float,
+    moved: bool,
+    heading: float,
+    turn: np.ndarray,
+    relative: np.ndarray,
+    offset: np.ndarray,
+    start: np.ndarray,
+    own_cos: np.ndarray,
+    own_sin: np.ndarray,
+    correction: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    """Every follower's slot, in its own odometry frame, with the leader at ``(px, py)`` in stream
+    coordinates and the stream heading ``heading``: written into ``out``.
+
+    Row ``i``'s slot relative to the leader's, ``relative[i]``, turns by the stream's heading plus
+    the row's own ``turn[i]`` (what its sightings say the stream's heading misses); less its offset
+    ``offset[i]`` and added to the leader's position it is the robot's place in stream coordinates,
+    which turns into its odometry frame by its start heading (``own_cos[i]``, ``own_sin[i]``) and
+    moves to its start ``start[i, :2]``, plus its correction. If the leader ``moved`` from
+    ``(last_x, last_y)`` and any row turns, each row's correction first turns that step by its turn
+    as well (the correction would otherwise chase the turned path over its time constant). Each
+    rotation is ``(c·x − s·y, c·y + s·x)``.
+    """
+    k = turn.shape[0]
+    turning = False
+    for i in range(k):
+        turning = turning or turn[i] != 0.0
+    dx, dy = px - last_x, py - last_y
+    for i in range(k):
+        c, s = own_cos[i], own_sin[i]
+        if moved and turning:
+            step_x, step_y = c * dx - s * dy, c * dy + s * dx
+            ct, st = math.cos(turn[i]), math.sin(turn[i])
+            correction[i, 0] += (ct * step_x - st * step_y) - step_x
+            correction[i, 1] += (ct * step_y + st * step_x) - step_y
+        angle = heading + turn[i]
+        ch, sh = math.cos(angle), math.sin(angle)
+        rx, ry = relative[i, 0], relative[i, 1]
+        qx = px + ((ch * rx - sh * ry) - offset[i, 0])
+        qy = py + ((ch * ry + sh * rx) - offset[i, 1])
+        out[i, 0] = (start[i, 0] + (c * qx - s * qy)) + correction[i, 0]
+        out[i, 1] = (start[i, 1] + (c * qy + s * qx)) + correction[i, 1]
 
 
 def feedback_state() -> np.ndarray:

@@ -169,8 +169,8 @@ def reference_see(flock, turns, seen_at, row, now, seen, slots, tau):
     v = slots - flock.leader_slot
     relative = c * v + np.array([-s, s]) * v[:, ::-1]
     q = ahead + relative - flock.offset[row]
-    cos, sin = flock._into_own
-    expected = flock.start[row, :2] + (cos[row] * q + sin[row] * q[:, ::-1])
+    c0, s0 = flock._own_cos[row], flock._own_sin[row]  # the robot's start heading
+    expected = flock.start[row, :2] + (c0 * q + np.array([-s0, s0]) * q[:, ::-1])
     errors = seen - expected
     near = leader | (np.hypot(*(errors - flock.correction[row]).T) < SEEN_GATE_M)
     if not near.any():
