@@ -42,7 +42,7 @@ from agents.path_heading import PathHeading
 from agents.pursuit import PursuitConfig, PursuitGains, pursuit_command, pursuit_commands
 from agents.reconstruct import VerletStream
 from agents.sighted_turn import SightedTurns
-from agents.sightings import SightingQueue
+from agents.sightings import SightingQueue, Sightings
 from comms import keys
 from comms.bus import Bus
 from comms.wire import Inbox, Key, Kind
@@ -370,7 +370,12 @@ class FollowerFlock:
         this robot not yet in its own). While the stream moves, the sightings
         also fit the robot's turn (:mod:`agents.sighted_turn`).
 
-        Taken at once, in the compiled pass :meth:`flush` runs for a whole cycle's readings.
+        Taken at once, in the compiled pass :meth:`flush` runs for a whole cycle's readings. A robot's
+        own readings come as ranges and bearings (:meth:`queue_readings`), placed before this pass
+        (:func:`agents.sighting_kernels.place`). This entry, for sightings already placed, is kept for
+        the correction's tests (tests/test_correction.py; tests/test_sightings.py against the numpy
+        code it replaced): they say exactly where each robot is seen, not through a pose's cosines
+        and sines, and the placing is tested on its own.
         """
         seen = np.asarray(seen, dtype=np.float64).reshape(-1, 2)
         slots = np.asarray(slots, dtype=np.float64).reshape(-1, 2)
@@ -378,27 +383,13 @@ class FollowerFlock:
         rows, now, tau = np.array([row]), np.array([now], dtype=np.float64), np.array([tau], dtype=np.float64)
         self._take(rows, now, tau, bounds, seen, slots)
 
-    def queue_readings(
-        self,
-        row: int,
-        now: float,
-        pose: ArrayLike,
-        leader: int,
-        slots: ArrayLike,
-        targets: ArrayLike,
-        distances: ArrayLike,
-        bearings: ArrayLike,
-        tau: float,
-    ) -> NDArray[np.float64]:
-        """Robot ``row``'s range-and-bearing sensor read robots ``targets`` at ``distances`` m,
-        ``bearings`` rad at ``now``: queue them, to be taken with the others' at :meth:`flush`.
+    def queue_readings(self, row: int, sightings: Sightings) -> NDArray[np.float64]:
+        """Robot ``row``'s range-and-bearing readings of a cycle (:class:`agents.sightings.Sightings`
+        says what they are): queue them, to be taken with the others' at :meth:`flush`.
 
-        ``pose`` is where the robot thinks it is, ``(x, y, θ)`` in its odometry frame, ``leader``
-        the robot it follows, ``slots`` every robot's slot in the formation's frame by id (a
-        mission's tuple or a plan's array: only the leader's, this robot's and the targets' rows
-        are read). It closes its loop (:meth:`see`) on the leader it follows and on the robots
-        whose slots are nearer the leader's than its own, the ranks ahead of it, and measures its
-        own tracking lag by where its pose puts it (:func:`agents.sighting_kernels.place`).
+        It closes its loop (:meth:`see`) on the leader it follows and on the robots whose slots are
+        nearer the leader's than its own, the ranks ahead of it, and measures its own tracking lag by
+        where its pose puts it (:func:`agents.sighting_kernels.place`).
 
         Returns ``(2,)``: its slot's correction, as it was, until the readings are taken; then
         as they left it. A row queued again before a flush first has the queue taken.
@@ -406,8 +397,7 @@ class FollowerFlock:
         if row in self._sightings:
             self.flush()
         into = self.correction[row].copy()
-        robot = self.robots[row]
-        self._sightings.add(row, robot, now, pose, leader, slots, targets, distances, bearings, tau, into)
+        self._sightings.add(row, self.robots[row], sightings, into)
         return into
 
     def flush(self) -> None:
@@ -536,24 +526,12 @@ class FlockSeat:
         if self.host is not None and not self.flock.active.any():
             self.host.forget(self.flock)
 
-    def see_robots(
-        self,
-        now: float,
-        pose: ArrayLike,
-        leader: int,
-        slots: ArrayLike,
-        targets: ArrayLike,
-        distances: ArrayLike,
-        bearings: ArrayLike,
-        tau: float,
-    ) -> NDArray[np.float64]:
-        """This robot's range-and-bearing readings, queued on its flock
-        (:meth:`FollowerFlock.queue_readings`, which says what the arguments are) and taken with
-        the other seats' when the host flushes (:meth:`agents.hosting.FlockHost.flush`). Returns
-        ``(2,)``, its slot's correction once they are taken."""
-        return self.flock.queue_readings(
-            self.row, now, pose, leader, slots, targets, distances, bearings, tau
-        )
+    def see_robots(self, sightings: Sightings) -> NDArray[np.float64]:
+        """This robot's range-and-bearing readings of a cycle, queued on its flock
+        (:meth:`FollowerFlock.queue_readings`) and taken with the other seats' when the host flushes
+        (:meth:`agents.hosting.FlockHost.flush`). Returns ``(2,)``, its slot's correction once they
+        are taken."""
+        return self.flock.queue_readings(self.row, sightings)
 
     @property
     def correction(self) -> NDArray[np.float64]:

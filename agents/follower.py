@@ -33,6 +33,7 @@ from numpy.typing import ArrayLike, NDArray
 from agents.eightstar import StarCodec
 from agents.flock import MOVING, FollowerFlock
 from agents.pursuit import PursuitConfig
+from agents.sightings import Sightings
 from comms.bus import Bus
 
 __all__ = ["MOVING", "FollowerBrain"]
@@ -100,21 +101,11 @@ class FollowerBrain(FollowerFlock):
         """This follower's slot at every sample received, ``(2,)`` each, in its odometry frame."""
         return [slot[0] for slot in self.slots]
 
-    def see_robots(
-        self,
-        now: float,
-        pose: ArrayLike,
-        leader: int,
-        slots: ArrayLike,
-        targets: ArrayLike,
-        distances: ArrayLike,
-        bearings: ArrayLike,
-        tau: float,
-    ) -> NDArray[np.float64]:
-        """This robot's range-and-bearing readings (:meth:`FollowerFlock.queue_readings` says what
-        the arguments are), taken at once: its own flock of one, in the pass a host runs for many
+    def see_robots(self, sightings: Sightings) -> NDArray[np.float64]:
+        """This robot's range-and-bearing readings of a cycle (:meth:`FollowerFlock.queue_readings`),
+        taken at once: its own flock of one, in the pass a host runs for many
         (:meth:`FollowerFlock.flush`). Returns ``(2,)``, its slot's correction as they left it."""
-        correction = self.queue_readings(0, now, pose, leader, slots, targets, distances, bearings, tau)
+        correction = self.queue_readings(0, sightings)
         self.flush()
         return correction
 

@@ -41,6 +41,7 @@ from agents.messages import SymbolMessage
 from agents.path_heading import PathHeading
 from agents.pursuit import PursuitConfig
 from agents.role import HandoverPolicy, Role
+from agents.sightings import Sightings
 from comms import keys
 from comms.bus import Bus
 from comms.wire import RESERVED_SENDER, Frame, Inbox, Key, Kind, encode
@@ -331,7 +332,9 @@ class RobotAgent:
         the leader it follows, and the robots whose slots are nearer the
         leader's than its own (the ranks ahead of it, which see the leader or
         ranks ahead of them in turn; a rank behind would feed its own error
-        back). Without ``config.correction_tau`` readings are not used.
+        back). Without ``config.correction_tau`` readings are not used. It hands them on as one
+        :class:`agents.sightings.Sightings`, with where it thinks it is (:attr:`pose`), whom it
+        follows and the slots (:meth:`slots`).
 
         A hosted follower (a seat of its host's flock) hands them to its host, which takes a
         cycle's readings of all its robots together when flushed
@@ -343,7 +346,7 @@ class RobotAgent:
         if tau is None or follower is None or leader is None or self._odometry is None:
             return
         self._correction = follower.see_robots(
-            t, self.pose, leader, self.slots(t), targets, distances, bearings, tau
+            Sightings(t, self.pose, leader, self.slots(t), targets, distances, bearings, tau)
         )
 
     @property

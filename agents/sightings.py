@@ -1,8 +1,8 @@
 """A cycle's range-and-bearing readings of a flock's robots, queued until the flock takes them together.
 
 Each robot's brain decides for itself what it hands on (:meth:`agents.robot.RobotAgent.on_range_bearing`:
-its own pose, whom it follows, its own slots); what it sees is then where it sees it, and the
-correction each row makes is independent of every other row's
+its own pose, whom it follows, its own slots), in one :class:`Sightings` a cycle; what it sees is
+then where it sees it, and the correction each row makes is independent of every other row's
 (:meth:`agents.flock.FollowerFlock.see`). So a host that hosts many robots' followers in one
 flock queues their readings as they come and takes them all in one pass
 (:meth:`agents.flock.FollowerFlock.flush`): two compiled calls for the whole flock
@@ -16,6 +16,28 @@ from itertools import chain
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+
+
+@dataclass(frozen=True, slots=True)
+class Sightings:
+    """One cycle of a follower's range-and-bearing sensor, as its brain hands it on: at ``now`` it read
+    robots ``targets`` (ids) at ``distances`` m, ``bearings`` rad, from ``pose``, where it thinks it
+    is (``(x, y, θ)`` in its odometry frame), following ``leader``; ``slots`` is every robot's slot
+    in the formation's frame by id (a mission's tuple or a plan's array: only the leader's, this
+    robot's and the targets' are read); its correction closes over ``tau`` s.
+
+    Made for every robot every cycle and read once, where it is queued (:meth:`SightingQueue.add`),
+    so it is not validated: the arrays are the caller's, not copied (views of a simulator's readings).
+    """
+
+    now: float
+    pose: ArrayLike
+    leader: int
+    slots: ArrayLike
+    targets: ArrayLike
+    distances: ArrayLike
+    bearings: ArrayLike
+    tau: float
 
 
 @dataclass(frozen=True)
@@ -40,7 +62,8 @@ class SightingQueue:
     loop on it, and on itself where its pose puts it (its slot NaN, :data:`agents.flock.OWN`).
 
     >>> queue = SightingQueue()
-    >>> queue.add(0, 1, 0.0, (0, 0, 0), 0, [[0, 0], [-1, 0]], [0], [1.0], [0.0], 1.0, np.zeros(2))
+    >>> sightings = Sightings(0.0, (0, 0, 0), 0, [[0, 0], [-1, 0]], [0], [1.0], [0.0], 1.0)
+    >>> queue.add(0, 1, sightings, np.zeros(2))
     >>> placed = queue.take()
     >>> placed.seen.tolist(), placed.slots.tolist()
     ([[1.0, 0.0], [0.0, 0.0]], [[0.0, 0.0], [nan, nan]])
@@ -70,36 +93,21 @@ class SightingQueue:
     def __contains__(self, row: int) -> bool:
         return row in self._queued
 
-    def add(
-        self,
-        row: int,
-        robot: int,
-        now: float,
-        pose: ArrayLike,
-        leader: int,
-        slots: ArrayLike,
-        targets: ArrayLike,
-        distances: ArrayLike,
-        bearings: ArrayLike,
-        tau: float,
-        into: NDArray[np.float64],
-    ) -> None:
-        """Row ``row`` (robot ``robot``, following ``leader``) read ``targets`` at ``distances`` m,
-        ``bearings`` rad at ``now``, from where it thinks it is, ``pose``; ``slots`` is every robot's
-        slot by id (only the leader's, its own and the targets' are read, now). ``into`` gets its
-        correction once taken."""
-        ids = np.asarray(targets, dtype=np.int64).tolist()
+    def add(self, row: int, robot: int, sightings: Sightings, into: NDArray[np.float64]) -> None:
+        """Row ``row`` (robot ``robot``) read ``sightings``; ``into`` gets its correction once taken."""
+        ids = np.asarray(sightings.targets, dtype=np.int64).tolist()
+        slots = sightings.slots
         self._queued.add(row)
         self._rows.append(row)
         self._robots.append(robot)
-        self._leaders.append(leader)
-        self._now.append(now)
-        self._tau.append(tau)
-        self._poses += np.asarray(pose, dtype=np.float64).reshape(3).tolist()
-        self._table += [slots[k] for k in (leader, robot, *ids)]
+        self._leaders.append(sightings.leader)
+        self._now.append(sightings.now)
+        self._tau.append(sightings.tau)
+        self._poses += np.asarray(sightings.pose, dtype=np.float64).reshape(3).tolist()
+        self._table += [slots[k] for k in (sightings.leader, robot, *ids)]
         self._targets += ids
-        self._distances.append(np.asarray(distances, dtype=np.float64))
-        self._bearings.append(np.asarray(bearings, dtype=np.float64))
+        self._distances.append(np.asarray(sightings.distances, dtype=np.float64))
+        self._bearings.append(np.asarray(sightings.bearings, dtype=np.float64))
         self._counts.append(len(ids))
         self._into.append(into)
 

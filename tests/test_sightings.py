@@ -19,7 +19,7 @@ from agents.leader import LeaderBrain, symbols_key
 from agents.pursuit import PursuitConfig
 from agents.sighted_turn import SightedTurns
 from agents.sighting_kernels import SEEN_GATE_M, SEEN_STALE_S, TURN_SPREAD, TURN_TRAVEL, fit_turn
-from agents.sightings import SightingQueue
+from agents.sightings import SightingQueue, Sightings
 from comms.bus import LocalNetwork
 
 PERIOD = 0.1
@@ -55,9 +55,8 @@ def test_placed_sightings_are_the_references(seed, n, robots, as_tuples):
         targets = np.sort(gen.choice(n, gen.integers(0, n + 1), replace=False))
         distances, bearings = gen.uniform(0, 20, len(targets)), gen.uniform(-np.pi, np.pi, len(targets))
         pose = gen.normal(0, 10, 3)
-        queue.add(
-            row, int(robot), 1.0, pose, int(leader), slots, targets, distances, bearings, 1.0, np.zeros(2)
-        )
+        sightings = Sightings(1.0, pose, int(leader), slots, targets, distances, bearings, 1.0)
+        queue.add(row, int(robot), sightings, np.zeros(2))
         wanted.append(reference_ahead_sightings(pose, robot, leader, slots, targets, distances, bearings))
     placed = queue.take()
     assert not len(queue) and placed.rows.tolist() == list(range(robots))
@@ -311,8 +310,9 @@ def test_a_hosted_flock_takes_its_robots_readings_as_each_robot_alone(seed):
             _, distances, bearings = readings = _readings(gen, n)
             gap = brain._stream.position + gen.normal(0, 0.05, 2) - pose[:2]  # the leader, about where it is
             distances[0], bearings[0] = math.hypot(*gap), math.atan2(gap[1], gap[0]) - pose[2]
-            handed.append(seat.see_robots(t, pose, 0, slots, *readings, tau=1.0))
-            alone = brain.see_robots(t, pose, 0, slots, *readings, tau=1.0)
+            sightings = Sightings(t, pose, 0, slots, *readings, tau=1.0)
+            handed.append(seat.see_robots(sightings))
+            alone = brain.see_robots(sightings)
             assert np.array_equal(alone, brain.correction[0])
         host.flush()
         for seat, brain, correction in zip(seats, lone, handed, strict=True):
@@ -337,9 +337,9 @@ def test_a_robots_readings_wait_for_the_flush_and_a_second_cycles_first_takes_th
     readings = [_readings(gen, 4) for _ in range(2)]
     pose = (*(flock.slot[0] + 0.05), 0.01)
     before = flock.correction.copy()
-    handed = flock.queue_readings(0, t, pose, 0, slots, *readings[0], tau=0.5)
+    handed = flock.queue_readings(0, Sightings(t, pose, 0, slots, *readings[0], tau=0.5))
     assert np.array_equal(flock.correction, before) and np.array_equal(handed, before[0])
-    flock.queue_readings(0, t + 0.1, pose, 0, slots, *readings[1], tau=0.5)
+    flock.queue_readings(0, Sightings(t + 0.1, pose, 0, slots, *readings[1], tau=0.5))
     assert not np.array_equal(handed, before[0])
     assert np.array_equal(handed, twin_taken(twin, t, pose, slots, readings[0]))
     flock.flush()
@@ -349,7 +349,7 @@ def test_a_robots_readings_wait_for_the_flush_and_a_second_cycles_first_takes_th
 
 def twin_taken(flock, t, pose, slots, readings):
     """``readings`` of row 0 queued and taken at once: its correction."""
-    correction = flock.queue_readings(0, t, pose, 0, slots, *readings, tau=0.5)
+    correction = flock.queue_readings(0, Sightings(t, pose, 0, slots, *readings, tau=0.5))
     flock.flush()
     return correction
 
@@ -365,7 +365,7 @@ def test_a_seats_readings_wait_for_its_flocks_flush():
         flock.receive()
     seat = FlockSeat(flock, 1)
     before = flock.correction.copy()
-    seat.see_robots(t, (*flock.slot[1], 0.0), 0, slots, [0], [3.0], [0.0], tau=0.5)
+    seat.see_robots(Sightings(t, (*flock.slot[1], 0.0), 0, slots, [0], [3.0], [0.0], tau=0.5))
     assert np.array_equal(flock.correction, before)
     flock.flush()
     assert not np.array_equal(flock.correction[1], before[1])

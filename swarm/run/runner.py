@@ -48,6 +48,7 @@ from agents.leader import symbols_key
 from agents.pursuit import PursuitGains, pursuit_commands
 from agents.reassign import SlotPlan
 from agents.robot import RobotAgent
+from agents.sightings import Sightings
 from comms.bus import Bus, LocalNetwork
 from comms.faults import FaultSpec, FaultyBus, robot_from_key
 from comms.wire import RunKey, authenticated
@@ -579,28 +580,19 @@ class Run:
         poses = None if self.flock is None else self.own_poses()  # the hosted followers' own, once
         for observer in np.flatnonzero((bounds[1:] > bounds[:-1]) & alive).tolist():
             lo, hi = bounds[observer], bounds[observer + 1]
+            targets, distances, bearings = r.target[lo:hi], r.range[lo:hi], r.bearing[lo:hi]
             if observer in self.agents:
-                self.agents[observer].on_range_bearing(
-                    world.t, r.target[lo:hi], r.range[lo:hi], r.bearing[lo:hi]
-                )
+                self.agents[observer].on_range_bearing(world.t, targets, distances, bearings)
             elif self.flock is not None:  # a hosted follower of the one leader (leadership off)
-                readings = r.target[lo:hi], r.range[lo:hi], r.bearing[lo:hi]
-                self._hosted_sees(observer, poses[observer], *readings, tau)
+                # its brain's part, as RobotAgent.on_range_bearing, from where it thinks it is (own_poses)
+                seen = Sightings(
+                    world.t, poses[observer], self.lead, self.offsets, targets, distances, bearings, tau
+                )
+                self.flock.queue_readings(int(self._row_of[observer]), seen)
         if self.host is not None:
             self.host.flush()
         if self.flock is not None:
             self.flock.flush()
-
-    def _hosted_sees(
-        self, robot: int, pose: NDArray[np.float64], targets, distances, bearings, tau: float
-    ) -> None:
-        """A hosted follower's brain takes its readings (as :meth:`RobotAgent.on_range_bearing`), from
-        ``pose``, where it thinks it is (:meth:`own_poses`): queued on the hosted flock, taken when
-        :meth:`_sense` flushes it."""
-        row = int(self._row_of[robot])
-        self.flock.queue_readings(
-            row, self.world.t, pose, self.lead, self.offsets, targets, distances, bearings, tau
-        )
 
     def _track(
         self,
