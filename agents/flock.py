@@ -164,7 +164,7 @@ class FollowerFlock:
         # made when the first sightings are taken, after the flock has drained (no robot joins then).
         self._seen_at: NDArray[np.float64] | None = None
         self._turns: SightedTurns | None = None
-        self._sightings = SightingQueue()  # the readings handed in this cycle, until flushed
+        self._queue = SightingQueue()  # the readings handed in this cycle, until flushed
         self._plan: SlotPlan | None = None  # a front handover's plan of the slots, and whose it is
         self._plan_leader = 0
 
@@ -394,19 +394,19 @@ class FollowerFlock:
         Returns ``(2,)``: its slot's correction, as it was, until the readings are taken; then
         as they left it. A row queued again before a flush first has the queue taken.
         """
-        if row in self._sightings:
+        if row in self._queue:
             self.flush()
         into = self.correction[row].copy()
-        self._sightings.add(row, self.robots[row], sightings, into)
+        self._queue.add(row, self.robots[row], sightings, into)
         return into
 
     def flush(self) -> None:
         """Take every reading queued since the last flush (:meth:`queue_readings`), all rows in one
         compiled pass: the same corrections, turns and slots, bit for bit, as taking each row's
         readings in turn (a row's correction reads and writes only its own row)."""
-        if not len(self._sightings):
+        if not len(self._queue):
             return
-        taken = self._sightings.take()
+        taken = self._queue.take()
         self._take(taken.rows, taken.now, taken.tau, taken.bounds, taken.seen, taken.slots)
         for into, correction in zip(taken.into, self.correction[taken.rows], strict=True):
             into[:] = correction
