@@ -244,9 +244,9 @@ def test_the_compiled_kernels_load_where_they_are_needed_before_any_clock():
     an agent process has its pursuit's and its stream's kernels before its clock starts (with
     leadership its robot may first follow mid-run), if its robot fuses its odometry, the
     filters', and with front handovers the assignment solver (scipy.optimize, which nothing
-    else imports: it costs every command a few tenths of a second); a world process of a scenario with the sensor (relay) has the sensor's (on a fresh
-    install compiling them takes seconds, which a real-time robot or a paced world must not spend
-    at its first reading)."""
+    else imports: it costs every command a few tenths of a second); a world process of a
+    scenario with the sensor (relay) has the sensor's (on a fresh install compiling them takes
+    seconds, which a real-time robot or a paced world must not spend at its first reading)."""
     import subprocess
     import sys
 
