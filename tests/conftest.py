@@ -66,9 +66,10 @@ KERNELS = (
     "agents.pursuit_kernels",
     "agents.stream_kernels",
     "agents.sighting_kernels",
+    "swarm.env.kernels",
 )
 """The numba modules: each compiles its kernels when first imported after a fresh clone or an edit
-(about 5, 5, 3–5, 0.5, 0.5 and 3–4 s of CPU on this machine, two compiling at once), then loads
+(about 5, 5, 3–5, 0.5, 0.5–1, 3–4 and 1–2 s of CPU on this machine, two compiling at once), then loads
 them from numba's cache beside it (under a second). Each worker takes them in its own turn of this
 order (:func:`pytest_configure`), passing over one that another worker is compiling and coming
 back to it: two workers split the compiling (about 13 s of a fresh clone's run, 2026-12-18), each

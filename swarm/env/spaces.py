@@ -222,10 +222,9 @@ class Observer:
     Positions are relative to the robot, in its own frame, divided by ``distance``
     (m); velocities are divided by its top speed, its yaw rate by its fastest
     turn; everything is clipped to ``[-1, 1]``. Missing neighbours (fewer robots
-    than ``neighbours``) are zeros with ``present = 0``. What does not change in
-    an episode (the scales, the constant columns) is laid out once here, and the
-    vectors are complex numbers, so turning all of them into the robots' frames
-    is one multiplication: a step costs a few dozen numpy calls whatever ``n``.
+    than ``neighbours``) are zeros with ``present = 0``. The rows are written by one
+    compiled loop (:func:`swarm.env.kernels.observe`); the neighbours are found here
+    (:func:`nearest`, or the sensor's :func:`sighted`).
 
     Args:
         scale: the robots' limits.
@@ -235,18 +234,17 @@ class Observer:
     """
 
     def __init__(self, scale: ActionScale, distance: float, window: int, neighbours: int) -> None:
+        from swarm.env import kernels  # numba: loaded with the first observer, not with the registry
+
         n = len(scale.v_max)
         self.n, self.window, self.neighbours = n, window, neighbours
         self.near = min(neighbours, n - 1)
-        self.vectors = 3 + window + neighbours  # velocity, slot, slot velocity, path, neighbours
-        self.factor = np.full((n, self.vectors), 1.0 / distance)
-        self.factor[:, 0] = self.factor[:, 2] = 1.0 / scale.v_max
-        self.inverse_yaw = 1.0 / scale.yaw_max
         self.size = len(observation_fields(window, neighbours))
-        # float32 from the start: clipping commutes with rounding to float32, so nothing is lost.
-        self.constant = np.zeros((n, self.size), dtype=np.float32)
-        self.constant[:, 2 * self.vectors + 6] = scale.is_ackermann
-        self.constant[:, 2 * self.vectors + 7 : 2 * self.vectors + 7 + self.near] = 1.0
+        self._kernel = kernels.observe
+        self._inverse_speed = 1.0 / np.asarray(scale.v_max, dtype=np.float64)
+        self._inverse_yaw = 1.0 / np.asarray(scale.yaw_max, dtype=np.float64)
+        self._inverse_distance = 1.0 / float(distance)
+        self._is_ackermann = np.asarray(scale.is_ackermann, dtype=bool)
 
     def __call__(self, s: Situation) -> NDArray[np.float32]:
         """The observations of ``s``, one row per robot, float32.
@@ -256,60 +254,40 @@ class Observer:
         ``s`` has them (:func:`sighted`); else where they truly are from it, in
         its true body frame: what a perfect sensor with no range limit measures.
         """
-        w, v, near = self.window, self.vectors, self.near
-        here, heading, velocity, yaw_rate, slot, slot_velocity, path, there, facing = self._views(s)
-        vectors = np.zeros((self.n, v), dtype=np.complex128)  # x + iy, in the world frame for now
-        vectors[:, 0] = velocity
-        vectors[:, 1] = slot - here
-        vectors[:, 2] = slot_velocity
-        vectors[:, 3 : 3 + w] = path - here[:, None]
-        turn = np.exp(-1j * heading)  # multiplying by it turns a world vector into the robot's frame
-        own = 3 + w
-        if s.sightings is not None:  # in the body frame already
-            vectors[:, :own] *= turn[:, None] * self.factor[:, :own]
-            vectors[:, own : own + near] = s.sightings[0][:, :near] * self.factor[:, own : own + near]
-        else:
-            if near:
-                vectors[:, own : own + near] = nearest(there, near)[1]
-            if facing is heading:  # perfect odometry: one frame for every vector
-                vectors *= turn[:, None] * self.factor
-            else:
-                vectors[:, :own] *= turn[:, None] * self.factor[:, :own]
-                vectors[:, own:] *= np.exp(-1j * facing)[:, None] * self.factor[:, own:]
-        out = self.constant.copy()
         if s.sightings is not None:
-            out[:, 2 * v + 7 : 2 * v + 7 + near] = s.sightings[1][:, :near]
-        out[:, : 2 * v] = vectors.view(np.float64)
-        out[:, 2 * v] = yaw_rate * self.inverse_yaw
-        out[:, 2 * v + 1] = turn.real
-        out[:, 2 * v + 2] = -turn.imag
-        out[:, 2 * v + 3] = s.is_leader
-        out[:, 2 * v + 4] = s.is_controlled
-        out[:, 2 * v + 5] = s.is_alive
-        return np.clip(out, -1.0, 1.0, out=out)
-
-    @staticmethod
-    def _views(s: Situation) -> tuple[NDArray, ...]:
-        """``s``'s positions and velocities as complex numbers, its headings and yaw rates.
-
-        Views where the arrays are laid out in C order (an environment's are), copies otherwise.
-        """
-        pose, velocity, slot, slot_velocity, path, true_pose = (
-            np.ascontiguousarray(a, dtype=np.float64)
-            for a in (s.odometry_pose, s.odometry_velocity, s.slot, s.slot_velocity, s.path, s.pose)
+            near = _pairs(s.sightings[0][:, : self.near])
+            present = s.sightings[1]
+        else:
+            near = _pairs(nearest(_complex(s.pose), self.near)[1])
+            present = np.ones((self.n, 0), dtype=bool)  # unread: every neighbour found is there
+        out = np.empty((self.n, self.size), dtype=np.float32)
+        self._kernel(
+            s.odometry_pose,
+            s.odometry_velocity,
+            s.slot,
+            s.slot_velocity,
+            s.path,
+            s.pose[:, 2],
+            near,
+            s.sightings is not None,
+            present,
+            s.is_leader,
+            s.is_controlled,
+            s.is_alive,
+            self._is_ackermann,
+            self._inverse_speed,
+            self._inverse_yaw,
+            self._inverse_distance,
+            out,
         )
-        views = (
-            _complex(pose),
-            pose[:, 2],
-            _complex(velocity),
-            velocity[:, 2],
-            _complex(slot),
-            _complex(slot_velocity),
-            path.view(np.complex128)[..., 0],
-        )
-        return views + (views[:2] if true_pose is pose else (_complex(true_pose), true_pose[:, 2]))
+        return out
+
+
+def _pairs(z: ComplexArray) -> FloatArray:
+    """``(n, k)`` complex numbers as ``(n, k, 2)`` pairs ``(x, y)``: a view where they are contiguous."""
+    return np.ascontiguousarray(z).view(np.float64).reshape(*z.shape, 2)
 
 
 def _complex(xy: FloatArray) -> ComplexArray:
     """The first two columns of ``(n, ≥ 2)`` rows as ``(n,)`` complex ``x + iy``: a view, no copy."""
-    return xy[:, :2].view(np.complex128)[:, 0]
+    return np.ascontiguousarray(xy[:, :2]).view(np.complex128)[:, 0]
