@@ -559,11 +559,12 @@ def test_the_env_bench_times_fast_physics_and_ours_batched_over_the_cores():
     result = bench_env((3,), seconds=0.05, physics="fast", batch=(2,))
     row = result["sizes"][0]
     assert row["physics"] == "fast" and row["dt"] == 0.1 and row["ticks"] == 1  # one tick is MPE's dt
-    (batched,) = row["batched"]
-    assert batched["copies"] == 2 and batched["workers"] == min(2, os.cpu_count())
-    assert batched["env_steps"] % 2 == 0 and batched["env_steps_per_s"] > 0 and batched["ratio_mpe"] > 0
+    assert [b["via"] for b in row["batched"]] == ["supersuit", "swarm"]  # SuperSuit's and ours, side by side
+    for batched in row["batched"]:
+        assert batched["copies"] == 2 and batched["workers"] == min(2, os.cpu_count())
+        assert batched["env_steps"] % 2 == 0 and batched["env_steps_per_s"] > 0 and batched["ratio_mpe"] > 0
     shown = format_env(result)
-    assert "physics: fast" in shown and "ours batched" in shown
+    assert "physics: fast" in shown and "ours batched" in shown and "swarm.env.vector_env" in shown
 
 
 @pytest.mark.skipif(not hasattr(pettingzoo, "register"), reason="PettingZoo before 1.28 has no registry")

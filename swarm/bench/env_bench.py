@@ -152,43 +152,62 @@ class _TimedVmas(_Timed):
 
 
 class _TimedBatch(_Timed):
-    """``copies`` of ours stepped together in SuperSuit's vector env, over ``workers`` processes.
+    """``copies`` of ours stepped together in a vector env, over ``workers`` processes.
 
-    The way RL libraries batch a PettingZoo env (``pettingzoo_env_to_vec_env_v1`` then
-    ``concat_vec_envs_v1``: every agent of every copy one row, the copies split between worker
-    processes), so that both cores step copies as VMAS's batch does.
+    ``via`` ``supersuit``: the way RL libraries batch a PettingZoo env (``pettingzoo_env_to_vec_env_v1``
+    then ``concat_vec_envs_v1``: every agent of every copy one row, the copies split between worker
+    processes); ``swarm``: ours, the same rows and numbers (:mod:`swarm.env.vector_env`). Both
+    cores step copies, as VMAS's batch does.
     """
 
     def __init__(
-        self, scenario: str, n: int, ticks: int, physics: str, copies: int, workers: int, pool: int, seed: int
+        self,
+        scenario: str,
+        n: int,
+        ticks: int,
+        physics: str,
+        copies: int,
+        workers: int,
+        pool: int,
+        seed: int,
+        via: str,
     ) -> None:
-        try:
-            import supersuit
-        except ImportError:
-            raise SystemExit("swarm bench env --batch needs SuperSuit: pip install '.[bench]'") from None
-        one = supersuit.pettingzoo_env_to_vec_env_v1(_ours(scenario, n, ticks, physics))
-        env = supersuit.concat_vec_envs_v1(one, copies, num_cpus=workers, base_class="gymnasium")
+        if via == "supersuit":
+            try:
+                import supersuit
+            except ImportError:
+                raise SystemExit("swarm bench env --batch needs SuperSuit: pip install '.[bench]'") from None
+            one = supersuit.pettingzoo_env_to_vec_env_v1(_ours(scenario, n, ticks, physics))
+            env = supersuit.concat_vec_envs_v1(one, copies, num_cpus=workers, base_class="gymnasium")
+        else:
+            from swarm.env.vector_env import vector_env
+
+            env = vector_env(scenario, copies, workers, **_options(n, ticks, physics))
         env.reset(seed=seed)
         rng = np.random.default_rng(seed)
         rows = env.num_envs  # agents × copies
         super().__init__(
             env, [rng.uniform(-1.0, 1.0, (rows, 2)).astype(np.float32) for _ in range(pool)], copies
         )
-        self.workers = workers
+        self.workers, self.via = workers, via
+
+
+def _options(n: int, ticks: int, physics: str = "scenario") -> dict[str, Any]:
+    """The environment's options the bench times it with."""
+    return {
+        "robots": n,
+        "ticks": ticks,
+        "physics": physics,
+        "max_cycles": MAX_STEPS // (2 * ticks),  # never reached: no reset inside the timing
+        "collision_limit": None,
+        "lost_distance": None,
+    }
 
 
 def _ours(scenario: str, n: int, ticks: int, physics: str = "scenario") -> Any:
     from swarm.env import parallel_env
 
-    return parallel_env(
-        scenario,
-        robots=n,
-        ticks=ticks,
-        physics=physics,
-        max_cycles=MAX_STEPS // (2 * ticks),  # never reached: no reset inside the timing
-        collision_limit=None,
-        lost_distance=None,
-    )
+    return parallel_env(scenario, **_options(n, ticks, physics))
 
 
 def bench_size(
@@ -230,9 +249,10 @@ def bench_size(
         batches = [] if vmas is None else [_TimedVmas(vmas, n, envs, 16, seed) for envs in vmas_envs]
         workers = os.cpu_count() or 1
         for copies in batch:
-            ours_batches.append(
-                _TimedBatch(scenario, n, ticks, physics, copies, min(workers, copies), 16, seed)
-            )
+            for via in ("supersuit", "swarm"):
+                ours_batches.append(
+                    _TimedBatch(scenario, n, ticks, physics, copies, min(workers, copies), 16, seed, via)
+                )
         run = ours_env.run
         inner = run.step
         sim_ns = [0]
@@ -268,6 +288,7 @@ def bench_size(
     ]
     batch_rows = [
         {
+            "via": b.via,
             "copies": b.copies,
             "workers": b.workers,
             "env_steps": b.steps,
@@ -417,11 +438,13 @@ def format_env(result: dict) -> str:
         vmas_envs = sorted({envs for r, _ in batched for envs in r["batched"][0]["ratio_vmas"]})
         lines += [
             "",
-            "ours batched: B copies in SuperSuit's vector env (concat_vec_envs_v1), split between "
-            "worker processes; env-steps/s = batch steps × B; at equal simulated time",
+            "ours batched: B copies in a vector env, SuperSuit's (concat_vec_envs_v1) and ours "
+            "(swarm.env.vector_env), split between worker processes; env-steps/s = batch steps × B; "
+            "at equal simulated time",
             table(
                 [
                     "N",
+                    "vector env",
                     "B",
                     "workers",
                     "ours env-steps/s",
@@ -431,6 +454,7 @@ def format_env(result: dict) -> str:
                 [
                     [
                         f"{r['n']:,}",
+                        b["via"],
                         f"{b['copies']:,}",
                         f"{b['workers']}",
                         f"{b['env_steps_per_s']:,.0f}",
@@ -485,7 +509,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=sizes_type(1, "16", "copy"),
         default=(),
         metavar="B,B,...",
-        help="also time ours as B copies in SuperSuit's vector env over every core (default: not)",
+        help="also time ours as B copies in SuperSuit's vector env and in ours (swarm.env.vector_env), "
+        "over every core (default: not)",
     )
     parser.add_argument("--json", type=Path, help="also write the results to this JSON file")
 
