@@ -76,6 +76,7 @@ def test_bad_arguments_and_bad_actions_are_errors_that_name_them_and_close_is_fi
     workers = list(envs._workers)
     try:
         envs.reset(seed=0)
+        assert envs.env_is_wrapped(object) == [False] * 6
         with pytest.raises(ValueError, match="6 rows of two finite numbers"):
             envs.step(np.zeros((5, 2)))
         with pytest.raises(ValueError, match="finite"):

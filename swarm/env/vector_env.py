@@ -7,7 +7,8 @@ next episode at once (its last observation in its agents' infos, ``terminal_obse
 copy ``i`` of ``reset(seed=s)`` is seeded ``s + i``. Each worker process hosts a share of the copies
 and steps them one after the other through the environment's own API; the actions, observations,
 rewards and flags cross between the processes in shared memory, so a step costs the parent two
-messages per worker, not a pickle of every array. SuperSuit's wrappers cost about a third of a
+messages per worker, not a pickle of every array. It answers SuperSuit's vector env's protocol
+(``step_async``/``step_wait``, ``env_is_wrapped``, ``num_envs``, one agent's spaces). SuperSuit's wrappers cost about a third of a
 step at ten agents and its workers gained nothing on two cores (docs/benchmarks.md).
 
 This is not VMAS's batching (one kernel call per stage for every copy): each copy is still a
@@ -53,6 +54,7 @@ class SwarmVectorEnv:
         num_envs: rows of a batch, ``copies × agents``.
         observation_space, action_space: one agent's (every agent's is the same).
         agents: ``possible_agents`` of one copy, the order of each copy's rows.
+        metadata, render_mode: the environment's metadata; ``None`` (a vector env does not draw).
 
     Raises:
         ValueError: bad ``copies`` or ``workers``, or options the environment refuses.
@@ -67,6 +69,8 @@ class SwarmVectorEnv:
         self.agents = list(probe.possible_agents)
         self.observation_space: spaces.Box = probe.observation_space(self.agents[0])
         self.action_space: spaces.Box = probe.action_space(self.agents[0])
+        self.metadata = probe.metadata
+        self.render_mode = None  # no drawing: render one environment of its own to watch it
         probe.close()
         self.copies, self.per_copy = copies, len(self.agents)
         self.num_envs = copies * self.per_copy
@@ -128,7 +132,8 @@ class SwarmVectorEnv:
     def step(
         self, actions: ArrayLike
     ) -> tuple[NDArray[np.float32], NDArray[np.float32], NDArray[np.uint8], NDArray[np.uint8], list[dict]]:
-        """Step every copy with its rows of ``actions`` (``(num_envs, 2)``).
+        """Step every copy with its rows of ``actions`` (``(num_envs, 2)``): :meth:`step_async`, then
+        :meth:`step_wait`.
 
         Returns:
             ``(observations, rewards, terminations, truncations, infos)`` as SuperSuit's vector env
@@ -139,6 +144,11 @@ class SwarmVectorEnv:
         Raises:
             ValueError: ``actions`` not ``(num_envs, 2)`` finite numbers.
         """
+        self.step_async(actions)
+        return self.step_wait()
+
+    def step_async(self, actions: ArrayLike) -> None:
+        """Hand the workers ``actions`` and let them step (the caller may work meanwhile)."""
         a = np.asarray(actions, dtype=np.float32)
         if a.shape != (self.num_envs, 2) or not np.isfinite(a).all():
             raise ValueError(
@@ -147,6 +157,11 @@ class SwarmVectorEnv:
         self._arrays["actions"][:] = a
         for pipe in self._pipes:
             pipe.send(("step", None))
+
+    def step_wait(
+        self,
+    ) -> tuple[NDArray[np.float32], NDArray[np.float32], NDArray[np.uint8], NDArray[np.uint8], list[dict]]:
+        """What the step :meth:`step_async` started returns (see :meth:`step`)."""
         infos = self._gather()
         out = self._arrays
         return (
@@ -156,6 +171,10 @@ class SwarmVectorEnv:
             out["truncations"].copy(),
             infos,
         )
+
+    def env_is_wrapped(self, wrapper_class: type, indices: Any = None) -> list[bool]:
+        """No row is a wrapped gymnasium env (SuperSuit's vector env answers the same)."""
+        return [False] * self.num_envs
 
     def _gather(self) -> list[dict]:
         """Every worker's answer, in the order of the rows; a worker's failure raised here."""
