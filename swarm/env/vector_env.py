@@ -7,9 +7,10 @@ next episode at once (its last observation in its agents' infos, ``terminal_obse
 copy ``i`` of ``reset(seed=s)`` is seeded ``s + i``. Each worker process hosts a share of the copies
 and steps them one after the other through the environment's own API; the actions, observations,
 rewards and flags cross between the processes in shared memory, so a step costs the parent two
-messages per worker, not a pickle of every array. It answers SuperSuit's vector env's protocol
-(``step_async``/``step_wait``, ``env_is_wrapped``, ``num_envs``, one agent's spaces). SuperSuit's wrappers cost about a third of a
-step at ten agents and its workers gained nothing on two cores (docs/benchmarks.md).
+messages per worker, not a pickle of every array. SuperSuit's wrappers cost about a third of a
+step at ten agents and its workers gained nothing on two cores (docs/benchmarks.md). It answers
+SuperSuit's vector env's protocol (``step_async``/``step_wait``, ``env_is_wrapped``, ``num_envs``,
+one agent's spaces).
 
 This is not VMAS's batching (one kernel call per stage for every copy): each copy is still a
 :class:`swarm.run.runner.Run` of its own, stepped whole. The processes only put the cores to use.
