@@ -19,6 +19,14 @@ wheels alone do: :meth:`LeaderEstimator.own_pose` is its odometry's travel
 along its gyro's heading (calibrated at rest, :data:`agents.odometry_fusion.GYRO_HEADING`),
 in its odometry frame, the pose a follower tracks its slot from.
 
+The two filters of that mode are two rows (:data:`NAV`, :data:`OWN`) of a
+:class:`agents.odometry_fusion.FusionBank`: of a bank of the robot's own, or,
+where one computer hosts many brains, of the bank its host keeps for all of
+them (:meth:`agents.hosting.FlockHost.estimator`). Sharing a bank is hosting,
+not knowledge: the estimator reads and writes only its own rows, and a row's
+numbers are the same in either bank; the host only saves a compiled call per
+robot per reading (the readings are staged, and the bank takes them all at once).
+
 Both can first **calibrate**: the leader stands still for ``calibrate_s``
 seconds, the mean of its samples is the sensors' bias (an MPU-6050's zero-g
 offset is up to ±50 mg, which integrated twice is hundreds of metres a minute),
@@ -43,9 +51,8 @@ from agents.reconstruct import VerletStream
 MODES = ("paper", "fused", "odometry")
 
 NAV, OWN = 0, 1
-"""The rows of a leader's fusion bank: the estimate its stream follows (in the navigation frame,
-then the stream's), and its own pose in its odometry frame."""
-BOTH, ONLY_NAV, ONLY_OWN = np.array([NAV, OWN]), np.array([NAV]), np.array([OWN])
+"""A robot's two rows of a fusion bank, in the order it takes them: the estimate its stream follows
+(in the navigation frame, then the stream's), and its own pose in its odometry frame."""
 
 
 @dataclass(frozen=True)
@@ -111,12 +118,16 @@ class Calibration:
 class LeaderEstimator:
     """Streaming estimator for one leader; see the module docstring.
 
+    ``filters``: in the ``odometry`` mode, the bank whose rows its filters are, a host's shared
+    one (:meth:`agents.hosting.FlockHost.estimator`); by default a bank of its own. Its config
+    must be :data:`agents.odometry_fusion.GYRO_HEADING`.
+
     >>> est = LeaderEstimator(EstimatorConfig(mode="fused", calibrate_s=0.0))
     >>> est.push(0.1, [1.0, 0.0], math.pi / 2 / 0.1).round(12)  # turned 90° during the sample
     array([0., 1.])
     """
 
-    def __init__(self, config: EstimatorConfig, t0: float = 0.0) -> None:
+    def __init__(self, config: EstimatorConfig, t0: float = 0.0, filters: FusionBank | None = None) -> None:
         self.config = config
         self.t0 = t0
         self.heading = 0.0
@@ -125,35 +136,47 @@ class LeaderEstimator:
         self._period = 0.0
         self.path = VerletStream()
         self.position = np.zeros(2)
-        # Mode odometry, from the first odometry reading: rows NAV and OWN of a bank of two.
+        # Mode odometry: its rows NAV and OWN of a bank, started at its first odometry reading.
         self._fusion: FusionBank | None = None
+        self.rows: NDArray[np.int64] | None = None
+        """Its rows of its bank (:data:`NAV`, :data:`OWN`): ``None`` outside the ``odometry`` mode."""
+        if config.mode == "odometry":
+            if filters is not None and filters.config != GYRO_HEADING:
+                raise ValueError(f"a leader's filters are GYRO_HEADING ones, got a bank of {filters.config}")
+            self._fusion = FusionBank(config=GYRO_HEADING) if filters is None else filters
+            self.rows = self._fusion.take(2)
+            self._nav, self._own = self.rows[NAV : NAV + 1], self.rows[OWN : OWN + 1]
+        self._started = False
         self._fused_velocity = np.zeros(2)
 
     def push_odometry(self, t: float, pose: ArrayLike, speed: float) -> None:
         """One reading of the robot's wheel odometry: its pose in its odometry frame and its speed.
 
         Only the ``odometry`` mode uses it (the increments since the previous
-        reading go into the fusion); the others ignore it.
+        reading go into the fusion); the others ignore it. Both its rows take
+        the reading staged (:meth:`agents.odometry_fusion.FusionBank.stage_reading`):
+        a host's bank takes all its robots' readings of a tick in one call.
         """
-        if self.config.mode != "odometry":
+        if self._fusion is None:
             return
-        if self._fusion is None:  # in the navigation frame: heading 0 where the robot faced at start
+        if not self._started:  # in the navigation frame: heading 0 where the robot faced at start
             reading = np.asarray(pose, dtype=np.float64).reshape(3)
             poses = np.array([(0.0, 0.0, 0.0), reading])
             speeds = np.full(2, float(speed))
-            self._fusion = FusionBank(poses, t, speeds, config=GYRO_HEADING, readings=[reading, reading])
+            self._fusion.start(self.rows, poses, t, speeds, readings=[reading, reading])
+            self._started = True
             return
-        self._fusion.push_readings(t, [pose, pose], BOTH)
+        self._fusion.stage_reading(t, pose, self.rows)
 
     def own_pose(self) -> NDArray[np.float64] | None:
         """Mode ``odometry``: the robot's own pose ``(x, y, θ)`` in its odometry frame, its wheels'
         travel along its gyro's heading; ``None`` in the other modes (and before any odometry)."""
-        return None if self._fusion is None else self._fusion.poses(ONLY_OWN)[0]
+        return self._fusion.poses(self._own)[0] if self._started else None
 
     def target(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """``(position, velocity)`` of the estimate in the navigation frame: what the stream should follow."""
-        if self._fusion is not None and self.config.mode == "odometry":
-            x, y, _, vx, vy, *_ = self._fusion.estimates(ONLY_NAV)[0].tolist()
+        if self._started:
+            x, y, _, vx, vy, *_ = self._fusion.estimates(self._nav)[0].tolist()
             return np.array([x, y]), np.array([vx, vy])
         _, position, velocity, _ = self.path.state()
         return position, velocity
@@ -194,9 +217,9 @@ class LeaderEstimator:
             nav = np.zeros(2)
         else:
             a = a - self.accel_bias
-            if self.config.mode == "odometry" and self._fusion is not None and not math.isnan(gyro_z):
-                self._fusion.push_imu(t, [a, a], np.full(2, gyro_z - self.gyro_bias), BOTH)
-                _, _, self.heading, vx, vy, *_ = self._fusion.estimates(ONLY_NAV)[0].tolist()
+            if self._started and not math.isnan(gyro_z):
+                self._fusion.push_imu(t, [a, a], np.full(2, gyro_z - self.gyro_bias), self.rows)
+                _, _, self.heading, vx, vy, *_ = self._fusion.estimates(self._nav)[0].tolist()
                 velocity = np.array([vx, vy])
                 nav = (velocity - self._fused_velocity) / period if period > 0 else np.zeros(2)
                 self._fused_velocity = velocity
@@ -253,16 +276,16 @@ class LeaderEstimator:
         self.position = np.asarray(position, dtype=np.float64).reshape(2).copy()
         if t is not None:
             self.path.restore(t, self.position, velocity, accel)
-        if self.config.mode == "odometry" and t is not None and odometry_pose is not None:
+        if self._fusion is not None and t is not None and odometry_pose is not None:
             speed = 0.0 if velocity_body is None else float(np.asarray(velocity_body, dtype=np.float64)[0])
             reading = np.asarray(odometry_pose, dtype=np.float64).reshape(3)
-            if self._fusion is None:  # no odometry read before: its own pose starts here too
+            if not self._started:  # no odometry read before: its own pose starts here too
                 poses = [(*self.position, self.heading), reading]
-                self._fusion = FusionBank(
-                    poses, t, [speed, speed], config=GYRO_HEADING, readings=[reading] * 2
-                )
+                self._fusion.start(self.rows, poses, t, [speed, speed], readings=[reading] * 2)
+                self._started = True
             else:
-                self._fusion.start([NAV], [(*self.position, self.heading)], t, [speed], readings=[reading])
+                pose = [(*self.position, self.heading)]
+                self._fusion.start(self._nav, pose, t, [speed], readings=[reading])
             c, s = math.cos(heading), math.sin(heading)
             self._fused_velocity = np.array([c * speed, s * speed])
         return t, velocity, accel

@@ -36,9 +36,10 @@ READ_T, READ_X, READ_Y, READ_TH = 15, 16, 17, 18  # the latest raw odometry read
 COLUMNS = 19
 
 # Why a push was refused (the kernels return ``row · 8 + reason``, or -1 when all was well).
-_BACKWARDS, _NO_PERIOD, _NOT_FINITE, _NO_ROW = 1, 2, 3, 4
+_BACKWARDS, _NO_PERIOD, _NOT_FINITE, _NO_ROW, STAGED = 1, 2, 3, 4, 5
 REASONS = {
     _NO_ROW: "the bank has no such row",
+    STAGED: "a reading for the row is already staged",
     _BACKWARDS: "time went backwards",
     _NO_PERIOD: "the sample covers no time after the previous one",
     _NOT_FINITE: "a reading is not a finite number",
@@ -222,6 +223,45 @@ def push_readings(
         turn = th - s[r, READ_TH]
         s[r, READ_T], s[r, READ_X], s[r, READ_Y], s[r, READ_TH] = t, x, y, th
         _odometry(s, r, t, forward, turn, True, heading_tau, speed_tau, gyro_bias_on, accel_bias_on)
+    return -1
+
+
+@njit(int64(float64[:], TABLE, ROWS, ROWS, ROWS, float64, float64[:]), cache=True)
+def stage_reading(
+    staged_t: np.ndarray,
+    staged_pose: np.ndarray,
+    order: np.ndarray,
+    count: np.ndarray,
+    rows: np.ndarray,
+    t: float,
+    pose: np.ndarray,
+) -> int:
+    """Stage one raw odometry reading ``pose`` ``(x, y, θ)`` at ``t`` for ``rows``; see
+    :meth:`agents.odometry_fusion.FusionBank.stage_reading`.
+
+    A staged row has its reading's time in ``staged_t`` (``NaN``: none) and its pose in
+    ``staged_pose``; ``order[:count[0]]`` are the staged rows, as they came. A row already staged
+    refuses (:data:`STAGED`), and so does a reading that is not finite; then nothing is staged.
+    """
+    for k in range(rows.size):
+        r = rows[k]
+        if not 0 <= r < staged_t.size:
+            return k * 8 + _NO_ROW
+        if not math.isnan(staged_t[r]):
+            return k * 8 + STAGED
+        if not math.isfinite(t):
+            return k * 8 + _NOT_FINITE
+        for j in range(3):
+            if not math.isfinite(pose[j]):
+                return k * 8 + _NOT_FINITE
+    for k in range(rows.size):
+        r = rows[k]
+        if not math.isnan(staged_t[r]):
+            continue  # named twice in ``rows``: staged once, so that ``order`` holds each row once at most
+        staged_t[r] = t
+        staged_pose[r, 0], staged_pose[r, 1], staged_pose[r, 2] = pose[0], pose[1], pose[2]
+        order[count[0]] = r
+        count[0] += 1
     return -1
 
 

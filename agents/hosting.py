@@ -23,6 +23,14 @@ With ``idle_heartbeats`` it need not run at the heartbeats either: the host
 takes a heartbeat that would only renew a follower's lease for it, and its
 brain catches up when it next has something to decide (a frame, its lease
 lapsing, presence, an order).
+
+The host also keeps its robots' estimators' filters (:meth:`FlockHost.estimator`)
+as rows of one :class:`agents.odometry_fusion.FusionBank`: a brain that reads its
+odometry stages the reading, and the bank takes every robot's in one compiled
+call (a row is one robot's filter, the same bits in any bank). Each brain reads
+and writes only its own rows; the simulator reads all their own poses at once
+(:meth:`FlockHost.own_poses`), which is what each brain's
+:attr:`agents.robot.RobotAgent.pose` gives, robot by robot.
 """
 
 from __future__ import annotations
@@ -34,7 +42,9 @@ from numpy.typing import ArrayLike, NDArray
 
 from agents.eightstar import StarCodec
 from agents.election import ElectionHost
+from agents.estimator import OWN, EstimatorConfig, LeaderEstimator
 from agents.flock import FlockSeat, FollowerFlock
+from agents.odometry_fusion import GYRO_HEADING, FusionBank
 from agents.pursuit import PursuitConfig
 from comms import keys
 from comms.bus import Bus
@@ -80,6 +90,10 @@ class FlockHost:
         # Doorbells: a presence token coming or going, an operator's order for one of its robots.
         self._presence = None if swarm is None else bus.watch(keys.presence(swarm, "*"))
         self._orders = None if swarm is None else bus.subscribe(keys.command(swarm, "*"))
+        # The estimators' filters (from the first robot that fuses its odometry), and each robot's
+        # current brain's row of its own pose (-1: none).
+        self.filters: FusionBank | None = None
+        self._own_rows = np.zeros(0, dtype=np.int64)
 
     def next_cycle(self) -> None:
         """A new control cycle: flocks may drain again, no robot joins an older flock, and the
@@ -116,6 +130,30 @@ class FlockHost:
                 raise ValueError("a host that takes heartbeats for its robots needs their batteries")
             elections.settle(t, due, battery)
         return due
+
+    def estimator(self, robot: int, config: EstimatorConfig, t0: float) -> LeaderEstimator:
+        """Robot ``robot``'s new brain's estimator (booting at ``t0``), its filters rows of the host's
+        bank (:attr:`filters`); its rows replace an earlier brain's in :meth:`own_poses`."""
+        if config.mode == "odometry" and self.filters is None:
+            self.filters = FusionBank(config=GYRO_HEADING)
+        estimator = LeaderEstimator(config, t0, self.filters)
+        if robot >= len(self._own_rows):
+            self._own_rows = np.concatenate([self._own_rows, np.full(robot + 1 - len(self._own_rows), -1)])
+        self._own_rows[robot] = -1 if estimator.rows is None else estimator.rows[OWN]
+        return estimator
+
+    def own_poses(self, robots: NDArray[np.intp]) -> tuple[NDArray[np.bool_], NDArray[np.float64]]:
+        """Robots ``robots``' own poses (:meth:`agents.estimator.LeaderEstimator.own_pose`), in one call
+        on the shared bank: ``(k,)`` which have one (their brain fuses its odometry and has read it),
+        and their poses, ``(m, 3)``."""
+        rows = np.full(len(robots), -1, dtype=np.int64)
+        known = robots < len(self._own_rows)
+        rows[known] = self._own_rows[robots[known]]
+        have = rows >= 0
+        if self.filters is None or not have.any():
+            return np.zeros(len(robots), dtype=bool), np.zeros((0, 3))
+        have[have] = self.filters.started(rows[have])
+        return have, self.filters.poses(rows[have])
 
     def seat(
         self,

@@ -29,9 +29,13 @@ both must come in time order.
 **Many robots at once.** A :class:`FusionBank` holds the filters of any number
 of robots as the rows of one table, and each push updates the rows it names
 in one compiled loop (numba, :mod:`agents.fusion_kernels`; plain scalar
-arithmetic, one robot at a time, as on paper). A robot's own brain has a bank
-of its own; a computer hosting a hundred followers has one bank for all of
-them, and a tick of their odometry is one call instead of a hundred.
+arithmetic, one robot at a time, as on paper). A robot's brain takes its rows
+(:meth:`FusionBank.take`) of a bank of its own, or, hosted on a computer with
+others, of its host's (:class:`agents.hosting.FlockHost`); a brain that reads
+its odometry stages the reading (:meth:`FusionBank.stage_reading`), and the
+bank takes every robot's staged reading in one call before anything reads or
+changes a row. Rows never mix, so a row holds the same bits whichever bank it
+is in and whenever its reading is taken.
 
 Example: a robot on a circle of 1 m at 0.5 m/s, odometry at 20 Hz, gyro at 10 Hz:
 
@@ -147,8 +151,13 @@ class FusionBank:
     per-row inputs in that order; the maths of each row is that of one robot
     alone, whatever else the bank holds.
 
+    Rows can be added (:meth:`take`: a seat for one robot's filters, not started until
+    :meth:`start`), and raw odometry readings staged (:meth:`stage_reading`): a computer hosting
+    a thousand brains that each read their odometry robot by robot takes all their readings in
+    one compiled call, not a thousand. Every other method takes what is staged first.
+
     Args:
-        poses0: ``(n, 3)`` each row's ``(x, y, theta)`` at ``t0``.
+        poses0: ``(n, 3)`` each row's ``(x, y, theta)`` at ``t0`` (empty: no rows yet).
         t0: when both sensor streams start, s.
         speed0: ``(n,)`` forward speeds at ``t0``, m/s (default 0).
         yaw_rate0: ``(n,)`` yaw rates at ``t0``, rad/s: carry the heading until the first sample.
@@ -158,7 +167,7 @@ class FusionBank:
 
     def __init__(
         self,
-        poses0: ArrayLike,
+        poses0: ArrayLike = (),
         t0: float = 0.0,
         speed0: ArrayLike | None = None,
         yaw_rate0: ArrayLike | None = None,
@@ -166,15 +175,14 @@ class FusionBank:
         readings: ArrayLike | None = None,
     ) -> None:
         poses = np.asarray(poses0, dtype=np.float64)
+        if poses.size == 0:
+            poses = poses.reshape(0, 3)
         if poses.ndim != 2 or poses.shape[1] != 3:
             raise ValueError(f"poses0 must be rows of three numbers (x, y, theta), got {poses0!r}")
         from agents import fusion_kernels  # numba, loaded when a robot first fuses, not with the brains
 
         self._k = fusion_kernels
         self.config = FusionConfig() if config is None else config
-        self.n = len(poses)
-        self.table = np.full((self.n, fusion_kernels.COLUMNS), math.nan)
-        self._all = np.arange(self.n, dtype=np.int64)
         cfg = self.config
         self._gains = (
             math.nan if cfg.heading_tau is None else float(cfg.heading_tau),
@@ -182,7 +190,44 @@ class FusionBank:
             cfg.estimate_gyro_bias,
             cfg.estimate_accel_bias,
         )
-        self.start(None, poses, t0, speed0, yaw_rate0, readings)
+        self.n = 0
+        # Room for rows to come (it doubles as seats are taken), and the readings staged: each row's
+        # time (NaN: none) and pose, and the rows staged, in order, ``_order[:_count[0]]``.
+        self._room = np.full((0, fusion_kernels.COLUMNS), math.nan)
+        self._room_t, self._room_pose = np.full(0, math.nan), np.empty((0, 3))
+        self._order, self._count = np.empty(0, dtype=np.int64), np.zeros(1, dtype=np.int64)
+        self.start(self.take(len(poses)), poses, t0, speed0, yaw_rate0, readings)
+
+    def take(self, k: int) -> NDArray[np.int64]:
+        """``k`` new rows, ``NaN`` until :meth:`start`: one robot's seat on the bank.
+
+        A brain takes its rows once and keeps them (a robot that reboots has a new brain, which
+        takes new ones: the old brain's stay as it left them, a few hundred bytes a reboot).
+        """
+        self.flush()  # the staged rows are taken before the staging arrays move
+        rows = np.arange(self.n, self.n + k, dtype=np.int64)
+        self.n += k
+        room = len(self._room)
+        if self.n > room:
+            room = max(self.n, 2 * room)
+            table = np.full((room, self._k.COLUMNS), math.nan)
+            table[: len(self._room)] = self._room
+            self._room, self._room_t, self._room_pose = table, np.full(room, math.nan), np.empty((room, 3))
+            self._order = np.empty(room, dtype=np.int64)
+        self._table = self._room[: self.n]
+        self._staged_t, self._staged_pose = self._room_t[: self.n], self._room_pose[: self.n]
+        self._all = np.arange(self.n, dtype=np.int64)
+        return rows
+
+    @property
+    def table(self) -> NDArray[np.float64]:
+        """``(n, COLUMNS)`` every row's state (:mod:`agents.fusion_kernels`), staged readings taken."""
+        self.flush()
+        return self._table
+
+    def started(self, rows: ArrayLike | None = None) -> NDArray[np.bool_]:
+        """``(k,)`` whether each row has been started (:meth:`start`); rows :meth:`take` just gave are not."""
+        return ~np.isnan(self._table[self._rows(rows), self._k.T])
 
     def start(
         self,
@@ -198,6 +243,7 @@ class FusionBank:
         ``readings`` ``(k, 3)``: the raw odometry readings at ``t0`` that
         :meth:`push_readings` measures the next travel from.
         """
+        self.flush()
         rows = self._rows(rows)
         if len(rows) and (rows.min() < 0 or rows.max() >= self.n):
             raise ValueError(f"rows must be in 0..{self.n - 1}, got {rows.tolist()}")
@@ -209,7 +255,7 @@ class FusionBank:
         for name, values in (("poses", poses), ("speed0", speed), ("yaw_rate0", rate)):
             if not np.all(np.isfinite(values)):
                 raise ValueError(f"{name} must be finite numbers, got {values!r}")
-        s, c = self.table, self._k
+        s, c = self._table, self._k
         s[rows] = 0.0
         s[rows, c.T] = s[rows, c.T_IMU] = s[rows, c.T_ODO] = t0
         s[rows, c.X], s[rows, c.Y] = poses[:, 0], poses[:, 1]
@@ -233,11 +279,12 @@ class FusionBank:
         acceleration: with ``Δθ`` the period's turn, the forward speed at the end is
         ``ax·T + v_start·cos Δθ`` (``ay`` is not used: a wheeled robot does not slide).
         """
+        self.flush()
         rows = self._rows(rows)
         readings = np.empty((len(rows), 3))
         readings[:, :2] = np.asarray(accel_body, dtype=np.float64).reshape(len(rows), 2)
         readings[:, 2] = np.asarray(gyro_z, dtype=np.float64).reshape(len(rows))
-        self._check(self._k.push_imu(self.table, rows, float(t), readings), rows, t, "an IMU sample")
+        self._check(self._k.push_imu(self._table, rows, float(t), readings), rows, t, "an IMU sample")
 
     def push_odometry(
         self, t: float, d_forward: ArrayLike, d_theta: ArrayLike | None = None, rows: ArrayLike | None = None
@@ -248,13 +295,14 @@ class FusionBank:
         Without ``d_theta`` (a car with no steering sensor, say) the heading is the
         gyro's alone for this interval.
         """
+        self.flush()
         rows = self._rows(rows)
         increments = np.zeros((len(rows), 2))
         increments[:, 0] = np.asarray(d_forward, dtype=np.float64).reshape(len(rows))
         if d_theta is not None:
             increments[:, 1] = np.asarray(d_theta, dtype=np.float64).reshape(len(rows))
         refused = self._k.push_odometry(
-            self.table, rows, float(t), increments, d_theta is not None, *self._gains
+            self._table, rows, float(t), increments, d_theta is not None, *self._gains
         )
         self._check(refused, rows, t, "an odometry increment")
 
@@ -266,21 +314,63 @@ class FusionBank:
         them. A reading no later than the row's previous one is no news and is
         skipped; a row started without a reading (:meth:`start`) takes none.
         """
+        self.flush()
         rows = self._rows(rows)
         poses = np.asarray(poses, dtype=np.float64).reshape(len(rows), 3)
         self._check(
-            self._k.push_readings(self.table, rows, float(t), poses, *self._gains),
+            self._k.push_readings(self._table, rows, float(t), poses, *self._gains),
             rows,
             t,
             "an odometry reading",
         )
 
+    def stage_reading(self, t: float, pose: ArrayLike, rows: ArrayLike | None = None) -> None:
+        """One robot's raw wheel-odometry reading ``(x, y, θ)`` at ``t`` for ``rows``, taken as
+        :meth:`push_readings` would take it, but later: by :meth:`flush`.
+
+        Cheap, so that a computer hosting many brains that each read their odometry robot by robot
+        (:class:`agents.robot.RobotAgent`) pays one compiled call for all of them. Every other
+        method flushes first, and so does a second reading for a row already staged, so each row
+        takes what it is pushed in the order it is pushed: its numbers are those of an immediate
+        push. A reading that is not finite is refused here; one that goes back in time, when flushed.
+        """
+        pose = np.asarray(pose, dtype=np.float64)
+        if pose.shape != (3,):
+            raise ValueError(f"a reading is three numbers (x, y, theta), got {pose!r}")
+        rows = self._rows(rows)
+        k, t = self._k, float(t)
+        refused = k.stage_reading(self._staged_t, self._staged_pose, self._order, self._count, rows, t, pose)
+        if refused >= 0 and refused % 8 == k.STAGED:
+            self.flush()
+            refused = k.stage_reading(
+                self._staged_t, self._staged_pose, self._order, self._count, rows, t, pose
+            )
+        self._check(refused, rows, t, "an odometry reading")
+
+    def flush(self) -> None:
+        """Take every staged reading (:meth:`stage_reading`): the rows staged at one time in one
+        :meth:`push_readings` call, the times in order (a simulator's robots read their odometry at
+        one time a tick)."""
+        count = int(self._count[0])
+        if not count:
+            return
+        rows = self._order[:count].copy()
+        times, poses = self._staged_t[rows], self._staged_pose[rows]
+        self._staged_t[rows] = math.nan
+        self._count[0] = 0
+        moments = sorted(set(times.tolist()))  # one, as a rule: a set of floats costs less than np.unique
+        for t in moments:
+            these, read = (rows, poses) if len(moments) == 1 else (rows[times == t], poses[times == t])
+            refused = self._k.push_readings(self._table, these, t, read, *self._gains)
+            self._check(refused, these, t, "an odometry reading")
+
     def estimates(self, rows: ArrayLike | None = None) -> NDArray[np.float64]:
         """``(k, 7)`` each row's ``x, y, θ, vx, vy, speed, yaw rate`` at its latest push (the position
         carried forward from its latest odometry)."""
+        self.flush()
         rows = self._rows(rows)
         out = np.empty((len(rows), 7))
-        self._check(self._k.estimates(self.table, rows, out), rows, self.table[0, self._k.T], "an estimate")
+        self._check(self._k.estimates(self._table, rows, out), rows, None, "an estimate")
         return out
 
     def poses(self, rows: ArrayLike | None = None) -> NDArray[np.float64]:
@@ -299,7 +389,7 @@ class FusionBank:
         """``rows`` as the kernels take them (which refuse a row the bank does not have)."""
         return self._all if rows is None else np.asarray(rows, dtype=np.int64).reshape(-1)
 
-    def _check(self, refused: int, rows: NDArray[np.int64], t: float, what: str) -> None:
+    def _check(self, refused: int, rows: NDArray[np.int64], t: float | None, what: str) -> None:
         if refused >= 0:
-            row = int(rows[refused // 8])
-            raise ValueError(f"{what} at {t} for row {row} refused: {self._k.REASONS[refused % 8]}")
+            row, when = int(rows[refused // 8]), "" if t is None else f" at {t}"
+            raise ValueError(f"{what}{when} for row {row} refused: {self._k.REASONS[refused % 8]}")

@@ -126,7 +126,9 @@ class RobotAgent:
 
     A robot hosted with others on one computer that hears the same frames
     (``host``) follows through a seat of a shared flock
-    (:mod:`agents.hosting`) instead of a follower of its own; it behaves the same.
+    (:mod:`agents.hosting`) instead of a follower of its own, and its
+    estimator's filters are rows of the host's bank instead of a bank of its
+    own; it behaves the same, bit for bit.
 
     With ``config.handover`` set it runs its own :class:`agents.role.Role`,
     timed by ``rng``; a restart passes back what it kept on stable storage
@@ -149,7 +151,12 @@ class RobotAgent:
         self.host = host
         self.robot = config.robot
         self.bus = bus
-        self.estimator = LeaderEstimator(config.estimator, t0)  # calibrates at rest from t0
+        # It calibrates at rest from t0; a hosted one's filters are rows of its host's bank.
+        self.estimator = (
+            LeaderEstimator(config.estimator, t0)
+            if host is None
+            else host.estimator(config.robot, config.estimator, t0)
+        )
         self.leader: LeaderBrain | None = None
         self.follower: FollowerBrain | FlockSeat | None = None
         self.term = 0

@@ -5,6 +5,8 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from agents.eightstar import StarCodec
 from agents.estimator import EstimatorConfig, LeaderEstimator
@@ -14,6 +16,7 @@ from agents.hosting import FlockHost
 from agents.leader import LeaderBrain, symbols_key
 from agents.messages import SymbolMessage, decode_symbols, encode_symbols
 from agents.pursuit import PursuitConfig, pursuit_command
+from agents.robot import AgentConfig, RobotAgent
 from comms.bus import LocalNetwork
 from comms.wire import decode
 
@@ -273,3 +276,61 @@ def test_over_a_minute_the_rebuilt_path_stays_on_the_leaders_estimate():
         estimates.append(leader.estimator.path.position)
     gap = np.hypot(*(np.array(follower.leader_path) - np.array(estimates)).T)
     assert gap.max() < 0.01  # 5 mm measured; 25 mm without the steering, and growing
+
+
+@settings(max_examples=8, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1))
+def test_hosted_brains_estimate_as_brains_of_their_own_bit_for_bit(seed):
+    """Brains whose estimators' filters are rows of their host's bank (readings staged, taken all at
+    once) know where they are exactly as brains with banks of their own: through their odometry,
+    their IMU samples and a handover, whoever reads in whatever order."""
+    rng = np.random.default_rng(seed)
+    slots = ((0.0, 0.0), (-1.0, 1.0), (-1.0, -1.0), (-2.0, 0.0))
+    configs = [
+        AgentConfig(
+            robot,
+            0,
+            "t",
+            CODEC,
+            EstimatorConfig("odometry", calibrate_s=0.2),
+            PursuitConfig(),
+            0.1,
+            (*slots[robot], 0.0),
+            slots,
+        )
+        for robot in range(len(slots))
+    ]
+    hosted_net, alone_net = LocalNetwork(), LocalNetwork()
+    host = FlockHost(hosted_net.connect(), CODEC)
+    hosted = [RobotAgent(c, hosted_net.connect(), host=host) for c in configs]
+    alone = [RobotAgent(c, alone_net.connect()) for c in configs]
+    poses = np.array([c.start_pose for c in configs])
+    everyone = np.arange(len(slots))
+    for k in range(1, 121):
+        t = 0.01 * k
+        host.next_cycle()
+        for robot in rng.permutation(len(slots)).tolist():
+            poses[robot] += rng.uniform(-0.005, 0.01, 3)
+            body = rng.uniform(0.0, 0.5, 2)
+            for agent in (hosted[robot], alone[robot]):
+                agent.decide(t, 1.0, poses[robot], body)
+            if rng.random() < 0.3:  # one brain reads its pose while others' readings are staged
+                assert np.array_equal(hosted[robot].pose, alone[robot].pose)
+        if k == 65:  # robot 2 takes the lead: its stream's filter restarts from its pose
+            for agent in (hosted[2], alone[2]):
+                agent.lead(1, t)
+        have, own = host.own_poses(everyone)
+        assert have.all()
+        assert np.array_equal(own, np.array([agent.pose for agent in alone]))
+        if k % 10 == 0:
+            for robot in rng.permutation(len(slots)).tolist():
+                accel, gyro = rng.normal(0, 0.3, 2), float(rng.normal(0, 0.2))
+                for agent in (hosted[robot], alone[robot]):
+                    agent.on_imu(t, accel, gyro)
+        for mine, its in zip(hosted, alone, strict=True):
+            assert np.array_equal(mine.pose, its.pose)
+            assert np.array_equal(mine.estimator.position, its.estimator.position)
+            assert mine.estimator.heading == its.estimator.heading
+            assert all(map(np.array_equal, mine.estimator.target(), its.estimator.target()))
+    assert hosted[0].estimator._fusion is hosted[3].estimator._fusion is host.filters
+    assert alone[0].estimator._fusion is not alone[3].estimator._fusion

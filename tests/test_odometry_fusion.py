@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from agents.odometry_fusion import FusionBank, FusionConfig
+from agents.odometry_fusion import GYRO_HEADING, FusionBank, FusionConfig
 from swarm.sim.imu import ImuArray, ImuConfig
 from swarm.sim.kinematics import unicycle_step
 from swarm.sim.odometry import OdometryConfig, WheelOdometry
@@ -276,3 +276,70 @@ def test_the_compiled_kernels_load_where_they_are_needed_before_any_clock():
     )
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), robots=st.integers(1, 5))
+def test_seats_on_one_bank_with_staged_readings_are_banks_of_their_own_bit_for_bit(seed, robots):
+    """What hosting brains' estimators on one bank rests on (agents.hosting.FlockHost.estimator):
+    each robot takes two rows of a shared bank, stages its readings there, and reads and restarts
+    its rows whenever it likes, in any interleaving with the others; a robot with a bank of its own
+    pushes the same readings at once. Every row ends with the same bits, and every read between
+    gives the same numbers (the shared bank takes what is staged before any read or change)."""
+    rng = np.random.default_rng(seed)
+    shared = FusionBank(config=GYRO_HEADING)
+    alone = [FusionBank(config=GYRO_HEADING) for _ in range(robots)]
+    seats = [shared.take(2) for _ in range(robots)]
+    own = [bank.take(2) for bank in alone]
+    readings = rng.uniform(-3, 3, (robots, 3))
+    t = np.zeros(robots)  # each robot's own clock: they need not read at the same moments
+    for robot in range(robots):
+        pose = [(0.0, 0.0, 0.0), readings[robot]]
+        for bank, rows in ((shared, seats[robot]), (alone[robot], own[robot])):
+            bank.start(rows, pose, 0.0, [0.3, 0.3], readings=[readings[robot]] * 2)
+    assert shared.started().all() and not FusionBank(config=GYRO_HEADING).started().size
+    for _ in range(200):
+        robot = int(rng.integers(robots))
+        shared_rows, own_rows = seats[robot], own[robot]
+        kind = rng.choice(["reading", "reading", "reading", "imu", "read", "restart", "same moment"])
+        if kind in ("reading", "same moment"):
+            if kind == "reading":
+                t[robot] += float(rng.choice([0.01, 0.02, 0.1]))
+                readings[robot] += rng.uniform(-0.02, 0.02, 3)
+            shared.stage_reading(t[robot], readings[robot], shared_rows)  # a second one for a staged row
+            alone[robot].push_readings(t[robot], [readings[robot]] * 2, own_rows)
+        elif kind == "imu":
+            t[robot] += 0.05
+            accel, gyro = rng.normal(0, 1, (2, 2)), np.full(2, rng.normal(0, 0.5))
+            shared.push_imu(t[robot], accel, gyro, shared_rows)
+            alone[robot].push_imu(t[robot], accel, gyro, own_rows)
+        elif kind == "read":
+            assert np.array_equal(shared.estimates(shared_rows), alone[robot].estimates(own_rows))
+        else:  # its NAV row restarts where it takes the lead
+            pose, speed = rng.uniform(-1, 1, (1, 3)), rng.uniform(0, 1, 1)
+            shared.start(shared_rows[:1], pose, t[robot], speed, readings=[readings[robot]])
+            alone[robot].start(own_rows[:1], pose, t[robot], speed, readings=[readings[robot]])
+    everyone = np.concatenate(seats)
+    poses = shared.poses(everyone)  # all robots' rows in one call
+    for robot in range(robots):
+        assert np.array_equal(shared.table[seats[robot]], alone[robot].table[own[robot]], equal_nan=True)
+        assert np.array_equal(poses[2 * robot : 2 * robot + 2], alone[robot].poses(own[robot]))
+
+
+def test_a_staged_reading_is_refused_as_a_pushed_one_is():
+    bank = FusionBank(config=GYRO_HEADING)
+    rows = bank.take(2)
+    assert not bank.started(rows).any()
+    bank.start(rows, np.zeros((2, 3)), 1.0, readings=np.zeros((2, 3)))
+    with pytest.raises(ValueError, match="not a finite number"):
+        bank.stage_reading(2.0, [0.0, float("nan"), 0.0], rows)
+    with pytest.raises(ValueError, match="three numbers"):
+        bank.stage_reading(2.0, [0.0, 0.0], rows)
+    with pytest.raises(ValueError, match="the bank has no such row"):
+        bank.stage_reading(2.0, [0.0, 0.0, 0.0], [2])
+    bank.push_imu(3.0, np.zeros((2, 2)), np.zeros(2), rows)
+    before = bank.table.copy()
+    bank.stage_reading(2.0, [0.1, 0.0, 0.0], rows)  # before the sample: refused when taken
+    with pytest.raises(ValueError, match=r"reading at 2\.0 for row 0 refused: time went backwards"):
+        bank.poses(rows)
+    assert np.array_equal(bank.table, before, equal_nan=True)  # and not taken, nor staged any more

@@ -693,15 +693,22 @@ class Run:
     def _own_poses(self, asked: NDArray[np.bool_]) -> NDArray[np.float64]:
         """:meth:`own_poses`, asking the robots' own brains only for the rows ``asked`` (the others are
         their odometry's): a brain's estimate costs microseconds, and the pursuit needs only the
-        trackers' (a leader's is not one). The hosted robots' bank gives all its rows at once."""
+        trackers' (a leader's is not one). The hosted robots' bank gives all its rows at once, and
+        so does the host's for its brains (:meth:`agents.hosting.FlockHost.own_poses`: what each
+        one's :attr:`agents.robot.RobotAgent.pose` is)."""
         odometry = self.odometry.poses()
         if self.scenario.estimator.mode != "odometry":
             return odometry
         poses = odometry.copy()
-        for robot, agent in self.agents.items():
-            own = agent.pose if asked[robot] else None
-            if own is not None:
-                poses[robot] = own
+        if self.host is not None:  # every brain is the host's
+            robots = np.flatnonzero(asked)
+            have, own = self.host.own_poses(robots)
+            poses[robots[have]] = own
+        else:
+            for robot, agent in self.agents.items():
+                own = agent.pose if asked[robot] else None
+                if own is not None:
+                    poses[robot] = own
         if self._own is not None:
             poses[self._hosted_rows] = self._hosted_poses(odometry)
         return poses
