@@ -265,6 +265,16 @@ def stage_reading(
     return -1
 
 
+@njit(boolean(float64[:], ROWS), cache=True)
+def any_staged(staged_t: np.ndarray, rows: np.ndarray) -> bool:
+    """Whether any of ``rows`` has a reading staged (:func:`stage_reading`)."""
+    for k in range(rows.size):
+        r = rows[k]
+        if 0 <= r < staged_t.size and not math.isnan(staged_t[r]):
+            return True
+    return False
+
+
 @njit(int64(TABLE, ROWS, TABLE), cache=True)
 def estimates(s: np.ndarray, rows: np.ndarray, out: np.ndarray) -> int:
     """Each row's ``x, y, θ, vx, vy, speed, yaw rate`` at its latest push, into ``out``: the position

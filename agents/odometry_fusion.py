@@ -33,8 +33,8 @@ arithmetic, one robot at a time, as on paper). A robot's brain takes its rows
 (:meth:`FusionBank.take`) of a bank of its own, or, hosted on a computer with
 others, of its host's (:class:`agents.hosting.FlockHost`); a brain that reads
 its odometry stages the reading (:meth:`FusionBank.stage_reading`), and the
-bank takes every robot's staged reading in one call before anything reads or
-changes a row. Rows never mix, so a row holds the same bits whichever bank it
+bank takes every robot's staged reading in one call before anything changes a
+row or reads a staged one. Rows never mix, so a row holds the same bits whichever bank it
 is in and whenever its reading is taken.
 
 Example: a robot on a circle of 1 m at 0.5 m/s, odometry at 20 Hz, gyro at 10 Hz:
@@ -154,7 +154,8 @@ class FusionBank:
     Rows can be added (:meth:`take`: a seat for one robot's filters, not started until
     :meth:`start`), and raw odometry readings staged (:meth:`stage_reading`): a computer hosting
     a thousand brains that each read their odometry robot by robot takes all their readings in
-    one compiled call, not a thousand. Every other method takes what is staged first.
+    one compiled call, not a thousand. Every other method takes what is staged first (a read, if
+    it reads a row with a reading staged: :meth:`estimates`).
 
     Args:
         poses0: ``(n, 3)`` each row's ``(x, y, theta)`` at ``t0`` (empty: no rows yet).
@@ -329,10 +330,11 @@ class FusionBank:
         :meth:`push_readings` would take it, but later: by :meth:`flush`.
 
         Cheap, so that a computer hosting many brains that each read their odometry robot by robot
-        (:class:`agents.robot.RobotAgent`) pays one compiled call for all of them. Every other
-        method flushes first, and so does a second reading for a row already staged, so each row
-        takes what it is pushed in the order it is pushed: its numbers are those of an immediate
-        push. A reading that is not finite is refused here; one that goes back in time, when flushed.
+        (:class:`agents.robot.RobotAgent`) pays one compiled call for all of them. Every method that
+        changes a row flushes first, so does a read of a staged row and a second reading for a row
+        already staged, so each row takes what it is pushed in the order it is pushed: its numbers
+        are those of an immediate push. A reading that is not finite is refused here; one that goes
+        back in time, when flushed.
         """
         pose = np.asarray(pose, dtype=np.float64)
         if pose.shape != (3,):
@@ -366,9 +368,15 @@ class FusionBank:
 
     def estimates(self, rows: ArrayLike | None = None) -> NDArray[np.float64]:
         """``(k, 7)`` each row's ``x, y, θ, vx, vy, speed, yaw rate`` at its latest push (the position
-        carried forward from its latest odometry)."""
-        self.flush()
+        carried forward from its latest odometry).
+
+        If any of ``rows`` has a reading staged, every staged reading is taken first; rows with none
+        are read as they are, since no other row's reading changes them (so a brain reading its own
+        pose while others' readings are staged costs no flush, and theirs are still taken together).
+        """
         rows = self._rows(rows)
+        if self._count[0] and self._k.any_staged(self._staged_t, rows):
+            self.flush()
         out = np.empty((len(rows), 7))
         self._check(self._k.estimates(self._table, rows, out), rows, None, "an estimate")
         return out
@@ -386,8 +394,12 @@ class FusionBank:
         )
 
     def _rows(self, rows: ArrayLike | None) -> NDArray[np.int64]:
-        """``rows`` as the kernels take them (which refuse a row the bank does not have)."""
-        return self._all if rows is None else np.asarray(rows, dtype=np.int64).reshape(-1)
+        """``rows`` as the kernels take them (which refuse a row the bank does not have): a brain's own
+        rows (:meth:`take`) as they are, a scalar or a nested list flattened."""
+        if rows is None:
+            return self._all
+        rows = np.asarray(rows, dtype=np.int64)
+        return rows if rows.ndim == 1 else rows.reshape(-1)
 
     def _check(self, refused: int, rows: NDArray[np.int64], t: float | None, what: str) -> None:
         if refused >= 0:

@@ -172,6 +172,7 @@ class RobotAgent:
         self._at_sample: (
             tuple[float, NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]] | None
         ) = None
+        self._sample_pose_due = False  # its latest odometry reading came at an IMU sample (see on_odometry)
         self._correction = np.zeros(2)  # its slot's correction from sightings, kept across handovers
         # With front handovers: its plans of where every robot's slot is (agents.front).
         self.front = (
@@ -219,6 +220,7 @@ class RobotAgent:
         handovers, a robot that takes over (``t`` given) re-forms the formation
         around itself (:class:`agents.front.FrontHandover`).
         """
+        self._keep_sample_pose()
         self._stop_following()
         c = self.config
         if self.front is not None and t is not None:
@@ -377,13 +379,28 @@ class RobotAgent:
         return self.config.estimator.mode == "odometry" or self.config.correction_tau is not None
 
     def on_odometry(self, t: float, pose: ArrayLike, velocity_body: ArrayLike) -> None:
-        """Take a reading of its wheel odometry: ``(x, y, θ)`` and ``(forward, left)`` m/s, at ``t``."""
+        """Take a reading of its wheel odometry: ``(x, y, θ)`` and ``(forward, left)`` m/s, at ``t``.
+
+        A reading at its latest IMU sample is where a stream it opens would start (:meth:`lead`);
+        the pose it then thinks it has is kept at its next reading or sample, or when it leads,
+        whichever comes first: its estimate is unchanged until then, and a hosted brain's reading
+        is staged on its host's bank (:mod:`agents.hosting`), which takes every brain's at once if
+        nothing reads a pose in between.
+        """
+        self._keep_sample_pose()
         # Copies: a caller may hand in views of arrays it goes on updating (a simulator's poses).
         self._odometry = (t, np.array(pose, dtype=np.float64), np.array(velocity_body, dtype=np.float64))
         self.estimator.push_odometry(t, self._odometry[1], float(self._odometry[2][0]))
         sampled = self.estimator.last_sample
-        if sampled is not None and abs(sampled - t) < 1e-9:
-            self._at_sample = (t, self.pose.copy(), self._odometry[1], self._odometry[2])
+        self._sample_pose_due = sampled is not None and abs(sampled - t) < 1e-9
+
+    def _keep_sample_pose(self) -> None:
+        """If its latest odometry reading came at an IMU sample, keep where it thought it was then,
+        before its estimate moves on (:meth:`on_odometry`)."""
+        if self._sample_pose_due:
+            self._sample_pose_due = False
+            t, odometry, velocity = self._odometry
+            self._at_sample = (t, self.pose.copy(), odometry, velocity)
 
     def decide(
         self, t: float, battery: float, pose: ArrayLike, velocity_body: ArrayLike
@@ -525,6 +542,7 @@ class RobotAgent:
 
     def on_imu(self, t: float, accel_body: ArrayLike, gyro_z: float = math.nan) -> None:
         """Take one of this robot's IMU samples."""
+        self._keep_sample_pose()
         if self.leader is not None:
             self.leader.on_imu(t, accel_body, gyro_z)
         else:

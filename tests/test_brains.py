@@ -8,6 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from agents import fusion_kernels
 from agents.eightstar import StarCodec
 from agents.estimator import EstimatorConfig, LeaderEstimator
 from agents.follower import FollowerBrain
@@ -283,7 +284,8 @@ def test_over_a_minute_the_rebuilt_path_stays_on_the_leaders_estimate():
 def test_hosted_brains_estimate_as_brains_of_their_own_bit_for_bit(seed):
     """Brains whose estimators' filters are rows of their host's bank (readings staged, taken all at
     once) know where they are exactly as brains with banks of their own: through their odometry,
-    their IMU samples and a handover, whoever reads in whatever order."""
+    their IMU samples and a handover, whoever reads in whatever order. A new leader's stream opens
+    where it thought it was at its last IMU sample, kept when its estimate moved on."""
     rng = np.random.default_rng(seed)
     slots = ((0.0, 0.0), (-1.0, 1.0), (-1.0, -1.0), (-2.0, 0.0))
     configs = [
@@ -316,9 +318,13 @@ def test_hosted_brains_estimate_as_brains_of_their_own_bit_for_bit(seed):
                 agent.decide(t, 1.0, poses[robot], body)
             if rng.random() < 0.3:  # one brain reads its pose while others' readings are staged
                 assert np.array_equal(hosted[robot].pose, alone[robot].pose)
-        if k == 65:  # robot 2 takes the lead: its stream's filter restarts from its pose
+        if k == 61:  # the odometry at robot 2's IMU sample (at the end of tick 60, as in a run)
+            at_sample = hosted[2].stream_pose(alone[2].pose)
+        if k == 65:  # robot 2 takes the lead: its stream's filter restarts from its pose then
             for agent in (hosted[2], alone[2]):
                 agent.lead(1, t)
+                assert np.array_equal(agent.estimator.position, at_sample[0])
+                assert agent.estimator.heading == at_sample[1]
         have, own = host.own_poses(everyone)
         assert have.all()
         assert np.array_equal(own, np.array([agent.pose for agent in alone]))
@@ -326,7 +332,7 @@ def test_hosted_brains_estimate_as_brains_of_their_own_bit_for_bit(seed):
             for robot in rng.permutation(len(slots)).tolist():
                 accel, gyro = rng.normal(0, 0.3, 2), float(rng.normal(0, 0.2))
                 for agent in (hosted[robot], alone[robot]):
-                    agent.on_imu(t, accel, gyro)
+                    agent.on_imu(t + 0.01, accel, gyro)  # it sampled as the world stepped
         for mine, its in zip(hosted, alone, strict=True):
             assert np.array_equal(mine.pose, its.pose)
             assert np.array_equal(mine.estimator.position, its.estimator.position)
@@ -334,3 +340,35 @@ def test_hosted_brains_estimate_as_brains_of_their_own_bit_for_bit(seed):
             assert all(map(np.array_equal, mine.estimator.target(), its.estimator.target()))
     assert hosted[0].estimator._fusion is hosted[3].estimator._fusion is host.filters
     assert alone[0].estimator._fusion is not alone[3].estimator._fusion
+
+
+def test_a_tick_of_hosted_brains_odometry_is_one_kernel_call(monkeypatch):
+    """What hosting the filters is for: brains that each read their odometry (and keep their pose at
+    an IMU sample) stage their readings, and the host's bank takes them all in one call."""
+    calls = []
+    push = fusion_kernels.push_readings
+    monkeypatch.setattr(
+        fusion_kernels, "push_readings", lambda s, rows, *a: calls.append(len(rows)) or push(s, rows, *a)
+    )
+    slots = tuple((-float(i), 0.0) for i in range(6))
+    network = LocalNetwork()
+    host = FlockHost(network.connect(), CODEC)
+    estimator = EstimatorConfig("odometry", calibrate_s=0.0)
+    agents = [
+        RobotAgent(
+            AgentConfig(i, 0, "t", CODEC, estimator, PursuitConfig(), 0.1, (*slots[i], 0.0), slots),
+            network.connect(),
+            host=host,
+        )
+        for i in range(len(slots))
+    ]
+    for k in range(1, 31):
+        t = 0.01 * k
+        for i, agent in enumerate(agents):
+            agent.on_odometry(t, (slots[i][0] + 0.005 * k, 0.0, 0.0), (0.5, 0.0))
+        have, _ = host.own_poses(np.arange(len(slots)))
+        for i, agent in enumerate(agents):
+            if (k + i) % 10 == 0:  # their IMUs sample at 10 Hz, out of step
+                agent.on_imu(t + 0.01, (0.0, 0.0), 0.0)
+    assert have.all()
+    assert calls == [2 * len(slots)] * 29  # one call a tick (the first reading starts the rows)
