@@ -147,15 +147,18 @@ class LeaderEstimator:
             self.rows = self._fusion.take(2)
             self._nav, self._own = self.rows[NAV : NAV + 1], self.rows[OWN : OWN + 1]
         self._started = False
+        # On a host's bank a reading waits to be taken with every robot's (one call for all); on a
+        # bank of its own, staging would only add a call to each reading.
+        self._staging = filters is not None
         self._fused_velocity = np.zeros(2)
 
     def push_odometry(self, t: float, pose: ArrayLike, speed: float) -> None:
         """One reading of the robot's wheel odometry: its pose in its odometry frame and its speed.
 
         Only the ``odometry`` mode uses it (the increments since the previous
-        reading go into the fusion); the others ignore it. Both its rows take
-        the reading staged (:meth:`agents.odometry_fusion.FusionBank.stage_reading`):
-        a host's bank takes all its robots' readings of a tick in one call.
+        reading go into the fusion); the others ignore it. On a host's bank both
+        its rows take the reading staged (:meth:`agents.odometry_fusion.FusionBank.stage_reading`):
+        the bank takes all its robots' readings of a tick in one call.
         """
         if self._fusion is None:
             return
@@ -166,7 +169,10 @@ class LeaderEstimator:
             self._fusion.start(self.rows, poses, t, speeds, readings=[reading, reading])
             self._started = True
             return
-        self._fusion.stage_reading(t, pose, self.rows)
+        if self._staging:
+            self._fusion.stage_reading(t, pose, self.rows)
+        else:
+            self._fusion.push_readings(t, [pose, pose], self.rows)
 
     def own_pose(self) -> NDArray[np.float64] | None:
         """Mode ``odometry``: the robot's own pose ``(x, y, θ)`` in its odometry frame, its wheels'

@@ -372,3 +372,22 @@ def test_a_tick_of_hosted_brains_odometry_is_one_kernel_call(monkeypatch):
                 agent.on_imu(t + 0.01, (0.0, 0.0), 0.0)
     assert have.all()
     assert calls == [2 * len(slots)] * 29  # one call a tick (the first reading starts the rows)
+
+
+def test_a_brain_alone_takes_its_odometry_at_once(monkeypatch):
+    """A brain with a bank of its own has no one to wait for: each reading is one call, none staged."""
+    calls = []
+    push = fusion_kernels.push_readings
+    monkeypatch.setattr(
+        fusion_kernels, "push_readings", lambda s, rows, *a: calls.append(len(rows)) or push(s, rows, *a)
+    )
+    slots = ((0.0, 0.0), (-1.0, 0.0))
+    estimator = EstimatorConfig("odometry", calibrate_s=0.0)
+    agent = RobotAgent(
+        AgentConfig(1, 0, "t", CODEC, estimator, PursuitConfig(), 0.1, (*slots[1], 0.0), slots),
+        LocalNetwork().connect(),
+    )
+    for k in range(1, 6):
+        agent.on_odometry(0.01 * k, (-1.0 + 0.005 * k, 0.0, 0.0), (0.5, 0.0))
+        assert calls == [2] * (k - 1)  # at once (the first reading starts the rows)
+        assert not np.isfinite(agent.estimator._fusion._staged_t).any()
