@@ -72,6 +72,8 @@ def test_bad_arguments_and_bad_actions_are_errors_that_name_them_and_close_is_fi
         vector_env("wedge", copies=0)
     with pytest.raises(ValueError, match="ticks"):
         vector_env("wedge", copies=1, ticks=0)
+    with pytest.raises(ValueError, match="render_mode"):
+        vector_env("wedge", copies=1, render_mode="rgb_array")
     envs = vector_env("wedge", copies=2, workers=2, **OPTIONS)
     workers = list(envs._workers)
     try:

@@ -58,7 +58,7 @@ class SwarmVectorEnv:
         metadata, render_mode: the environment's metadata; ``None`` (a vector env does not draw).
 
     Raises:
-        ValueError: bad ``copies`` or ``workers``, or options the environment refuses.
+        ValueError: bad ``copies`` or ``workers``, a ``render_mode``, or options the environment refuses.
     """
 
     def __init__(self, scenario: str = "wedge", copies: int = 8, workers: int | None = None, **options: Any):
@@ -67,6 +67,8 @@ class SwarmVectorEnv:
         checks.whole("workers", workers, least=1)
         workers = min(workers, copies)
         probe = SwarmEnv(scenario, **options)  # the options are checked here, in this process
+        if probe.render_mode is not None:
+            raise ValueError("a vector env does not draw: leave render_mode out (render an env of its own)")
         self.agents = list(probe.possible_agents)
         self.observation_space: spaces.Box = probe.observation_space(self.agents[0])
         self.action_space: spaces.Box = probe.action_space(self.agents[0])
