@@ -1,7 +1,8 @@
 """The environment's observations and its global state, for all robots at once.
 
-Pure numpy over arrays with one row per robot, so the environment's own cost
-per step stays a few array operations whatever the swarm's size (the
+Arrays with one row per robot: whole-array numpy for the neighbours and the
+state, one compiled loop for the observations (:mod:`swarm.env.kernels`), so the
+environment's own cost per step stays small whatever the swarm's size (the
 simulator, :meth:`swarm.run.runner.Run.step`, is the expensive part). The layout
 of an observation is :func:`observation_fields`; :mod:`swarm.env.core` documents
 what each field means; the actions are :mod:`swarm.env.actions`'.
@@ -289,5 +290,5 @@ def _pairs(z: ComplexArray) -> FloatArray:
 
 
 def _complex(xy: FloatArray) -> ComplexArray:
-    """The first two columns of ``(n, ≥ 2)`` rows as ``(n,)`` complex ``x + iy``: a view, no copy."""
+    """The first two columns of ``(n, ≥ 2)`` rows as ``(n,)`` complex ``x + iy`` (a copy of the two)."""
     return np.ascontiguousarray(xy[:, :2]).view(np.complex128)[:, 0]
