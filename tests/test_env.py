@@ -619,3 +619,30 @@ def test_raw_env_is_the_aec_form_without_the_order_enforcing_wrapper():
     raw, wrapped = swarm_env.raw_env("wedge", set=QUICK), swarm_env.env("wedge", set=QUICK)
     assert isinstance(raw, pettingzoo.AECEnv) and not isinstance(raw, OrderEnforcingWrapper)
     assert isinstance(wrapped, OrderEnforcingWrapper) and raw.possible_agents == wrapped.possible_agents
+
+
+def test_a_step_of_rows_is_the_step_of_a_mapping():
+    """step_rows (one row per agent, as batching code holds them) steps exactly as step does, to the
+    episode's end, and refuses what is not a finite row per agent."""
+    rows, mapping = quick("relay", max_cycles=4), quick("relay", max_cycles=4)
+    rows.reset(seed=3)
+    mapping.reset(seed=3)
+    rng = np.random.default_rng(0)
+    agents = mapping.possible_agents
+    for _ in range(4):
+        actions = rng.uniform(-1.5, 1.5, (len(agents), 2))  # past the box too: both clip
+        obs, rewards, ended, truncated, infos = rows.step_rows(actions)
+        want = mapping.step(dict(zip(agents, actions, strict=True)))
+        assert np.array_equal(obs, np.stack([want[0][a] for a in agents]))
+        assert rewards.tolist() == [want[1][a] for a in agents]
+        assert [ended] * len(agents) == [want[2][a] for a in agents]
+        assert [truncated] * len(agents) == [want[3][a] for a in agents]
+        assert infos == [want[4][a] for a in agents]
+    assert truncated and rows.agents == mapping.agents == []
+    rows.reset(seed=3)
+    with pytest.raises(ValueError, match="rows of two finite numbers"):
+        rows.step_rows(np.zeros((len(agents) - 1, 2)))
+    with pytest.raises(ValueError, match="rows of two finite numbers"):
+        rows.step_rows(np.full((len(agents), 2), np.inf))
+    rows.close()
+    mapping.close()

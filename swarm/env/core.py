@@ -183,12 +183,58 @@ class SwarmEnv(ParallelEnv, EzPickle):
             RuntimeError: before :meth:`reset`, or after the episode ended.
             ValueError: an unknown agent, or an action that is not two finite numbers.
         """
-        run = self.run
-        if run is None:
+        self._check_running()
+        observed, reward, ended, truncated, ledger = self._advance(*self._read_actions(actions))
+        infos = self._infos(ledger, ended)
+        obs = self._split(observed)
+        rewards = dict(zip(self.agents, reward[self._rows].tolist(), strict=True))
+        terminations = dict.fromkeys(self.agents, bool(ended))
+        truncations = dict.fromkeys(self.agents, truncated)
+        if ended or truncated:
+            self.agents = []
+        return obs, rewards, terminations, truncations, infos
+
+    def step_rows(
+        self, actions: NDArray[np.floating]
+    ) -> tuple[NDArray[np.float32], NDArray[np.float64], bool, bool, list[dict]]:
+        """:meth:`step` with every agent's action as a row of ``actions`` (``(agents, 2)``, in the order
+        of ``possible_agents``), for code that batches: the same step, in arrays.
+
+        Returns:
+            ``(observations, rewards, terminated, truncated, infos)``: ``(agents, size)`` float32 and
+            ``(agents,)`` rows, whether the episode terminated or was truncated (every agent alike),
+            and each agent's info in order.
+
+        Raises:
+            RuntimeError: before :meth:`reset`, or after the episode ended.
+            ValueError: ``actions`` is not a row of two finite numbers per agent.
+        """
+        self._check_running()
+        rows = np.asarray(actions, dtype=np.float64)
+        agents = len(self.possible_agents)
+        if rows.shape != (agents, 2) or np.count_nonzero(np.isfinite(rows)) != rows.size:
+            raise ValueError(f"actions must be {agents} rows of two finite numbers, got shape {rows.shape}")
+        action = np.zeros((self.n, 2))
+        action[self._rows] = np.clip(rows, -1.0, 1.0)  # the box, as for a mapping
+        observed, reward, ended, truncated, ledger = self._advance(action, self._candidate)
+        infos = list(self._infos(ledger, ended).values())
+        if ended or truncated:
+            self.agents = []
+        return observed[self._rows], reward[self._rows], bool(ended), truncated, infos
+
+    def _check_running(self) -> None:
+        if self.run is None:
             raise RuntimeError("call reset() before step()")
         if not self.agents:
             raise RuntimeError("the episode is over (every agent terminated or truncated): call reset()")
-        action, given = self._read_actions(actions)
+
+    def _advance(
+        self, action: NDArray[np.float64], given: NDArray[np.bool_]
+    ) -> tuple[NDArray[np.float32], NDArray[np.float64], str, bool, NDArray[np.float64]]:
+        """One step: the robots ``given`` an action driven by their rows of ``action`` (``(n, 2)``, by
+        robot, in the box) for ``ticks`` ticks; the observations, rewards, why it ended (or ``""``),
+        whether it is truncated, and the ledger, all by robot."""
+        run = self.run
         role = self._role  # the controlled roles the agents observed: rewarded, and whoever drives
         drive = given & role
         v, omega = to_twist(action, self.scale, clipped=True)
@@ -206,17 +252,10 @@ class SwarmEnv(ParallelEnv, EzPickle):
         ledger = self._ledger(situation, role, (error, progress, collisions, effort))
         ended = self._ended(error)
         truncated = not ended and self._steps >= self.max_cycles
-        infos = self._infos(ledger, ended)
-        obs = self._split(observed)
         reward = ledger[:, 4:8].sum(axis=1)  # the four terms
-        rewards = dict(zip(self.agents, reward[self._rows].tolist(), strict=True))
-        terminations = dict.fromkeys(self.agents, bool(ended))
-        truncations = dict.fromkeys(self.agents, truncated)
-        if ended or truncated:
-            self.agents = []
         if self.render_mode == "human":
             self.render()
-        return obs, rewards, terminations, truncations, infos
+        return observed, reward, ended, truncated, ledger
 
     def _collisions(self, events: list[Collision]) -> NDArray[np.float64]:
         """Contacts each robot began in this step, all kinds together, from the world's events.

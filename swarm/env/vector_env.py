@@ -249,25 +249,26 @@ def _serve(
             for k, env in enumerate(envs):
                 own = slice(k * per_copy, (k + 1) * per_copy)
                 if command == "reset":
-                    observed, info = env.reset(seed=None if value is None else value + k)
+                    observed, info = _in_order(*env.reset(seed=None if value is None else value + k), agents)
                     rewards[own], terminations[own], truncations[own] = 0.0, 0, 0
                 else:
-                    observed, reward, ended, cut, info = env.step(
-                        dict(zip(agents, actions[own], strict=True))
-                    )
-                    rewards[own] = [reward[a] for a in agents]
-                    terminations[own] = [ended[a] for a in agents]
-                    truncations[own] = [cut[a] for a in agents]
-                    if not env.agents:  # the episode is over: the next one starts now
-                        for agent in agents:
-                            info[agent]["terminal_observation"] = observed[agent]
-                        observed, started = env.reset()
-                        info = {a: {**info[a], **started[a]} for a in agents}  # merged as SuperSuit does
-                obs[own] = [observed[a] for a in agents]
-                infos += [info[a] for a in agents]
+                    observed, rewards[own], ended, cut, info = env.step_rows(actions[own])
+                    terminations[own], truncations[own] = ended, cut
+                    if ended or cut:  # the episode is over: the next one starts now, as in SuperSuit's
+                        for agent_info, last in zip(info, observed, strict=True):
+                            agent_info["terminal_observation"] = last
+                        observed, started = _in_order(*env.reset(), agents)
+                        info = [{**i, **j} for i, j in zip(info, started, strict=True)]
+                obs[own] = observed
+                infos += info
             pipe.send(("ok", infos))
         except Exception as exc:  # said to the parent, which raises it
             pipe.send(("error", f"{type(exc).__name__}: {exc}"))
+
+
+def _in_order(observations: dict, infos: dict, agents: list[str]) -> tuple[list, list[dict]]:
+    """A reset's observations and infos by agent as lists in the order of ``agents``."""
+    return [observations[a] for a in agents], [infos[a] for a in agents]
 
 
 def _nbytes(shape: tuple[int, ...], dtype: type) -> int:
