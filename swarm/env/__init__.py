@@ -87,6 +87,9 @@ truncation          for every agent at once after ``max_cycles`` steps (default:
 state               ``state()``, in ``state_space`` = ``Box(-1, 1, (12·n,), float32)``: every
                     robot in the arena's frame, for centralised critics (true poses, the
                     slots, velocities, role flags; :func:`swarm.env.spaces.global_state`).
+arrays              ``step_rows(actions)``: the same step with one row of ``actions`` per
+                    agent (in ``possible_agents``' order), returning rows, for batching
+                    code; :mod:`swarm.env.vector_env` steps many copies on every core.
 ==================  ==========================================================================
 
 **Steps and time.** One step is one simulator tick (``world.dt``, 10 ms) by
