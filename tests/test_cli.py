@@ -199,3 +199,39 @@ def test_a_world_that_no_agent_joined_fails_on_one_line(tmp_path, capsys):
     err = capsys.readouterr().err
     assert err.startswith("swarm world: error: no agent connected") and err.count("\n") == 1, err
     assert json.loads((tmp_path / "w" / "metrics.json").read_text())["status"] == "complete"
+
+
+def test_a_first_compile_is_said_once_and_a_compiled_kernel_says_nothing():
+    """What a fresh install's first run prints while numba compiles (some 20 s before anything moves),
+    once however many kernels compile; a kernel compiled already (or loaded from the cache) says nothing."""
+    import io
+
+    import numba
+    from numba.core import event
+
+    from swarm.cli.notices import COMPILING, compile_notice
+
+    said = io.StringIO()
+    with event.install_listener("numba:compile", compile_notice(said)):
+
+        @numba.njit
+        def once(x):
+            return x + 1
+
+        @numba.njit
+        def twice(x):
+            return x * 2
+
+        assert once(1) == 2 and twice(2) == 4  # two compiles
+        assert once(3) == 4  # compiled already
+    assert said.getvalue() == COMPILING + "\n"
+
+
+def test_swarm_run_says_when_it_compiles_unless_quiet(tmp_path, monkeypatch):
+    calls = []
+    monkeypatch.setattr("swarm.cli.main.say_when_compiling", lambda: calls.append(True))
+    args = ["run", "experiment1", "--duration", "2.1", "--transport", "local", "--out", str(tmp_path)]
+    assert main([*args, "--quiet", "--set", "output.plot=false", "--set", "output.log=false"]) == 0
+    assert calls == []
+    assert main([*args, "--set", "output.plot=false", "--set", "output.log=false"]) == 0
+    assert calls == [True]

@@ -22,6 +22,7 @@ from agents.reconstruct import normalise_axes
 from comms import checks
 from swarm import __version__
 from swarm.cli.errors import OneLineParser, dispatch, interrupt_on_sigterm
+from swarm.cli.notices import say_when_compiling
 from swarm.paper.csvio import InputError, read_accel_csv, write_columns
 from swarm.sim import patterns
 
@@ -180,6 +181,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         speed = 1.0 if args.speed is None else checks.positive("--speed", args.speed)
         live = LiveView(port=args.live, speed=speed)
         print(f"live view: open {live.url} in Foxglove (layout: docs/foxglove-layout.json)", file=sys.stderr)
+    if not args.quiet:
+        say_when_compiling()
     with interrupt_on_sigterm():  # a SIGTERM keeps the partial metrics, plot and log, as Ctrl-C does
         try:
             run = Run(sc, out, seed=args.seed, duration=args.duration)

@@ -13,6 +13,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from swarm.cli.errors import interrupt_on_sigterm, report
+from swarm.cli.notices import say_when_compiling
 from swarm.procs.protocol import DEFAULT_ENDPOINT
 
 LIVE_DEFAULT = object()
@@ -41,6 +42,7 @@ def cmd_world(args: argparse.Namespace) -> int:
         port = {} if args.live is LIVE_DEFAULT else {"port": args.live}
         live = LiveView(**port, speed=args.speed)
         print(f"live view: open {live.url} in Foxglove (layout: docs/foxglove-layout.json)", file=sys.stderr)
+    say_when_compiling()
     try:
         with interrupt_on_sigterm():
             world = WorldProcess(sc, out, options, seed=args.seed, duration=args.duration)
@@ -76,6 +78,7 @@ def cmd_agent(args: argparse.Namespace) -> int:
 
     sc = scenario.load(args.scenario, args.set)
     options = AgentOptions(connect=args.connect, wait=args.wait, silence=args.silence)
+    say_when_compiling()  # before its clock, as its kernels load
     with interrupt_on_sigterm():
         return AgentProcess(sc, args.robot, options).execute()
 
