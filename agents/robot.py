@@ -174,6 +174,9 @@ class RobotAgent:
         ) = None
         self._sample_pose_due = False  # its latest odometry reading came at an IMU sample (see on_odometry)
         self._correction = np.zeros(2)  # its slot's correction from sightings, kept across handovers
+        # The mission's slots by id as one array (what its correction and its scores read), read only.
+        self._mission_slots = np.array(config.slots, dtype=np.float64).reshape(-1, 2)
+        self._mission_slots.setflags(write=False)
         # With front handovers: its plans of where every robot's slot is (agents.front).
         self.front = (
             FrontHandover(config.robot, bus, config.swarm, config.slots, config.leader, config.key)
@@ -250,10 +253,10 @@ class RobotAgent:
             position, heading = self.stream_pose(pose)
             self.leader.take_over(position, heading, velocity, t, odometry)
 
-    def slots(self, t: float) -> NDArray[np.float64] | tuple[tuple[float, float], ...]:
-        """Every robot's slot in the formation's frame at ``t``, by id: the mission's, unless a front
-        handover's plan moves them (:class:`agents.front.FrontHandover`)."""
-        return self.config.slots if self.front is None else self.front.plan.offsets(t)
+    def slots(self, t: float) -> NDArray[np.float64]:
+        """Every robot's slot in the formation's frame at ``t``, by id, ``(n, 2)``: the mission's
+        (read only), unless a front handover's plan moves them (:class:`agents.front.FrontHandover`)."""
+        return self._mission_slots if self.front is None else self.front.plan.offsets(t)
 
     def lead_slot(self, t: float) -> tuple[float, float]:
         """Its slot in the formation's frame at ``t``: where its driver (a route, a person) should put

@@ -12,7 +12,6 @@ flock queues their readings as they come and takes them all in one pass
 from __future__ import annotations
 
 from dataclasses import dataclass
-from itertools import chain
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -80,7 +79,7 @@ class SightingQueue:
         self._now: list[float] = []
         self._tau: list[float] = []
         self._poses: list[float] = []  # x, y, θ of each
-        self._table: list[ArrayLike] = []  # of each, its leader's slot, its own, then its targets'
+        self._table: list[NDArray[np.float64]] = []  # of each, its leader's slot, its own, its targets'
         self._targets: list[int] = []
         self._distances: list[NDArray[np.float64]] = []
         self._bearings: list[NDArray[np.float64]] = []
@@ -104,7 +103,7 @@ class SightingQueue:
         self._now.append(sightings.now)
         self._tau.append(sightings.tau)
         self._poses += np.asarray(sightings.pose, dtype=np.float64).reshape(3).tolist()
-        self._table += [slots[k] for k in (sightings.leader, robot, *ids)]
+        self._table.append(np.asarray(slots, dtype=np.float64)[[sightings.leader, robot, *ids]])
         self._targets += ids
         self._distances.append(np.asarray(sightings.distances, dtype=np.float64))
         self._bearings.append(np.asarray(sightings.bearings, dtype=np.float64))
@@ -126,8 +125,7 @@ class SightingQueue:
             np.array(self._poses, dtype=np.float64).reshape(q, 3),
             np.array(self._robots, dtype=np.int64),
             np.array(self._leaders, dtype=np.int64),
-            # the slots' pairs read as one run of floats: a third of the time np.array takes on the pairs
-            np.fromiter(chain.from_iterable(self._table), np.float64, 2 * len(self._table)).reshape(-1, 2),
+            np.concatenate(self._table),
             np.array(self._targets, dtype=np.int64),
             np.concatenate(self._distances),
             np.concatenate(self._bearings),
