@@ -225,6 +225,15 @@ def test_a_first_compile_is_said_once_and_a_compiled_kernel_says_nothing():
         assert once(1) == 2 and twice(2) == 4  # two compiles
         assert once(3) == 4  # compiled already
     assert said.getvalue() == COMPILING + "\n"
+    closed = io.StringIO()
+    closed.close()
+    with event.install_listener("numba:compile", compile_notice(closed)):  # never stops a compile
+
+        @numba.njit
+        def thrice(x):
+            return x * 3
+
+        assert thrice(2) == 6
 
 
 def test_swarm_run_says_when_it_compiles_unless_quiet(tmp_path, monkeypatch):

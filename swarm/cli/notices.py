@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import sys
 from typing import TYPE_CHECKING, TextIO
 
@@ -30,12 +31,14 @@ def say_when_compiling() -> None:
         return
     from numba.core import event
 
-    event.register("numba:compile", compile_notice(sys.stderr))
+    event.register("numba:compile", compile_notice())
     _listening = True
 
 
-def compile_notice(stream: TextIO) -> Listener:
-    """A numba event listener that writes :data:`COMPILING` on ``stream`` at the first compile it hears."""
+def compile_notice(stream: TextIO | None = None) -> Listener:
+    """A numba event listener that writes :data:`COMPILING` on ``stream`` (``sys.stderr`` as it is
+    then, if ``None``) at the first compile it hears. A stream that cannot be written to is passed
+    over: a notice must never stop a compile."""
     from numba.core import event
 
     class _Once(event.Listener):
@@ -44,7 +47,8 @@ def compile_notice(stream: TextIO) -> Listener:
         def on_start(self, _: event.Event) -> None:
             if not self.said:
                 self.said = True
-                print(COMPILING, file=stream, flush=True)
+                with contextlib.suppress(OSError, ValueError):  # closed, or gone with its terminal
+                    print(COMPILING, file=stream or sys.stderr, flush=True)
 
         def on_end(self, _: event.Event) -> None:
             pass
