@@ -112,15 +112,11 @@ class SwarmVectorEnv:
         self._closed = False
         self._gather()  # each worker has built its copies (or says why not)
 
-    @property
-    def obs(self) -> NDArray[np.float32]:
-        """The batch's observations as last returned (a view of the shared buffer: copy to keep)."""
-        return self._arrays["obs"]
-
     def reset(
         self, seed: int | None = None, options: dict | None = None
     ) -> tuple[NDArray[np.float32], list[dict]]:
-        """Start every copy's episode: copy ``i`` with ``seed + i``, or each from its own generator.
+        """Start every copy's episode: copy ``i`` with ``seed + i``, or each from its own generator
+        (``options``: accepted for the API and ignored, as the environment's own ``reset`` does).
 
         Returns:
             ``(observations, infos)``: ``(num_envs, size)`` float32 (a copy) and one dict per row.
