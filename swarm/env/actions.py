@@ -22,7 +22,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from swarm.run.indexing import as_rows
 from swarm.sim.kinematics import STEER_HOLD_SPEED, AckermannLimits, Fleet
@@ -156,3 +156,19 @@ class ActionReader:
         given = np.zeros(self.n, dtype=bool)
         given[rows] = True
         return action, given
+
+    def from_rows(self, rows: ArrayLike) -> tuple[FloatArray, NDArray[np.bool_]]:
+        """:meth:`__call__` for every agent's action as a row of ``rows`` (``(agents, 2)``, in the
+        order of the agents): the actions clipped to the box, by robot, and every agent's robot.
+
+        Raises:
+            ValueError: ``rows`` is not a row of two finite numbers per agent.
+        """
+        values = np.asarray(rows, dtype=np.float64)
+        if values.shape != (len(self.agents), 2) or np.count_nonzero(np.isfinite(values)) != values.size:
+            raise ValueError(
+                f"actions must be {len(self.agents)} rows of two finite numbers, got shape {values.shape}"
+            )
+        action = np.zeros((self.n, 2))
+        action[self.rows] = np.clip(values, -1.0, 1.0)  # the box
+        return action, self.everyone

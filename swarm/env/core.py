@@ -210,13 +210,7 @@ class SwarmEnv(ParallelEnv, EzPickle):
             ValueError: ``actions`` is not a row of two finite numbers per agent.
         """
         self._check_running()
-        rows = np.asarray(actions, dtype=np.float64)
-        agents = len(self.possible_agents)
-        if rows.shape != (agents, 2) or np.count_nonzero(np.isfinite(rows)) != rows.size:
-            raise ValueError(f"actions must be {agents} rows of two finite numbers, got shape {rows.shape}")
-        action = np.zeros((self.n, 2))
-        action[self._rows] = np.clip(rows, -1.0, 1.0)  # the box, as for a mapping
-        observed, reward, ended, truncated, ledger = self._advance(action, self._candidate)
+        observed, reward, ended, truncated, ledger = self._advance(*self._read_actions.from_rows(actions))
         infos = list(self._infos(ledger, ended).values())
         if ended or truncated:
             self.agents = []
